@@ -1,0 +1,5 @@
+import sys
+
+from pdcmap.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""pdcmap.completion."""
