@@ -1,0 +1,358 @@
+"""Evaluate completion methods against ground-truth depth (``pdcmap eval-completion``).
+
+Every method (the network of a checkpoint, a classical baseline, or anything with
+``complete(rgb, depth) -> (depth, sigma)``) runs on the same frames; its metrics
+(:mod:`pdcmap.completion.metrics`) are pooled over all frames of all sequences, on three
+pixel sets:
+
+- ``all``: every pixel with valid ground truth;
+- ``holes``: raw depth invalid, ground truth valid (what completion is for);
+- ``valid``: raw depth and ground truth valid (reported for the sigma ratio
+  holes / valid, and in ``results.json``).
+
+:meth:`CompletionEvaluation.write` puts a Markdown table in the style of the paper's
+Table I (``results.md``), the sparsification plots (method, oracle, random;
+``sparsification_<method>_<region>.png``) and every number in ``results.json`` into the
+output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from pdcmap.completion.metrics import (
+    CALIBRATION_KS,
+    DELTA_NAMES,
+    SPARSIFICATION_FRACTIONS,
+    CompletionMetrics,
+    Sparsification,
+    ssim_map,
+    valid_depth,
+)
+from pdcmap.data.frame import Sequence
+from pdcmap.errors import DataError
+from pdcmap.io_utils import atomic_write_bytes, atomic_write_text
+
+REGIONS: tuple[str, ...] = ("all", "holes", "valid")
+REGION_TITLES = {
+    "all": "All pixels with valid ground truth",
+    "holes": "Hole pixels (raw depth invalid, ground truth valid)",
+    "valid": "Measured pixels (raw depth and ground truth valid)",
+}
+TABLE_REGIONS: tuple[str, ...] = ("all", "holes")
+CONVENTION = (
+    "Metrics on pixels with valid ground truth, pooled over all frames (every pixel weighs the same). "
+    "Error = predicted - true depth (m); a pixel left without prediction counts as depth 0. "
+    "delta_t: share with max(p/g, g/p) < t. SSIM: 11x11 Gaussian window, sigma 1.5, on metres (L = 1 m). "
+    "AUSE: remove f = 0..0.99 of pixels by largest predicted sigma, RMSE (MAE) of the rest normalised by its "
+    "value at f = 0, minus the oracle curve (ordered by true error), trapezoid over f; 'random' is the AUSE of a "
+    "seeded random order. Calibration: share of pixels with |error| <= k sigma (Gaussian: 68.3/95.4/99.7 %)."
+)
+
+
+@dataclass
+class EvaluationConfig:
+    """Settings of a completion evaluation.
+
+    Attributes
+    ----------
+    seed : int
+        Seed of the random sparsification order and of pixel subsampling.
+    max_pixels : int or None
+        Bound on the pixels kept per method and region for sparsification (uniform
+        subsample beyond it; None = keep all).
+    max_frames : int or None
+        Evaluate at most this many frames per sequence (after ``stride``).
+    stride : int
+        Use every ``stride``-th frame.
+    batch_size : int
+        Frames per call of a method.
+    """
+
+    seed: int = 0
+    max_pixels: int | None = 5_000_000
+    max_frames: int | None = None
+    stride: int = 1
+    batch_size: int = 1
+
+    def __post_init__(self) -> None:
+        if self.stride < 1:
+            raise ValueError(f"stride must be at least 1, got {self.stride}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ValueError(f"max_frames must be at least 1, got {self.max_frames}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {self.batch_size}")
+
+
+@dataclass
+class MethodResult:
+    """Pooled metrics of one method (an accumulator per region) and its timing."""
+
+    name: str
+    regions: dict[str, CompletionMetrics]
+    seconds: float = 0.0
+    n_frames: int = 0
+
+    def sparsification(self, region: str) -> Sparsification | None:
+        """Sparsification curves of ``region``."""
+        return self.regions[region].sparsification()
+
+    def metrics(self, region: str) -> dict[str, float | int]:
+        """Pooled metrics of ``region`` (see :meth:`CompletionMetrics.result`)."""
+        return self.regions[region].result()
+
+
+def _frame_indices(n: int, config: EvaluationConfig) -> list[int]:
+    idx = list(range(0, n, config.stride))
+    return idx[: config.max_frames] if config.max_frames is not None else idx
+
+
+def evaluate_completion(
+    sequences: list[Sequence],
+    methods: Mapping[str, Any],
+    config: EvaluationConfig | None = None,
+    progress: bool = True,
+) -> "CompletionEvaluation":
+    """Run every method on every (selected) frame and pool the metrics.
+
+    Parameters
+    ----------
+    sequences : list of Sequence
+        Sequences whose frames carry ``depth_gt``.
+    methods : mapping name -> method
+        Objects with ``complete(rgb, depth) -> (depth, sigma)`` (and optionally
+        ``complete_batch``).
+    config : EvaluationConfig, optional
+    progress : bool
+        Show a progress bar over frames.
+
+    Raises
+    ------
+    DataError
+        A sequence without ground-truth depth, or a frame missing it.
+    """
+    from tqdm import tqdm
+
+    from pdcmap.completion.methods import complete_many
+
+    config = config or EvaluationConfig()
+    if not sequences:
+        raise ValueError("no sequence to evaluate")
+    if not methods:
+        raise ValueError("no method to evaluate")
+    for seq in sequences:
+        if not seq.has_ground_truth:
+            raise DataError(getattr(seq, "path", seq.name), "has no ground-truth depth (depth_gt); completion "
+                                                            "metrics need it (e.g. a synthetic sequence from "
+                                                            "`pdcmap synth`)")
+    results = {
+        name: MethodResult(name, {r: CompletionMetrics(SPARSIFICATION_FRACTIONS, config.seed, config.max_pixels)
+                                  for r in REGIONS})
+        for name in methods
+    }
+    plan = [(s, i) for s, seq in enumerate(sequences) for i in _frame_indices(len(seq), config)]
+    with tqdm(total=len(plan), desc="eval-completion", unit="frame", disable=not progress) as bar:
+        for start in range(0, len(plan), config.batch_size):
+            chunk = plan[start:start + config.batch_size]
+            frames = [sequences[s][i] for s, i in chunk]
+            for frame, (s, i) in zip(frames, chunk):
+                if frame.depth_gt is None:
+                    raise DataError(getattr(sequences[s], "path", sequences[s].name),
+                                    f"frame {i} has no ground-truth depth")
+            rgbs = [f.rgb for f in frames]
+            raws = [f.depth for f in frames]
+            for name, method in methods.items():
+                t0 = time.perf_counter()
+                outputs = complete_many(method, rgbs, raws, name)
+                res = results[name]
+                res.seconds += time.perf_counter() - t0
+                res.n_frames += len(frames)
+                for frame, (pred, sigma) in zip(frames, outputs):
+                    _add_frame(res, frame.depth, frame.depth_gt, pred, sigma)
+            bar.update(len(chunk))
+    names = [getattr(seq, "path", None) or seq.name for seq in sequences]
+    return CompletionEvaluation(results, [str(n) for n in names], len(plan), config)
+
+
+def _add_frame(res: MethodResult, raw: np.ndarray, gt: np.ndarray, pred: np.ndarray, sigma: np.ndarray) -> None:
+    ssim_values = ssim_map(pred, gt)
+    measured = valid_depth(raw)
+    regions = {"all": None, "holes": ~measured, "valid": measured}
+    for region, mask in regions.items():
+        res.regions[region].update(pred, gt, sigma, region=mask, ssim_values=ssim_values)
+
+
+def _fmt(value: float, scale: float = 1.0, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return f"{value * scale:.{digits}f}"
+
+
+class CompletionEvaluation:
+    """Results of :func:`evaluate_completion`: tables, plots and JSON.
+
+    Attributes
+    ----------
+    methods : dict name -> MethodResult
+    sequences : list of str
+    n_frames : int
+        Frames evaluated (over all sequences).
+    config : EvaluationConfig
+    """
+
+    def __init__(self, methods: dict[str, MethodResult], sequences: list[str], n_frames: int,
+                 config: EvaluationConfig):
+        self.methods = methods
+        self.sequences = sequences
+        self.n_frames = n_frames
+        self.config = config
+
+    def metrics(self, method: str, region: str = "all") -> dict[str, float | int]:
+        """Pooled metrics of one method on one region."""
+        return self.methods[method].metrics(region)
+
+    def sigma_ratio(self, method: str) -> float:
+        """Mean sigma on hole pixels over mean sigma on measured pixels (NaN if undefined)."""
+        holes = self.metrics(method, "holes").get("mean_sigma", float("nan"))
+        valid = self.metrics(method, "valid").get("mean_sigma", float("nan"))
+        return float(holes / valid) if valid and math.isfinite(valid) and valid > 0 else float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every number, plus the sparsification curves (what ``results.json`` holds)."""
+        out: dict[str, Any] = {
+            "convention": CONVENTION,
+            "regions": {r: REGION_TITLES[r] for r in REGIONS},
+            "sequences": self.sequences,
+            "n_frames": self.n_frames,
+            "config": {"seed": self.config.seed, "max_pixels": self.config.max_pixels,
+                       "max_frames": self.config.max_frames, "stride": self.config.stride},
+            "methods": {},
+        }
+        for name, res in self.methods.items():
+            entry: dict[str, Any] = {
+                "ms_per_frame": 1000.0 * res.seconds / res.n_frames if res.n_frames else None,
+                "sigma_ratio_holes_to_valid": self.sigma_ratio(name),
+            }
+            for region in REGIONS:
+                entry[region] = self.metrics(name, region)
+                sp = res.sparsification(region)
+                entry[region]["curves"] = sp.curves() if sp else None
+            out["methods"][name] = entry
+        return out
+
+    def markdown(self) -> str:
+        """Markdown tables in the style of the paper's Table I, one per reported region."""
+        lines = ["# Depth completion evaluation", ""]
+        lines.append(f"{self.n_frames} frames from {len(self.sequences)} sequence(s): "
+                     + ", ".join(f"`{s}`" for s in self.sequences))
+        lines += ["", f"Convention: {CONVENTION}", ""]
+        header = ("| Method | RMSE [m] | MAE [m] | AUSE RMSE | AUSE MAE | AUSE RMSE (random) | SSIM | "
+                  "δ1.05 | δ1.10 | δ1.25 | δ1.25² | δ1.25³ | ≤1σ | ≤2σ | ≤3σ | pixels |")
+        rule = "|" + "---|" * (header.count("|") - 1)
+        for region in TABLE_REGIONS:
+            lines += [f"## {REGION_TITLES[region]}", "", header, rule]
+            for name in self.methods:
+                m = self.metrics(name, region)
+                cells = [name, _fmt(m["rmse"]), _fmt(m["mae"]), _fmt(m.get("ause_rmse")), _fmt(m.get("ause_mae")),
+                         _fmt(m.get("ause_rmse_random")), _fmt(m["ssim"])]
+                cells += [_fmt(m[d], 100, 1) for d in DELTA_NAMES]
+                cells += [_fmt(m.get(f"calib_{k:g}sigma"), 100, 1) for k in CALIBRATION_KS]
+                cells.append(str(m["n_pixels"]))
+                lines.append("| " + " | ".join(cells) + " |")
+            lines.append("")
+        lines += ["## Uncertainty and speed", "",
+                  "| Method | mean σ holes [m] | mean σ measured [m] | ratio | AUSE RMSE / random (all) | ms/frame |",
+                  "|---|---|---|---|---|---|"]
+        for name, res in self.methods.items():
+            h, v, a = self.metrics(name, "holes"), self.metrics(name, "valid"), self.metrics(name, "all")
+            rel = (a.get("ause_rmse", float("nan")) / a["ause_rmse_random"]
+                   if a.get("ause_rmse_random") else float("nan"))
+            ms = 1000.0 * res.seconds / res.n_frames if res.n_frames else float("nan")
+            lines.append(f"| {name} | {_fmt(h.get('mean_sigma'))} | {_fmt(v.get('mean_sigma'))} | "
+                         f"{_fmt(self.sigma_ratio(name), digits=2)} | {_fmt(rel, digits=2)} | {_fmt(ms, digits=1)} |")
+        lines.append("")
+        return "\n".join(lines)
+
+    def plot_sparsification(self, method: str, region: str):
+        """Figure with the RMSE and MAE sparsification curves (method, oracle, random)."""
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        from matplotlib.figure import Figure
+
+        sp = self.methods[method].sparsification(region)
+        fig = Figure(figsize=(9, 3.6), dpi=100)
+        axes = fig.subplots(1, 2)
+        for ax, stat in zip(axes, ("rmse", "mae")):
+            if sp is None:
+                ax.text(0.5, 0.5, "no pixels / no sigma", ha="center", va="center", transform=ax.transAxes)
+                continue
+            f = sp.fractions
+            ause = getattr(sp, f"ause_{stat}")
+            ause_r = getattr(sp, f"ause_{stat}_random")
+            ax.plot(f, getattr(sp, f"{stat}_method"), label=f"{method} (AUSE {ause:.3f})", color="C0")
+            ax.plot(f, getattr(sp, f"{stat}_oracle"), label="oracle", color="k", linestyle="--")
+            ax.plot(f, getattr(sp, f"{stat}_random"), label=f"random (AUSE {ause_r:.3f})", color="C3", alpha=0.7)
+            ax.set_xlabel("fraction of pixels removed")
+            ax.set_ylabel(f"normalised {stat.upper()}")
+            ax.set_xlim(0, 1)
+            ax.set_ylim(bottom=0)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Sparsification: {method}, {REGION_TITLES[region].lower()}", fontsize=10)
+        fig.tight_layout()
+        return fig
+
+    def write(self, out_dir: str | Path, plots: bool = True) -> dict[str, Path]:
+        """Write ``results.md``, ``results.json`` and the sparsification plots (atomically).
+
+        Returns
+        -------
+        dict
+            Name -> path of every file written.
+        """
+        import io
+
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        written = {}
+        path = out_dir / "results.json"
+        atomic_write_text(path, json.dumps(_json_safe(self.to_dict()), indent=2) + "\n")
+        written["results.json"] = path
+        path = out_dir / "results.md"
+        atomic_write_text(path, self.markdown())
+        written["results.md"] = path
+        if plots:
+            for name in self.methods:
+                for region in TABLE_REGIONS:
+                    fig = self.plot_sparsification(name, region)
+                    buf = io.BytesIO()
+                    fig.savefig(buf, format="png")
+                    path = out_dir / f"sparsification_{_safe_name(name)}_{region}.png"
+                    atomic_write_bytes(path, buf.getvalue())
+                    written[path.name] = path
+        return written
+
+
+def _safe_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN/inf become null (strict JSON), numpy scalars plain numbers."""
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -1,0 +1,110 @@
+"""Completion methods by name: the trained network or a classical baseline.
+
+Every method has the interface of :class:`pdcmap.completion.pipeline.CompletionPipeline`:
+``complete(rgb, depth) -> (depth_completed, sigma)`` and, optionally,
+``complete_batch(rgbs, depths)``. :func:`load_method` resolves the ``--method`` /
+``--checkpoint`` options of the command line; :func:`complete_many` runs a method on a
+batch of frames and checks what it returns.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from pdcmap.completion.baselines import BASELINES, get_baseline
+from pdcmap.errors import ConfigError
+
+NETWORK = "network"
+
+
+class Completer(Protocol):
+    """Anything that completes one depth image with a per-pixel sigma."""
+
+    def complete(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def method_names() -> list[str]:
+    """Names accepted by :func:`load_method`."""
+    return [NETWORK, *sorted(BASELINES)]
+
+
+def load_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> Completer:
+    """Build a completion method.
+
+    Parameters
+    ----------
+    method : str
+        ``'network'`` (the trained model of ``checkpoint``, or the shipped default) or a
+        baseline name (``'ipbasic'``, ``'telea'``).
+    checkpoint : str or Path, optional
+        Checkpoint of the network; only with ``method='network'``.
+
+    Raises
+    ------
+    ConfigError
+        Unknown method, or a checkpoint given with a baseline.
+    CheckpointError
+        From the pipeline, for a missing, truncated or incompatible checkpoint.
+    """
+    key = method.strip().lower()
+    if key in BASELINES:
+        if checkpoint is not None:
+            raise ConfigError(f"--checkpoint applies to the network only, not to the baseline {method!r}")
+        return get_baseline(key)
+    if key != NETWORK:
+        raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
+    from pdcmap.completion.pipeline import CompletionPipeline
+
+    return CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint))
+
+
+def _as_pairs(out: Any, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Normalise a ``complete_batch`` result to a list of ``(depth, sigma)`` pairs.
+
+    Accepted: a list of pairs, or a pair ``(depths, sigmas)`` of lists or of stacked
+    ``(N, H, W)`` arrays.
+    """
+    if isinstance(out, tuple) and len(out) == 2:
+        depths, sigmas = out
+        stacked = isinstance(depths, np.ndarray) and depths.ndim == 3
+        listed = isinstance(depths, (list, tuple)) and len(depths) == n and all(
+            isinstance(d, np.ndarray) and d.ndim == 2 for d in depths)
+        if stacked or (listed and not (n == 2 and isinstance(depths, tuple))):
+            return list(zip(list(depths), list(sigmas)))
+    return [tuple(pair) for pair in out]  # type: ignore[misc]
+
+
+def complete_many(
+    method: Completer, rgbs: list[np.ndarray], depths: list[np.ndarray], name: str = "method"
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Run ``method`` on a batch of frames (``complete_batch`` when it has one).
+
+    Returns
+    -------
+    list of (depth_completed (H, W) float32, sigma (H, W) float32)
+
+    Raises
+    ------
+    ValueError
+        If the method returns images of the wrong number or shape.
+    """
+    if len(rgbs) != len(depths):
+        raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
+    batch = getattr(method, "complete_batch", None)
+    if batch is not None and len(depths) > 1:
+        pairs = _as_pairs(batch(list(rgbs), list(depths)), len(depths))
+    else:
+        pairs = [method.complete(rgb, depth) for rgb, depth in zip(rgbs, depths)]
+    if len(pairs) != len(depths):
+        raise ValueError(f"{name}: returned {len(pairs)} completions for {len(depths)} frames")
+    out = []
+    for (d, s), raw in zip(pairs, depths):
+        d = np.asarray(d, dtype=np.float32)
+        s = np.asarray(s, dtype=np.float32)
+        if d.shape != raw.shape or s.shape != raw.shape:
+            raise ValueError(f"{name}: returned depth {d.shape} and sigma {s.shape} for a {raw.shape} input")
+        out.append((d, s))
+    return out

@@ -1,0 +1,81 @@
+"""Evaluation of completion methods: regions, tables, plots and results.json."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pdcmap.completion import metrics as M
+from pdcmap.completion.baselines import get_baseline
+from pdcmap.completion.evaluate import EvaluationConfig, evaluate_completion
+from pdcmap.data.frame import InMemorySequence
+from pdcmap.errors import DataError
+
+
+class GroundTruthPlusNoise:
+    """An oracle-like method: the true depth plus noise of a known, per-pixel sigma."""
+
+    def __init__(self, frames, seed=0):
+        self.frames = frames
+        self.rng = np.random.default_rng(seed)
+
+    def complete(self, rgb, depth):
+        gt = next(f.depth_gt for f in self.frames if np.array_equal(f.depth, depth))
+        sigma = np.where(depth > 0, 0.01, 0.2).astype(np.float32)
+        return (gt + self.rng.normal(0, sigma)).astype(np.float32), sigma
+
+
+def test_evaluate_regions_and_outputs(tmp_path, holey_sequence):
+    frames = list(holey_sequence)
+    methods = {"noisy-gt": GroundTruthPlusNoise(frames), "ipbasic": get_baseline("ipbasic")}
+    ev = evaluate_completion([holey_sequence], methods, progress=False)
+    assert ev.n_frames == len(frames)
+    # Region pixel counts follow the raw-depth validity.
+    n_holes = sum(int((f.depth == 0).sum()) for f in frames)
+    n_all = sum(f.depth_gt.size for f in frames)
+    m_all, m_holes = ev.metrics("noisy-gt", "all"), ev.metrics("noisy-gt", "holes")
+    assert m_all["n_pixels"] == n_all and m_holes["n_pixels"] == n_holes
+    assert ev.metrics("noisy-gt", "valid")["n_pixels"] == n_all - n_holes
+    # The noisy ground truth has the noise it was given, is calibrated, and ranks well.
+    assert m_holes["rmse"] == pytest.approx(0.2, rel=0.1)
+    assert m_holes["calib_1sigma"] == pytest.approx(0.683, abs=0.05)
+    assert ev.sigma_ratio("noisy-gt") == pytest.approx(20.0)
+    assert m_all["ause_rmse"] < 0.5 * m_all["ause_rmse_random"]
+    # Hole pixels of IP-Basic match a direct computation.
+    direct = M.CompletionMetrics()
+    for f in frames:
+        d, s = get_baseline("ipbasic").complete(f.rgb, f.depth)
+        direct.update(d, f.depth_gt, s, region=f.depth == 0)
+    assert ev.metrics("ipbasic", "holes")["rmse"] == pytest.approx(direct.result()["rmse"], rel=1e-9)
+    assert ev.metrics("ipbasic", "holes")["ause_mae"] == pytest.approx(direct.result()["ause_mae"], rel=1e-9)
+
+    written = ev.write(tmp_path / "out")
+    assert {"results.json", "results.md", "sparsification_ipbasic_holes.png",
+            "sparsification_noisy-gt_all.png"} <= set(written)
+    assert (tmp_path / "out" / "sparsification_ipbasic_all.png").read_bytes()[:4] == b"\x89PNG"
+    data = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert data["methods"]["ipbasic"]["holes"]["rmse"] == pytest.approx(ev.metrics("ipbasic", "holes")["rmse"])
+    curves = data["methods"]["ipbasic"]["all"]["curves"]
+    assert len(curves["fractions"]) == 100 and curves["rmse_oracle"][0] == pytest.approx(1.0)
+    md = (tmp_path / "out" / "results.md").read_text()
+    assert "## Hole pixels" in md and "| ipbasic |" in md and "AUSE RMSE" in md and "δ1.25³" in md
+
+
+def test_evaluate_frame_selection_and_batches(holey_sequence):
+    method = get_baseline("telea")
+    one = evaluate_completion([holey_sequence], {"t": method}, EvaluationConfig(stride=2), progress=False)
+    assert one.n_frames == 2
+    batched = evaluate_completion([holey_sequence, holey_sequence], {"t": method},
+                                  EvaluationConfig(max_frames=3, batch_size=2), progress=False)
+    assert batched.n_frames == 6
+    assert batched.metrics("t", "all")["n_pixels"] == 6 * 48 * 64
+
+
+def test_evaluate_needs_ground_truth(holey_sequence):
+    frames = [f.__class__(**{**f.__dict__, "depth_gt": None}) for f in holey_sequence]
+    with pytest.raises(DataError, match="no ground-truth depth"):
+        evaluate_completion([InMemorySequence(frames)], {"t": get_baseline("telea")}, progress=False)
+    with pytest.raises(ValueError):
+        EvaluationConfig(stride=0)
