@@ -1,0 +1,86 @@
+"""``pdcmap show DIR --frame K --out panel.png``: one frame's images side by side."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "show",
+        help="draw one frame as a panel (RGB, raw and ground-truth depth, normals, boundaries)",
+        description="Draw one frame of a sequence as a PNG panel: RGB, raw depth, ground-truth depth, "
+                    "normals, boundaries and hole causes (as far as the sequence has them), depth "
+                    "colour-mapped with a scale bar in metres. For a folder written by `pdcmap complete` "
+                    "the panel shows the completion: raw, completed and ground-truth depth, sigma, "
+                    "|error| and |error| / sigma.",
+    )
+    p.add_argument("path", metavar="DIR", help="sequence folder (any supported layout) or completion folder")
+    p.add_argument("--frame", type=int, default=0, help="frame index (negative counts from the end)")
+    p.add_argument("--out", default="panel.png", help="output PNG (default panel.png)")
+    p.add_argument("--kind", choices=["layout", "tum", "rosbag", "interiornet", "matterport"],
+                   help="force a reader instead of autodetecting")
+    p.add_argument("--max-depth", type=float, default=None, help="upper end of the depth colour scale (m)")
+    p.add_argument("--cols", type=int, default=None, help="tiles per row")
+    p.add_argument("--dpi", type=int, default=100)
+    p.add_argument("--method", default=None, metavar="NAME",
+                   help="complete the frame on the fly and draw the completion panel: 'network' or a "
+                        "baseline (ipbasic, telea)")
+    p.add_argument("--checkpoint", default=None, metavar="PATH",
+                   help="network checkpoint for the on-the-fly completion (implies --method network)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from pdcmap.data.visualize import draw_panel, frame_tiles
+    from pdcmap.errors import DataError
+
+    path = Path(args.path)
+    if not path.exists():
+        raise DataError(path, "no such file or folder")
+    completion = _completion_sequence(path)
+    seq = completion if completion is not None else _open(path, args.kind)
+    n = len(seq)
+    k = args.frame + n if args.frame < 0 else args.frame
+    if not 0 <= k < n:
+        raise DataError(path, f"frame {args.frame} out of range: the sequence has {n} frames")
+    frame = seq[k]
+    title = f"{getattr(seq, 'name', path.name)}  frame {k} / {n}  t = {frame.timestamp:.3f} s"
+    if completion is None and (args.method or args.checkpoint):
+        from pdcmap.completion.methods import load_method
+
+        method = (args.method or "network").strip().lower()
+        depth, sigma = load_method(method, args.checkpoint).complete(frame.rgb, frame.depth)
+        frame.extras.update(depth_completed=depth, sigma=sigma)
+        completion, title = seq, f"{title}  ({method})"
+    if completion is not None:
+        from pdcmap.completion.panel import completion_panel
+
+        completion_panel(frame.rgb, frame.depth, frame.extras["depth_completed"], frame.depth_gt,
+                         frame.extras["sigma"], title=title, path=args.out, dpi=args.dpi)
+    else:
+        draw_panel(frame_tiles(frame, vmax=args.max_depth), path=args.out, title=title, ncols=args.cols,
+                   dpi=args.dpi)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _open(path: Path, kind: str | None):
+    try:
+        from pdcmap.data.open import open_sequence
+    except ImportError:  # pragma: no cover - the readers always ship open.py
+        from pdcmap.data.layout import read_layout
+
+        return read_layout(path)
+    return open_sequence(path, kind=kind)
+
+
+def _completion_sequence(path: Path):
+    """The completion folder at ``path`` as a sequence, or None if it is not one."""
+    try:
+        from pdcmap.completion.completed_io import is_completion, read_completion
+    except ImportError:  # pragma: no cover
+        return None
+    return read_completion(path) if is_completion(path) else None
