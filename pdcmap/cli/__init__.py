@@ -19,6 +19,16 @@ COMMANDS = [
     "synth",
     "info",
     "show",
+    "make-dataset",
+    "train",
+    "export-onnx",
+    "complete",
+    "eval-completion",
+    "map",
+    "evaluate",
+    "discover",
+    "view",
+    "demo",
 ]
 
 

@@ -1,0 +1,48 @@
+"""``pdcmap discover SEQ --strategies R,RC --out DIR``: free space discovered on real data.
+
+For sequences without ground truth (e.g. TUM RGB-D): the free space each strategy has
+discovered after 25/50/75/100 % of the sequence (the paper's Table II), the curve over
+the frames and the final cross-sections, as a report and ``DIR/results.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from pdcmap.cli._mapping_args import (
+    add_completion_options,
+    add_fusion_options,
+    add_map_options,
+    completion_from_args,
+    map_config_from_args,
+)
+from pdcmap.cli.evaluate import add_evaluation_options, evaluation_config, open_for_evaluation
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("discover", help="free space discovered per strategy (real data)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_evaluation_options(p, "R,RC")
+    add_map_options(p, default_preset="tum")
+    add_completion_options(p)
+    add_fusion_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pdcmap.evaluation.protocol import discover
+    from pdcmap.evaluation.report import write_report
+
+    sequence = open_for_evaluation(args)
+    config = evaluation_config(args)
+    map_config = map_config_from_args(args, sequence)
+    completion = completion_from_args(args, config.strategies)
+    results = discover(sequence, map_config, args.out, completion=completion, config=config,
+                       resume=args.resume, progress=not args.no_progress)
+    written = write_report(args.out, results)
+    percents = list(results["frames_at"])
+    print(f"{'strategy':<14}" + "".join(f"{p + ' %':>12}" for p in percents) + "   (free m^3)")
+    for name, e in results["strategies"].items():
+        print(f"{name:<14}" + "".join(f"{e['free_m3_at'][p]:>12.2f}" for p in percents))
+    print(f"report: {written['html']} and {written['markdown']}; numbers in {args.out}/results.json")
+    return 0

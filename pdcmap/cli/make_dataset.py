@@ -1,0 +1,63 @@
+"""``pdcmap make-dataset OUT``: generate a synthetic train / val / test set."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 320x240, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"size must be at least 16x16, got {text!r}")
+    return w, h
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "make-dataset",
+        help="generate a synthetic training set (train/val/test split by scene seed)",
+        description="Render procedural indoor scenes with the synthetic generator into OUT/train, "
+                    "OUT/val and OUT/test (one pdcmap-layout sequence per scene; the splits never share "
+                    "a scene seed) and write OUT/dataset.yaml. Re-running resumes: finished sequences "
+                    "are kept.",
+    )
+    p.add_argument("out", metavar="OUT", help="data set folder")
+    p.add_argument("--train-scenes", type=int, default=40, metavar="N", help="training scenes (default 40)")
+    p.add_argument("--val-scenes", type=int, default=4, metavar="N", help="validation scenes (default 4)")
+    p.add_argument("--test-scenes", type=int, default=6, metavar="N", help="test scenes (default 6)")
+    p.add_argument("--frames", type=int, default=50, metavar="N", help="frames per scene (default 50)")
+    p.add_argument("--size", type=_size, default=(320, 240), metavar="WxH", help="image size (default 320x240)")
+    p.add_argument("--seed", type=int, default=0, help="base scene seed (default 0)")
+    p.add_argument("--families", default=None, metavar="A,B",
+                   help="comma-separated scene families (default: all)")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="sequences generated in parallel processes (default 1)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from pdcmap.completion.dataset import make_dataset
+    from pdcmap.errors import ConfigError
+
+    for name in ("train_scenes", "val_scenes", "test_scenes"):
+        if getattr(args, name) < 0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be >= 0")
+    if args.frames < 1:
+        raise ConfigError("--frames must be >= 1")
+    families = [f.strip() for f in args.families.split(",") if f.strip()] if args.families else None
+    if families:
+        from pdcmap.data.scenes import SCENE_FAMILIES
+
+        unknown = sorted(set(families) - set(SCENE_FAMILIES))
+        if unknown:
+            raise ConfigError(f"unknown scene families {unknown}; known: {list(SCENE_FAMILIES)}")
+    out = make_dataset(args.out, args.train_scenes, args.val_scenes, args.test_scenes, args.frames,
+                       size=args.size, seed=args.seed, families=families, progress=not args.no_progress,
+                       workers=max(1, args.workers))
+    print(f"data set written to {out}")
+    return 0

@@ -1,0 +1,62 @@
+"""``pdcmap map SEQ --strategy RC --out DIR``: map a sequence with one fusion strategy.
+
+Writes ``DIR/map.pdcmap`` (the map), ``DIR/map_mesh.ply``, cross-sections
+``DIR/map_section_{z,x,y}.png`` and ``DIR/frames.csv`` (free/occupied volume per frame).
+Checkpoints go to ``DIR/checkpoint/`` every ``--every`` frames; ``--resume`` continues an
+interrupted run from the last one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from pdcmap.cli._mapping_args import (
+    add_completion_options,
+    add_fusion_options,
+    add_map_options,
+    completion_from_args,
+    fusion_config_from_args,
+    map_config_from_args,
+)
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("map", help="map a sequence with one fusion strategy",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("sequence", help="sequence folder (pdcmap layout, TUM, ...) or bag")
+    p.add_argument("--strategy", default="RC", help="R, C, RC-quadratic, RC-maxdepth or RC (default RC)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--every", type=int, default=50, metavar="N", help="save a checkpoint every N frames")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--section-height", type=float, default=None, metavar="Z",
+                   help="height (m) of the horizontal cross-section (default: mean camera height)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_map_options(p)
+    add_completion_options(p)
+    add_fusion_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pdcmap.data.open import open_sequence
+    from pdcmap.evaluation.fusion import check_strategy
+    from pdcmap.evaluation.runner import map_sequence, write_map_outputs
+
+    strategy = check_strategy(args.strategy)
+    t0 = time.perf_counter()
+    sequence = open_sequence(args.sequence)
+    config = map_config_from_args(args, sequence)
+    completion = completion_from_args(args, [strategy])
+    result = map_sequence(sequence, strategy, config, args.out, completion=completion,
+                          fusion=fusion_config_from_args(args), save_every=args.every,
+                          resume=args.resume, progress=not args.no_progress)
+    written = write_map_outputs(result.maps[strategy], args.out, sequence,
+                                section_height=args.section_height)
+    last = [r for r in result.records if r.track == strategy][-1]
+    print(f"{strategy}: {result.frames} frames"
+          + (f" (resumed at frame {result.resumed_from})" if result.resumed_from else "")
+          + f", free {last.free_m3:.2f} m^3, occupied {last.occupied_m3:.2f} m^3, "
+          f"{time.perf_counter() - t0:.1f} s")
+    print(f"wrote {args.out}/map.pdcmap, {written['mesh'].name}, frames.csv and cross-sections")
+    return 0

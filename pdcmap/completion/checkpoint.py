@@ -1,0 +1,195 @@
+"""Checkpoints: weights plus the configuration and metadata that built them.
+
+A checkpoint is a ``torch.save`` dictionary (loadable with ``weights_only=True``)::
+
+    format        "pdcmap-checkpoint"
+    version       1
+    kind          "model" (networks only, what the pipeline loads) or "training"
+                  (also optimiser, scheduler, progress and RNG states; resumable)
+    model_config  ModelConfig as a dict;  architecture  its shape-defining fields
+    networks      {"normals", "boundaries", "completion", "bc"}: state dicts
+    metadata      free-form (creation time, versions, training summary, metrics)
+    train_config  (training) the TrainConfig as a dict
+    state         (training) progress, optimiser, scheduler, RNG, best-epoch records
+
+Files are written atomically. Reading a truncated or foreign file, or loading weights
+into a network of another architecture, raises :class:`pdcmap.errors.CheckpointError`
+naming the file and the mismatch.
+"""
+
+from __future__ import annotations
+
+import datetime
+import io
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from pdcmap.completion.config import ModelConfig, model_config_from_dict
+from pdcmap.errors import CheckpointError, ConfigError
+from pdcmap.io_utils import atomic_open
+
+FORMAT = "pdcmap-checkpoint"
+VERSION = 1
+KINDS = ("model", "training")
+NETWORK_NAMES = ("normals", "boundaries", "completion", "bc")
+
+
+def base_metadata() -> dict[str, Any]:
+    """Creation time and library versions."""
+    from pdcmap import __version__
+
+    return {
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "pdcmap_version": __version__,
+        "torch_version": str(torch.__version__),
+    }
+
+
+def plain(value: Any) -> Any:
+    """``value`` in types ``torch.load(weights_only=True)`` accepts (dict, list, str,
+    numbers, bool, None, tensors); anything else becomes its string form."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, (bool, int, float, str, type(None), torch.Tensor)):
+        return value
+    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:  # numpy scalars
+        return value.item()
+    return str(value)
+
+
+def make_checkpoint(kind: str, model_config: ModelConfig, networks: dict[str, nn.Module | dict],
+                    metadata: dict | None = None, train_config: dict | None = None,
+                    state: dict | None = None) -> dict[str, Any]:
+    """Assemble a checkpoint dictionary (state dicts are copied to CPU)."""
+    from pdcmap.config import to_dict
+
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    nets = {}
+    for name, net in networks.items():
+        sd = net.state_dict() if isinstance(net, nn.Module) else net
+        nets[name] = {k: v.detach().to("cpu", copy=True) for k, v in sd.items()}
+    ckpt = {
+        "format": FORMAT,
+        "version": VERSION,
+        "kind": kind,
+        "model_config": to_dict(model_config),
+        "architecture": model_config.architecture(),
+        "networks": nets,
+        "metadata": plain({**base_metadata(), **(metadata or {})}),
+    }
+    if train_config is not None:
+        ckpt["train_config"] = plain(train_config)
+    if state is not None:
+        ckpt["state"] = state
+    return ckpt
+
+
+def save_checkpoint(path: str | Path, checkpoint: dict[str, Any]) -> Path:
+    """Write ``checkpoint`` to ``path`` atomically (a kill never leaves half a file)."""
+    path = Path(path)
+    buffer = io.BytesIO()
+    torch.save(checkpoint, buffer)
+    with atomic_open(path, "wb") as handle:
+        handle.write(buffer.getbuffer())
+    return path
+
+
+def load_checkpoint(path: str | Path, kind: str | None = None) -> dict[str, Any]:
+    """Read and check a checkpoint.
+
+    Parameters
+    ----------
+    path : str or Path
+    kind : {"model", "training"}, optional
+        Require this kind ("model" accepts training checkpoints too: they hold the
+        networks as well).
+
+    Raises
+    ------
+    CheckpointError
+        Missing, truncated or corrupt file; not a pdcmap checkpoint; unknown version;
+        wrong kind; invalid model configuration.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(path, "checkpoint file not found")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, EOFError, UnpicklingError...
+        raise CheckpointError(path, f"cannot be read; the file is truncated or corrupt ({type(exc).__name__}: "
+                                    f"{str(exc).splitlines()[0] if str(exc) else 'no detail'})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise CheckpointError(path, "not a pdcmap checkpoint (expected a file written by pdcmap train)")
+    if ckpt.get("version") != VERSION:
+        raise CheckpointError(path, f"checkpoint version {ckpt.get('version')!r} is not supported "
+                                    f"(this pdcmap reads version {VERSION})")
+    if ckpt.get("kind") not in KINDS:
+        raise CheckpointError(path, f"unknown checkpoint kind {ckpt.get('kind')!r}")
+    if kind == "training" and ckpt["kind"] != "training":
+        raise CheckpointError(path, "is a model checkpoint without training state; it cannot be resumed")
+    for key in ("model_config", "networks"):
+        if not isinstance(ckpt.get(key), dict):
+            raise CheckpointError(path, f"checkpoint lacks its {key!r} entry")
+    try:
+        ckpt["model_config_obj"] = model_config_from_dict(ckpt["model_config"])
+    except ConfigError as exc:
+        raise CheckpointError(path, f"invalid model configuration: {exc}") from None
+    ckpt["path"] = str(path)
+    return ckpt
+
+
+def check_architecture(checkpoint: dict[str, Any], config: ModelConfig) -> None:
+    """Raise :class:`CheckpointError` unless ``checkpoint`` was built like ``config``."""
+    have = checkpoint["model_config_obj"].architecture()
+    want = config.architecture()
+    if have != want:
+        diff = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs config {want.get(k)!r}"
+                         for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k))
+        raise CheckpointError(checkpoint.get("path"), f"checkpoint is of another architecture ({diff})")
+
+
+def load_network(net: nn.Module, checkpoint: dict[str, Any], name: str,
+                 prefix: str | None = None) -> None:
+    """Load network ``name`` of ``checkpoint`` into ``net`` (strictly).
+
+    With ``prefix`` (e.g. ``"encoder."``) only the parameters under it are loaded.
+
+    Raises
+    ------
+    CheckpointError
+        The checkpoint lacks the network, or its tensors do not fit ``net``.
+    """
+    path = checkpoint.get("path")
+    state = checkpoint["networks"].get(name)
+    if state is None:
+        raise CheckpointError(path, f"checkpoint holds no {name!r} network "
+                                    f"(it has {sorted(checkpoint['networks'])})")
+    own = net.state_dict()
+    if prefix is not None:
+        state = {k: v for k, v in state.items() if k.startswith(prefix)}
+        wanted = {k for k in own if k.startswith(prefix)}
+        if set(state) != wanted:
+            raise CheckpointError(path, f"network {name!r}: the checkpoint's {prefix!r} tensors do not match "
+                                        f"the model's ({len(state)} vs {len(wanted)} tensors)")
+        state = {**own, **state}
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    mismatched = [k for k in own if k in state and tuple(state[k].shape) != tuple(own[k].shape)]
+    if missing or unexpected or mismatched:
+        parts = []
+        if mismatched:
+            k = mismatched[0]
+            parts.append(f"{len(mismatched)} tensors of other shapes (e.g. {k}: checkpoint "
+                         f"{tuple(state[k].shape)} vs model {tuple(own[k].shape)})")
+        if missing:
+            parts.append(f"{len(missing)} missing (e.g. {missing[0]})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected (e.g. {unexpected[0]})")
+        raise CheckpointError(path, f"network {name!r} is of another architecture: " + "; ".join(parts))
+    net.load_state_dict(state)

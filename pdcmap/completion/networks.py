@@ -1,0 +1,239 @@
+"""The completion networks (DESIGN.md §2.2).
+
+- :class:`NormalNet`: RGB-D -> unit surface normals (camera frame).
+- :class:`BoundaryNet`: RGB -> logits of none / occlusion / crease.
+- :class:`CompletionNet`: Huang et al.'s gated-convolution encoder-decoder with the
+  paper's probabilistic extension (a depth decoder and an uncertainty decoder ending in
+  SoftPlus on a shared encoder), or one shared decoder with two output channels.
+- :class:`BoundaryConsistencyNet`: a small U-Net mapping predicted depth to an edge map,
+  used by the loss only.
+
+All networks take the tensors built by :mod:`pdcmap.completion.inputs` with height and
+width multiples of 8 (16 for the pipeline's padding).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from pdcmap.completion.config import ModelConfig
+from pdcmap.completion.inputs import (
+    AUX_CHANNELS,
+    COMPLETION_CHANNELS,
+    CH_DEPTH,
+    CH_MASK,
+)
+from pdcmap.completion.layers import GatedConv2d, conv_block, push_pull_fill, upsample_to
+
+
+class UNet(nn.Module):
+    """A compact U-Net: ``levels`` 2x downsamplings, concatenated skips.
+
+    Shapes
+    ------
+    ``(B, in_channels, H, W) -> (B, out_channels, H, W)``, H and W multiples of
+    ``2 ** levels``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, width: int = 16, levels: int = 3):
+        super().__init__()
+        widths = [width * 2**i for i in range(levels + 1)]
+        self.down = nn.ModuleList([conv_block(in_channels, widths[0])])
+        self.down.extend(conv_block(widths[i], widths[i + 1]) for i in range(levels))
+        self.up = nn.ModuleList(
+            conv_block(widths[i + 1] + widths[i], widths[i]) for i in reversed(range(levels))
+        )
+        self.head = nn.Conv2d(widths[0], out_channels, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        skips = []
+        for i, block in enumerate(self.down):
+            x = block(x if i == 0 else F.max_pool2d(x, 2))
+            skips.append(x)
+        skips.pop()
+        for block in self.up:
+            skip = skips.pop()
+            x = block(torch.cat([upsample_to(x, skip.shape[-2:]), skip], dim=1))
+        return self.head(x)
+
+
+def _with_fill(x: torch.Tensor) -> torch.Tensor:
+    """Append the push-pull fill of the depth channel and its level to ``x``."""
+    depth = x[:, CH_DEPTH:CH_DEPTH + 1]
+    valid = x[:, CH_MASK:CH_MASK + 1]
+    filled, level = push_pull_fill(depth, valid)
+    return torch.cat([x, filled, level], dim=1)
+
+
+class NormalNet(nn.Module):
+    """RGB-D -> unit surface normals.
+
+    Input: the auxiliary tensor of :func:`pdcmap.completion.inputs.aux_input`
+    ``(B, 5, H, W)`` (RGB in [0, 1], scaled depth, validity mask); a push-pull fill of
+    the depth is appended internally. Output ``(B, 3, H, W)`` unit vectors in the camera
+    frame.
+    """
+
+    def __init__(self, width: int = 12):
+        super().__init__()
+        self.net = UNet(AUX_CHANNELS + 2, 3, width)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.normalize(self.net(_with_fill(x)), dim=1, eps=1e-6)
+
+
+class BoundaryNet(nn.Module):
+    """RGB -> per-pixel logits of none / occlusion / crease, ``(B, 3, H, W)``."""
+
+    def __init__(self, width: int = 12):
+        super().__init__()
+        self.net = UNet(3, 3, width)
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        return self.net(rgb)
+
+
+class BoundaryConsistencyNet(nn.Module):
+    """Predicted depth ``(B, 1, H, W)`` (scaled) -> edge map in [0, 1] ``(B, 1, H, W)``."""
+
+    def __init__(self, width: int = 8):
+        super().__init__()
+        self.net = UNet(1, 1, width, levels=2)
+
+    def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.net(depth))
+
+
+class CompletionEncoder(nn.Module):
+    """Huang et al.'s encoder and dilated bottleneck (width c).
+
+    Returns the bottleneck ``(B, 4c, H/4, W/4)`` and the skip features at 1/4
+    ``(4c)`` and 1/2 ``(2c)`` resolution.
+    """
+
+    def __init__(self, in_channels: int, c: int, sn: bool):
+        super().__init__()
+        self.e1 = GatedConv2d(in_channels, c, 5, spectral_norm=sn)
+        self.e2 = GatedConv2d(c, 2 * c, 3, stride=2, spectral_norm=sn)
+        self.e3 = GatedConv2d(2 * c, 2 * c, 3, spectral_norm=sn)
+        self.e4 = GatedConv2d(2 * c, 4 * c, 3, stride=2, spectral_norm=sn)
+        self.e5 = GatedConv2d(4 * c, 4 * c, 3, spectral_norm=sn)
+        self.e6 = GatedConv2d(4 * c, 4 * c, 3, spectral_norm=sn)
+        self.dilated = nn.Sequential(
+            *(GatedConv2d(4 * c, 4 * c, 3, dilation=d, spectral_norm=sn) for d in (2, 4, 8, 16))
+        )
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        x = self.e1(x)
+        half = self.e3(self.e2(x))
+        quarter = self.e6(self.e5(self.e4(half)))
+        return self.dilated(quarter), quarter, half
+
+
+class CompletionDecoder(nn.Module):
+    """Huang et al.'s decoder with additive skips; ``out_channels`` raw outputs.
+
+    The validity mask and the push-pull fill level are concatenated before the last
+    gated layer, so the head sees where the raw depth was missing and how far away the
+    nearest measurement is.
+    """
+
+    N_GUIDE = 2
+
+    def __init__(self, c: int, out_channels: int, sn: bool):
+        super().__init__()
+        self.d1 = GatedConv2d(4 * c, 4 * c, 3, spectral_norm=sn)
+        self.d2 = GatedConv2d(4 * c, 4 * c, 3, spectral_norm=sn)
+        self.up1 = GatedConv2d(4 * c, 2 * c, 3, spectral_norm=sn)
+        self.d3 = GatedConv2d(2 * c, 2 * c, 3, spectral_norm=sn)
+        self.up2 = GatedConv2d(2 * c, c, 3, spectral_norm=sn)
+        self.d4 = GatedConv2d(c, c, 3, spectral_norm=sn)
+        self.d5 = GatedConv2d(c + self.N_GUIDE, c // 2, 3, spectral_norm=sn)
+        self.out = nn.Conv2d(c // 2, out_channels, 3, padding=1)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, bottleneck: torch.Tensor, quarter: torch.Tensor, half: torch.Tensor,
+                guide: torch.Tensor) -> torch.Tensor:
+        x = self.d2(self.d1(bottleneck + quarter))
+        x = self.up1(upsample_to(x, half.shape[-2:])) + half
+        x = self.d3(x)
+        x = self.d4(self.up2(upsample_to(x, guide.shape[-2:])))
+        return self.out(self.d5(torch.cat([x, guide], dim=1)))
+
+
+class CompletionNet(nn.Module):
+    """Probabilistic depth completion: ``input -> (depth_m, sigma_m)``.
+
+    Input ``(B, 10, H, W)`` from :func:`pdcmap.completion.inputs.completion_input`
+    (RGB, scaled raw depth, validity mask, normals, occlusion/crease probabilities).
+    The depth head predicts a residual (``residual_scale_m`` per unit) on top of a base
+    depth: the raw depth where valid, its push-pull fill elsewhere; an untrained net
+    therefore outputs the push-pull fill. Sigma is ``sigma_unit_m * softplus(u) +
+    sigma_eps_m`` > 0.
+
+    Returns
+    -------
+    depth : Tensor, (B, 1, H, W)
+        Completed depth in metres.
+    sigma : Tensor, (B, 1, H, W)
+        Standard deviation in metres (> 0).
+    """
+
+    def __init__(self, config: ModelConfig | None = None):
+        super().__init__()
+        self.config = config = config or ModelConfig()
+        c, sn = config.width, config.spectral_norm
+        self.encoder = CompletionEncoder(COMPLETION_CHANNELS + 2, c, sn)
+        self.shared = config.variant == "shared_decoder"
+        if self.shared:
+            self.decoder = CompletionDecoder(c, 2, sn)
+        else:
+            self.depth_decoder = CompletionDecoder(c, 1, sn)
+            self.sigma_decoder = CompletionDecoder(c, 1, sn)
+        # softplus(b) * unit + eps = sigma_init at zero output weights.
+        target = (config.sigma_init_m - config.sigma_eps_m) / config.sigma_unit_m
+        bias = math.log(math.expm1(target))
+        self.sigma_head().bias.data[-1:] = bias
+
+    def sigma_head(self) -> nn.Conv2d:
+        """The output convolution whose last channel is the sigma pre-activation."""
+        return self.decoder.out if self.shared else self.sigma_decoder.out
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg = self.config
+        depth_in = x[:, CH_DEPTH:CH_DEPTH + 1]
+        valid = x[:, CH_MASK:CH_MASK + 1]
+        filled, level = push_pull_fill(depth_in, valid)
+        features = self.encoder(torch.cat([x, filled, level], dim=1))
+        guide = torch.cat([valid, level], dim=1)
+        if self.shared:
+            out = self.decoder(*features, guide).float()
+            residual, u = out[:, :1], out[:, 1:]
+        else:
+            residual = self.depth_decoder(*features, guide).float()
+            u = self.sigma_decoder(*features, guide).float()
+        base = filled.float() * cfg.depth_norm_m
+        depth = base + cfg.residual_scale_m * residual
+        sigma = cfg.sigma_unit_m * F.softplus(u) + cfg.sigma_eps_m
+        return depth, sigma
+
+    def depth_parameters(self) -> list[nn.Parameter]:
+        """Encoder and depth-decoder parameters (frozen in the ``frozen`` variant)."""
+        if self.shared:
+            raise ValueError("the shared-decoder variant has no separate depth decoder")
+        return list(self.encoder.parameters()) + list(self.depth_decoder.parameters())
+
+
+def build_networks(config: ModelConfig) -> dict[str, nn.Module]:
+    """The four networks of a model, freshly initialised (call after seeding torch)."""
+    return {
+        "normals": NormalNet(config.normals_width),
+        "boundaries": BoundaryNet(config.boundary_width),
+        "completion": CompletionNet(config),
+        "bc": BoundaryConsistencyNet(config.bc_width),
+    }

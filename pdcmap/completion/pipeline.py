@@ -1,0 +1,232 @@
+"""Inference: normals -> boundaries -> completion, at model resolution, resized back.
+
+>>> pipe = CompletionPipeline.from_checkpoint()            # doctest: +SKIP
+>>> depth_c, sigma = pipe.complete(rgb, depth)             # doctest: +SKIP
+
+Frames are scaled to the model width (``ModelConfig.image_width``, aspect kept; depth by
+nearest neighbour), padded to a multiple of 16 with invalid pixels, run through the
+three networks, cropped and scaled back to the input size (nearest neighbour by
+default, so no depth is interpolated across an occlusion edge).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence as TypingSequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from pdcmap.completion.checkpoint import check_architecture, load_checkpoint, load_network
+from pdcmap.completion.config import ModelConfig
+from pdcmap.completion.inputs import (
+    aux_input,
+    boundary_probabilities,
+    completion_input,
+    depth_to_tensor,
+    pad_to,
+    padded_size,
+    resize_back,
+    resize_nearest,
+    resize_rgb,
+    rgb_to_tensor,
+    scaled_size,
+)
+from pdcmap.completion.layers import remove_spectral_norm
+from pdcmap.completion.networks import BoundaryNet, CompletionNet, NormalNet
+from pdcmap.errors import CheckpointError
+
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.pt"
+
+
+class PipelineModule(nn.Module):
+    """The three networks as one module: ``(rgb, depth) -> (depth_completed, sigma)``.
+
+    Inputs at model resolution (height and width multiples of 16): ``rgb`` ``(B, 3, H,
+    W)`` in [0, 1], ``depth`` ``(B, 1, H, W)`` metres (0 = invalid). Outputs ``(B, 1, H,
+    W)`` metres. This is what :mod:`pdcmap.completion.export` exports to ONNX.
+    """
+
+    def __init__(self, normals: NormalNet, boundaries: BoundaryNet, completion: CompletionNet):
+        super().__init__()
+        self.normals = normals
+        self.boundaries = boundaries
+        self.completion = completion
+        self.depth_norm_m = completion.config.depth_norm_m
+
+    def auxiliary(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Predicted normals ``(B, 3, H, W)`` and boundary probabilities ``(B, 2, H, W)``."""
+        normals = self.normals(aux_input(rgb, depth, self.depth_norm_m))
+        return normals, boundary_probabilities(self.boundaries(rgb))
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        normals, boundary = self.auxiliary(rgb, depth)
+        x = completion_input(rgb, depth, normals.float(), boundary, self.depth_norm_m)
+        depth_c, sigma = self.completion(x)
+        return depth_c.float().clamp_min(0.0), sigma.float()
+
+
+def _check_pair(rgb: np.ndarray, depth: np.ndarray, i: int | None = None) -> None:
+    where = "" if i is None else f"frame {i}: "
+    rgb = np.asarray(rgb) if rgb is not None else None
+    depth = np.asarray(depth)
+    if rgb is None:
+        raise ValueError(f"{where}the completion network needs a colour image")
+    if depth.ndim != 2:
+        raise ValueError(f"{where}depth must be (H, W), got shape {depth.shape}")
+    if rgb.shape != depth.shape + (3,):
+        raise ValueError(f"{where}rgb shape {rgb.shape} does not match depth shape {depth.shape} (needs (H, W, 3))")
+    if rgb.dtype != np.uint8:
+        raise ValueError(f"{where}rgb must be uint8, got {rgb.dtype}")
+
+
+class CompletionPipeline:
+    """Depth completion with per-pixel uncertainty for whole frames.
+
+    Parameters
+    ----------
+    module : PipelineModule
+    config : ModelConfig
+    device : str or torch.device
+    batch_size : int
+        Frames per forward pass in :meth:`complete_batch`.
+    upsample : {"nearest", "bilinear"}
+        How outputs are scaled back to the input size.
+    channels_last, bf16 : bool
+        Channels-last memory format / bf16 autocast (fast only where the hardware
+        supports bf16; see ``benchmarks/bench_completion.py``).
+    metadata : dict
+        The checkpoint's metadata (training summary, metrics).
+    """
+
+    def __init__(self, module: PipelineModule, config: ModelConfig, device: str | torch.device = "cpu",
+                 batch_size: int = 4, upsample: str = "nearest", channels_last: bool = False,
+                 bf16: bool = False, metadata: dict | None = None):
+        if upsample not in ("nearest", "bilinear"):
+            raise ValueError(f"upsample must be 'nearest' or 'bilinear', got {upsample!r}")
+        self.device = torch.device(device)
+        self.module = module.eval().to(self.device)
+        if channels_last:
+            self.module = self.module.to(memory_format=torch.channels_last)
+        self.config = config
+        self.batch_size = max(1, int(batch_size))
+        self.upsample = upsample
+        self.channels_last = channels_last
+        self.bf16 = bf16
+        self.metadata = metadata or {}
+
+    @classmethod
+    def from_networks(cls, normals: NormalNet, boundaries: BoundaryNet, completion: CompletionNet,
+                      **kwargs) -> "CompletionPipeline":
+        """A pipeline over copies of trained networks (spectral norms baked in).
+
+        The copies are rebuilt from the configuration and state dicts (a deep copy of
+        a parametrised module would share its class with the original).
+        """
+        config = completion.config
+        copies = (NormalNet(config.normals_width), BoundaryNet(config.boundary_width), CompletionNet(config))
+        for copy, net in zip(copies, (normals, boundaries, completion)):
+            copy.load_state_dict(net.state_dict())
+        module = PipelineModule(*copies)
+        return cls(remove_spectral_norm(module.eval()), config, **kwargs)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path | None = None, device: str | torch.device = "cpu",
+                        **kwargs) -> "CompletionPipeline":
+        """Load a model (or training) checkpoint; ``None`` = the shipped default model.
+
+        Keyword arguments go to the constructor, plus ``backend``: ``"torch"``
+        (default) or ``"onnxruntime"`` (the networks exported to ONNX and run by ONNX
+        Runtime on the CPU).
+
+        Raises
+        ------
+        CheckpointError
+            Missing, truncated or foreign file, or networks of another architecture.
+        """
+        if path is None:
+            path = DEFAULT_MODEL
+            if not path.is_file():
+                raise CheckpointError(path, "the shipped default model is missing; train one with "
+                                            "`pdcmap train --config pdcmap/configs/default.yaml` or pass a checkpoint")
+        backend = kwargs.pop("backend", "torch")
+        if backend not in ("torch", "onnxruntime"):
+            raise ValueError(f"backend must be 'torch' or 'onnxruntime', got {backend!r}")
+        ckpt = load_checkpoint(path, kind="model")
+        config: ModelConfig = ckpt["model_config_obj"]
+        check_architecture(ckpt, config)
+        normals, boundaries = NormalNet(config.normals_width), BoundaryNet(config.boundary_width)
+        completion = CompletionNet(config)
+        load_network(normals, ckpt, "normals")
+        load_network(boundaries, ckpt, "boundaries")
+        load_network(completion, ckpt, "completion")
+        module = remove_spectral_norm(PipelineModule(normals, boundaries, completion).eval())
+        if backend == "onnxruntime":
+            from pdcmap.completion.export import OnnxRuntimeModule
+
+            module = OnnxRuntimeModule(module)
+        return cls(module, config, device=device, metadata=ckpt.get("metadata", {}), **kwargs)
+
+    def model_size(self, height: int, width: int) -> tuple[tuple[int, int], tuple[int, int]]:
+        """``((h, w), (H, W))``: the scaled frame size and the padded network size."""
+        scaled = scaled_size(height, width, self.config.image_width)
+        return scaled, padded_size(*scaled, self.config.multiple)
+
+    @torch.inference_mode()
+    def run_tensors(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Networks on model-resolution tensors (see :class:`PipelineModule`)."""
+        rgb, depth = rgb.to(self.device), depth.to(self.device)
+        if self.channels_last:
+            rgb = rgb.contiguous(memory_format=torch.channels_last)
+            depth = depth.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            return self.module(rgb, depth)
+
+    def complete(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Complete one frame.
+
+        Parameters
+        ----------
+        rgb : ndarray, (H, W, 3) uint8
+        depth : ndarray, (H, W) float32
+            Metres; 0 or NaN = no measurement.
+
+        Returns
+        -------
+        depth_completed, sigma : ndarray, (H, W) float32
+            Metres, at the input resolution.
+        """
+        return self.complete_batch([rgb], [depth])[0]
+
+    def complete_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
+                       batch_size: int | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Complete several frames (batched by size); returns ``[(depth, sigma), ...]``."""
+        if len(rgbs) != len(depths):
+            raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
+        for i, (rgb, depth) in enumerate(zip(rgbs, depths)):
+            _check_pair(rgb, depth, i if len(depths) > 1 else None)
+        bs = batch_size or self.batch_size
+        out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(depths)
+        by_shape: dict[tuple[int, int], list[int]] = {}
+        for i, d in enumerate(depths):
+            by_shape.setdefault(np.shape(d), []).append(i)
+        for (h, w), idx in by_shape.items():
+            scaled, padded = self.model_size(h, w)
+            for lo in range(0, len(idx), bs):
+                chunk = idx[lo:lo + bs]
+                rgb = rgb_to_tensor(np.stack([rgbs[i] for i in chunk]))
+                depth = depth_to_tensor(np.stack([np.asarray(depths[i], np.float32) for i in chunk]))
+                rgb = pad_to(resize_rgb(rgb, scaled), padded)
+                depth = pad_to(resize_nearest(depth, scaled), padded)
+                d, s = self.run_tensors(rgb, depth)
+                d = resize_back(d[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+                s = resize_back(s[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+                for j, i in enumerate(chunk):
+                    out[i] = (d[j, 0].numpy().astype(np.float32), s[j, 0].numpy().astype(np.float32))
+        return out  # type: ignore[return-value]
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"CompletionPipeline(variant={c.variant!r}, width={c.width}, image_width={c.image_width}, "
+                f"device={self.device})")

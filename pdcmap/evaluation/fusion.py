@@ -1,0 +1,308 @@
+"""Fusion strategies: raw and completed depth -> the inputs of ``OccupancyMap.integrate``.
+
+The paper compares five ways of feeding a frame and its completion to the mapper
+(DESIGN.md §3.6). Each is a pure function of the raw depth, the completed depth, the
+network's per-pixel sigma and the sensor model, returning the ``depth``, ``sigma`` and
+``free_only`` arguments of :meth:`pdcmap.mapping.OccupancyMap.integrate`:
+
+============== ============================ ======================================
+name           depth                        sigma
+============== ============================ ======================================
+``R``          raw                          sensor model sigma(z) (quadratic)
+``C``          completed everywhere         network sigma
+``RC-quadratic`` raw, completed in holes    sensor model sigma(z) everywhere
+``RC-maxdepth``  raw, holes = 8 m           sensor model; 8/3 m in holes (3 sigma = 8 m)
+``RC`` (ours)  raw, completed in holes      sensor model on raw, network on completed
+============== ============================ ======================================
+
+In ``C`` and ``RC`` a completed pixel whose network sigma exceeds
+``free_only_factor`` (2) times the sensor-model sigma at its completed depth is
+integrated as free space only: the network is unsure *where* the surface is, but the
+space in front of its estimate is still very likely empty.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pdcmap.errors import ConfigError, DataError
+from pdcmap.mapping.sensor_model import sigma_from_depth
+
+#: Strategy names in the order the paper's tables list them.
+STRATEGIES: tuple[str, ...] = ("R", "C", "RC-quadratic", "RC-maxdepth", "RC")
+
+#: Strategies that need a completion (depth + sigma) of every frame.
+NEEDS_COMPLETION: frozenset[str] = frozenset({"C", "RC-quadratic", "RC"})
+
+#: Human-readable labels (the paper's names) for tables and plots.
+LABELS: dict[str, str] = {
+    "R": "R (raw)",
+    "C": "C (completed)",
+    "RC-quadratic": "R+C, quadratic unc.",
+    "RC-maxdepth": "R+C, max depth",
+    "RC": "R+C (ours)",
+}
+
+
+@dataclass
+class FusionConfig:
+    """Parameters of the fusion strategies (paper defaults).
+
+    Attributes
+    ----------
+    free_only_factor : float
+        In ``C`` and ``RC``, a completed pixel whose network sigma exceeds this factor
+        times the sensor-model sigma at its completed depth is integrated as free space
+        only. ``inf`` (or any value <= 0, meaning "off") disables the rule.
+    max_depth_fill_m : float
+        ``RC-maxdepth``: depth (m) given to pixels without raw depth.
+    max_depth_three_sigma_m : float
+        ``RC-maxdepth``: 3 sigma (m) of the filled pixels (paper: 8 m, so sigma = 8/3 m).
+    """
+
+    free_only_factor: float = 2.0
+    max_depth_fill_m: float = 8.0
+    max_depth_three_sigma_m: float = 8.0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.max_depth_fill_m) or self.max_depth_fill_m <= 0:
+            raise ConfigError(f"max_depth_fill_m must be positive, got {self.max_depth_fill_m}")
+        if not np.isfinite(self.max_depth_three_sigma_m) or self.max_depth_three_sigma_m <= 0:
+            raise ConfigError(
+                f"max_depth_three_sigma_m must be positive, got {self.max_depth_three_sigma_m}"
+            )
+        if np.isnan(self.free_only_factor):
+            raise ConfigError("free_only_factor must not be NaN")
+
+    @property
+    def free_only_enabled(self) -> bool:
+        """Whether the "network sigma too large -> free space only" rule is on."""
+        return bool(np.isfinite(self.free_only_factor) and self.free_only_factor > 0)
+
+
+@dataclass
+class FusedFrame:
+    """The arguments of ``OccupancyMap.integrate`` for one frame.
+
+    Attributes
+    ----------
+    depth : ndarray, (H, W) float32
+        Depth to integrate, metres; 0 = no measurement (never carves free space).
+    sigma : ndarray, (H, W) float32, or None
+        Per-pixel depth uncertainty (m); 0 where ``depth`` is 0. None means "the
+        map's own sensor model", which is what ``R`` and ``RC-quadratic`` use.
+    free_only : ndarray, (H, W) bool, or None
+        Pixels to integrate as free space only; None = none.
+    """
+
+    depth: np.ndarray
+    sigma: np.ndarray | None
+    free_only: np.ndarray | None
+
+    def integrate_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments ``depth``, ``sigma``, ``free_only`` for ``integrate``."""
+        return {"depth": self.depth, "sigma": self.sigma, "free_only": self.free_only}
+
+
+def check_strategy(name: str) -> str:
+    """Return ``name`` if it is a known strategy, else raise :class:`ConfigError`."""
+    if name not in STRATEGIES:
+        raise ConfigError(f"unknown fusion strategy {name!r}; choose from {', '.join(STRATEGIES)}")
+    return name
+
+
+def parse_strategies(text: str | list[str] | tuple[str, ...]) -> list[str]:
+    """Parse a comma-separated list of strategy names (``"R,RC"``), keeping order.
+
+    Raises
+    ------
+    ConfigError
+        On an unknown name, a duplicate, or an empty list.
+    """
+    names = [s.strip() for s in text.split(",")] if isinstance(text, str) else [str(s) for s in text]
+    names = [n for n in names if n]
+    if not names:
+        raise ConfigError("no fusion strategy given")
+    for n in names:
+        check_strategy(n)
+    if len(set(names)) != len(names):
+        raise ConfigError(f"strategy listed twice in {names}")
+    return names
+
+
+def valid_depth_mask(depth: np.ndarray) -> np.ndarray:
+    """Pixels holding a measurement: finite and > 0."""
+    depth = np.asarray(depth)
+    return np.isfinite(depth) & (depth > 0)
+
+
+def model_sigma(depth: np.ndarray, sensor: Any) -> np.ndarray:
+    """The sensor model's depth uncertainty sigma(z) (m) of DESIGN §3.1.
+
+    Uses :func:`pdcmap.mapping.sensor_model.sigma_from_depth`, so the strategies use
+    exactly the sigma the map computes itself (quadratic in both paper presets).
+
+    Parameters
+    ----------
+    depth : ndarray, (H, W)
+        Depth in metres; invalid pixels get sigma 0.
+    sensor : pdcmap.mapping.SensorConfig
+        The map's sensor model (quadratic or linear sigma, k_sigma, clamps).
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    valid = valid_depth_mask(depth)
+    out = np.zeros(depth.shape, dtype=np.float32)
+    if valid.any():
+        out[valid] = np.asarray(sigma_from_depth(depth[valid], sensor), dtype=np.float32)
+    return out
+
+
+def _check_image(name: str, image: np.ndarray | None, shape: tuple[int, ...] | None) -> np.ndarray:
+    if image is None:
+        raise DataError(None, f"{name} is required by this strategy but was not given")
+    image = np.asarray(image)
+    if image.ndim != 2:
+        raise DataError(None, f"{name} must be a 2-D image, got shape {image.shape}")
+    if shape is not None and image.shape != shape:
+        raise DataError(
+            None,
+            f"{name} is {image.shape[1]}x{image.shape[0]} but the raw depth is "
+            f"{shape[1]}x{shape[0]} (mismatched resolutions)",
+        )
+    return image.astype(np.float32, copy=False)
+
+
+def _clean_depth(depth: np.ndarray) -> np.ndarray:
+    """Depth as float32 with every invalid pixel (NaN, inf, <= 0) set to 0."""
+    depth = np.asarray(depth, dtype=np.float32)
+    return np.where(valid_depth_mask(depth), depth, np.float32(0.0)).astype(np.float32)
+
+
+def _completed(
+    completed_depth: np.ndarray | None, network_sigma: np.ndarray | None, shape: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated completed depth and sigma, and the mask of usable completed pixels.
+
+    A completed pixel is usable when its depth is valid and its sigma finite and > 0.
+    """
+    cd = _clean_depth(_check_image("completed depth", completed_depth, shape))
+    cs = _check_image("network sigma", network_sigma, shape)
+    ok = valid_depth_mask(cd) & np.isfinite(cs) & (cs > 0)
+    return cd, np.where(ok, cs, np.float32(0.0)).astype(np.float32), ok
+
+
+def _free_only_rule(
+    completed_depth: np.ndarray, network_sigma: np.ndarray, candidates: np.ndarray,
+    sensor: Any, config: FusionConfig,
+) -> np.ndarray | None:
+    """Completed pixels (among ``candidates``) whose sigma > factor x sigma_model(z)."""
+    if not config.free_only_enabled:
+        return None
+    quad = model_sigma(completed_depth, sensor)
+    return candidates & (network_sigma > np.float32(config.free_only_factor) * quad)
+
+
+def fuse_raw(raw_depth: np.ndarray, sensor: Any = None, config: FusionConfig | None = None,
+             **_: Any) -> FusedFrame:
+    """``R``: raw depth with the sensor model's sigma (left to the map: ``sigma=None``)."""
+    return FusedFrame(depth=_clean_depth(_check_image("raw depth", raw_depth, None)), sigma=None,
+                      free_only=None)
+
+
+def fuse_completed(raw_depth: np.ndarray, completed_depth: np.ndarray, network_sigma: np.ndarray,
+                   sensor: Any, config: FusionConfig | None = None) -> FusedFrame:
+    """``C``: the completed depth everywhere with the network sigma.
+
+    Pixels whose network sigma exceeds ``config.free_only_factor`` x sigma_model at the
+    completed depth are free space only. Pixels the network left without depth (or with
+    a non-positive sigma) are not integrated.
+    """
+    config = config or FusionConfig()
+    shape = np.shape(raw_depth)
+    cd, cs, ok = _completed(completed_depth, network_sigma, shape)
+    depth = np.where(ok, cd, np.float32(0.0)).astype(np.float32)
+    return FusedFrame(depth=depth, sigma=cs, free_only=_free_only_rule(cd, cs, ok, sensor, config))
+
+
+def fuse_raw_completed_quadratic(raw_depth: np.ndarray, completed_depth: np.ndarray,
+                                 network_sigma: np.ndarray | None = None, sensor: Any = None,
+                                 config: FusionConfig | None = None) -> FusedFrame:
+    """``RC-quadratic``: raw depth where valid, completed depth in the holes, and the
+    sensor model's sigma everywhere (the network sigma is ignored)."""
+    raw = _clean_depth(_check_image("raw depth", raw_depth, None))
+    cd = _clean_depth(_check_image("completed depth", completed_depth, raw.shape))
+    raw_ok = raw > 0
+    depth = np.where(raw_ok, raw, cd).astype(np.float32)
+    return FusedFrame(depth=depth, sigma=None, free_only=None)
+
+
+def fuse_raw_max_depth(raw_depth: np.ndarray, sensor: Any, config: FusionConfig | None = None,
+                       **_: Any) -> FusedFrame:
+    """``RC-maxdepth``: raw depth where valid; every invalid pixel filled with the
+    maximum range (8 m) and sigma = max_depth_three_sigma_m / 3 (8/3 m)."""
+    config = config or FusionConfig()
+    raw = _clean_depth(_check_image("raw depth", raw_depth, None))
+    raw_ok = raw > 0
+    depth = np.where(raw_ok, raw, np.float32(config.max_depth_fill_m)).astype(np.float32)
+    sigma = np.where(raw_ok, model_sigma(raw, sensor),
+                     np.float32(config.max_depth_three_sigma_m / 3.0)).astype(np.float32)
+    return FusedFrame(depth=depth, sigma=sigma, free_only=None)
+
+
+def fuse_raw_completed(raw_depth: np.ndarray, completed_depth: np.ndarray,
+                       network_sigma: np.ndarray, sensor: Any,
+                       config: FusionConfig | None = None) -> FusedFrame:
+    """``RC`` (ours): raw depth with the sensor-model sigma where valid; completed depth
+    with the network sigma where the raw depth is invalid; uncertain completed pixels
+    (sigma > factor x sigma_model at the completed depth) as free space only."""
+    config = config or FusionConfig()
+    raw = _clean_depth(_check_image("raw depth", raw_depth, None))
+    cd, cs, ok = _completed(completed_depth, network_sigma, raw.shape)
+    raw_ok = raw > 0
+    fill = ~raw_ok & ok
+    depth = np.where(raw_ok, raw, np.where(fill, cd, np.float32(0.0))).astype(np.float32)
+    sigma = np.where(raw_ok, model_sigma(raw, sensor), np.where(fill, cs, np.float32(0.0)))
+    return FusedFrame(depth=depth, sigma=sigma.astype(np.float32),
+                      free_only=_free_only_rule(cd, cs, fill, sensor, config))
+
+
+_FUSERS = {
+    "R": fuse_raw,
+    "C": fuse_completed,
+    "RC-quadratic": fuse_raw_completed_quadratic,
+    "RC-maxdepth": fuse_raw_max_depth,
+    "RC": fuse_raw_completed,
+}
+
+
+def fuse(strategy: str, raw_depth: np.ndarray, completed_depth: np.ndarray | None = None,
+         network_sigma: np.ndarray | None = None, sensor: Any = None,
+         config: FusionConfig | None = None) -> FusedFrame:
+    """Apply fusion strategy ``strategy`` to one frame.
+
+    Parameters
+    ----------
+    strategy : str
+        One of :data:`STRATEGIES`.
+    raw_depth : ndarray, (H, W)
+        Raw sensor depth (m); 0 or NaN = no measurement.
+    completed_depth, network_sigma : ndarray, (H, W), optional
+        The completion network's depth and sigma (m); required by ``C``,
+        ``RC-quadratic`` (depth only) and ``RC``.
+    sensor : pdcmap.mapping.SensorConfig
+        The map's sensor model (for sigma(z) in the fill and free-only rules).
+    config : FusionConfig, optional
+
+    Returns
+    -------
+    FusedFrame
+        ``depth``, ``sigma`` and ``free_only`` for ``OccupancyMap.integrate``.
+    """
+    fuser = _FUSERS[check_strategy(strategy)]
+    config = config or FusionConfig()
+    if strategy in ("R", "RC-maxdepth"):
+        return fuser(raw_depth, sensor=sensor, config=config)
+    return fuser(raw_depth, completed_depth, network_sigma, sensor, config)

@@ -1,0 +1,315 @@
+"""Reports of :func:`pdcmap.evaluation.protocol.evaluate` and ``discover`` results.
+
+:func:`write_report` turns an output folder (``results.json`` plus the cross-section
+PNGs) into ``report.md`` and ``report.html`` with the results table, the paper's claims
+checked against the numbers, and figures (matplotlib, Agg backend):
+
+- ``figures/free_space_curves.png``: correct and incorrect free space against frame
+  index, one line per strategy (the paper's Fig. 6); for ``discover``, discovered free
+  space against frame index;
+- ``figures/cross_sections.png``: the cross-sections of every map side by side
+  (blue = free, red = occupied, cream = unknown).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pdcmap.evaluation.fusion import LABELS
+from pdcmap.io_utils import atomic_write_text
+
+FIGURES_DIR = "figures"
+
+#: Line colours per strategy (and the reference), stable across figures.
+COLOURS = {
+    "GT": "#444444",
+    "R": "#1f77b4",
+    "C": "#9467bd",
+    "RC-quadratic": "#ff7f0e",
+    "RC-maxdepth": "#8c564b",
+    "RC": "#d62728",
+}
+
+
+def _label(name: str) -> str:
+    return "Reference (GT depth)" if name == "GT" else LABELS.get(name, name)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _strategies(results: dict) -> list[str]:
+    return list(results.get("strategies", {}))
+
+
+def plot_free_space_curves(results: dict, path: str | Path) -> Path:
+    """Correct / incorrect free space against frame (``evaluate``) or discovered free
+    space against frame (``discover``), one line per strategy; saved as PNG."""
+    plt = _pyplot()
+    curves = results["curves"]
+    frames = np.asarray(curves["frames"]) + 1  # frames integrated so far
+    names = _strategies(results)
+    evaluated = "reference_free_m3" in curves
+    ncols = 2 if evaluated else 1
+    fig, axes = plt.subplots(1, ncols, figsize=(6.0 * ncols, 4.2), squeeze=False)
+    axes = axes[0]
+    if evaluated:
+        ax = axes[0]
+        ax.plot(frames, curves["reference_free_m3"], color=COLOURS["GT"], ls="--", lw=1.2,
+                label="Reference free (p < 3 %)")
+        for name in names:
+            ax.plot(frames, curves[name]["correct_free_m3"], color=COLOURS.get(name), lw=1.8,
+                    label=_label(name))
+        ax.set_title("Correct free space")
+        ax.set_ylabel("volume (m$^3$)")
+        ax = axes[1]
+        for name in names:
+            ax.plot(frames, curves[name]["incorrect_free_m3"], color=COLOURS.get(name), lw=1.8,
+                    label=_label(name))
+        # Strategies differ by orders of magnitude here: a symmetric log scale keeps
+        # the small ones readable next to RC-maxdepth.
+        top = max([max(curves[n]["incorrect_free_m3"] or [0.0]) for n in names] + [0.0])
+        if top > 0:
+            ax.set_yscale("symlog", linthresh=max(top * 1e-4, 1e-4))
+            ax.set_ylim(0, top * 2)
+        ax.set_title("Incorrect free space (log scale)")
+        ax.set_ylabel("volume (m$^3$)")
+    else:
+        ax = axes[0]
+        for name in names:
+            ax.plot(frames, curves[name]["free_m3"], color=COLOURS.get(name), lw=1.8, label=_label(name))
+        ax.set_title("Discovered free space")
+        ax.set_ylabel("volume (m$^3$)")
+    for ax in axes:
+        ax.set_xlabel("frames integrated")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_cross_sections(results: dict, out_dir: str | Path, path: str | Path) -> Path | None:
+    """The saved cross-sections of every map side by side; None when there are none."""
+    sections = results.get("sections")
+    if not sections or not sections.get("images"):
+        return None
+    from PIL import Image
+
+    plt = _pyplot()
+    out_dir = Path(out_dir)
+    items = list(sections["images"].items())
+    ncols = min(len(items), 3)
+    nrows = int(math.ceil(len(items) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 4.4 * nrows), squeeze=False)
+    plane = {"x": ("y", "z"), "y": ("x", "z"), "z": ("x", "y")}[sections["axis"]]
+    for k, (name, info) in enumerate(items):
+        ax = axes[k // ncols][k % ncols]
+        image = np.asarray(Image.open(out_dir / info["file"]).convert("RGB"))
+        extent = info.get("extent")
+        # Row 0 of a cross-section is its largest in-plane v: imshow's default origin.
+        ax.imshow(image, extent=extent if extent and len(extent) == 4 else None,
+                  origin="upper", interpolation="nearest")
+        ax.set_title(_label(name), fontsize=10)
+        ax.set_xlabel(f"{plane[0]} (m)")
+        ax.set_ylabel(f"{plane[1]} (m)")
+    for k in range(len(items), nrows * ncols):
+        axes[k // ncols][k % ncols].axis("off")
+    fig.suptitle(f"Cross-sections at {sections['axis']} = {sections['value']:.2f} m after frame "
+                 f"{sections['frame'] + 1} (blue free, red occupied, cream unknown)", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def check_claims(results: dict) -> list[dict[str, Any]]:
+    """The paper's claims (issue bars) checked against ``evaluate`` results.
+
+    Returns a list of ``{"claim", "value", "passed"}``; claims whose strategies are
+    missing are left out.
+    """
+    s = results.get("strategies", {})
+    claims: list[dict[str, Any]] = []
+
+    def get(name: str, key: str) -> float | None:
+        v = s.get(name, {}).get(key)
+        return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else float(v)
+
+    rc_c, r_c = get("RC", "correct_free_m3"), get("R", "correct_free_m3")
+    if rc_c is not None and r_c is not None and r_c > 0:
+        ratio = rc_c / r_c
+        claims.append({"claim": "RC correct free space >= 1.3 x R", "value": f"{ratio:.2f} x",
+                       "passed": ratio >= 1.3})
+    rc_i = get("RC", "incorrect_free_m3")
+    if rc_i is not None and rc_c:
+        share = rc_i / rc_c
+        claims.append({"claim": "RC incorrect free space <= 5 % of its correct free space",
+                       "value": f"{100 * share:.2f} %", "passed": share <= 0.05})
+    for other in ("RC-quadratic", "RC-maxdepth"):
+        oi = get(other, "incorrect_free_m3")
+        if rc_i is not None and oi is not None:
+            claims.append({"claim": f"RC incorrect free space < {other}",
+                           "value": f"{rc_i:.3f} vs {oi:.3f} m^3",
+                           "passed": rc_i < oi or rc_i == oi == 0.0})
+    rc_m, r_m = get("RC", "mesh_accuracy_m"), get("R", "mesh_accuracy_m")
+    if rc_m is not None and r_m is not None and r_m > 0:
+        claims.append({"claim": "RC mesh accuracy within 3 x R", "value": f"{rc_m / r_m:.2f} x",
+                       "passed": rc_m <= 3 * r_m})
+    return claims
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "n/a"
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def _evaluate_table(results: dict) -> tuple[list[str], list[list[str]]]:
+    head = ["Strategy", "Correct free (m³)", "Incorrect free (m³)", "Incorrect / correct",
+            "Mesh accuracy (m)", "Mesh → reference (m)", "Mesh → scene (m)", "Correct vs R"]
+    rows = []
+    for name, e in results["strategies"].items():
+        share = e.get("incorrect_share")
+        rows.append([
+            _label(name), _fmt(e.get("correct_free_m3"), 2), _fmt(e.get("incorrect_free_m3"), 3),
+            "n/a" if share is None else f"{100 * share:.2f} %", _fmt(e.get("mesh_accuracy_m"), 3),
+            _fmt(e.get("mesh_accuracy_eval_to_ref_m"), 3), _fmt(e.get("scene_mesh_accuracy_m"), 3),
+            "n/a" if e.get("correct_vs_R") is None else f"{e['correct_vs_R']:.2f} x",
+        ])
+    return head, rows
+
+
+def _discover_table(results: dict) -> tuple[list[str], list[list[str]]]:
+    percents = list(next(iter(results["strategies"].values()))["free_m3_at"])
+    head = ["Strategy"] + [f"{p} % (m³)" for p in percents]
+    rows = []
+    for name, e in results["strategies"].items():
+        cells = []
+        for p in percents:
+            v = e["free_m3_at"][p]
+            r = e.get("ratio_vs_R_at", {}).get(p)
+            cells.append(_fmt(v, 2) + ("" if name == "R" or r is None else f" ({r:.2f} x R)"))
+        rows.append([_label(name)] + cells)
+    return head, rows
+
+
+def _markdown_table(head: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _html_table(head: list[str], rows: list[list[str]]) -> str:
+    out = ["<table>", "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"]
+    out += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows]
+    out.append("</table>")
+    return "\n".join(out)
+
+
+_CSS = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}"
+        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:4px 10px;"
+        "text-align:right}th{background:#eee}td:first-child,th:first-child{text-align:left}"
+        "img{max-width:100%}.pass{color:#1a7f37}.fail{color:#c62828}")
+
+
+def write_report(out_dir: str | Path, results: dict | None = None, title: str | None = None) -> dict[str, Path]:
+    """Write ``report.md``, ``report.html`` and the figures for an output folder.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Folder holding ``results.json`` (from ``evaluate`` or ``discover``) and the
+        cross-sections.
+    results : dict, optional
+        The results (read from ``out_dir/results.json`` when None).
+    title : str, optional
+
+    Returns
+    -------
+    dict
+        Paths written: ``"markdown"``, ``"html"``, ``"curves"``, ``"sections"`` (if any).
+    """
+    out_dir = Path(out_dir)
+    if results is None:
+        results = json.loads((out_dir / "results.json").read_text())
+    evaluated = any("correct_free_m3" in e for e in results["strategies"].values())
+    fig_dir = out_dir / FIGURES_DIR
+    curves = plot_free_space_curves(results, fig_dir / "free_space_curves.png")
+    sections = plot_cross_sections(results, out_dir, fig_dir / "cross_sections.png")
+    seq = results.get("sequence") or "sequence"
+    title = title or (f"pdcmap evaluation: {seq}" if evaluated else f"pdcmap free-space discovery: {seq}")
+    head, rows = _evaluate_table(results) if evaluated else _discover_table(results)
+    claims = check_claims(results) if evaluated else []
+    settings = results.get("settings", {})
+    voxel = settings.get("map", {}).get("voxel_size")
+    info = [f"Frames: {results['frames']}"]
+    if voxel:
+        info.append(f"voxel size: {voxel:g} m")
+    if settings.get("completion"):
+        info.append(f"completion: {settings['completion']}")
+    if results.get("elapsed_s") is not None:
+        info.append(f"mapping time: {results['elapsed_s']:.0f} s")
+    intro = ("Free space: p < 0.04 % in a strategy's map, p < 3 % in the reference map built from "
+             "ground-truth depth; correct = free in both, incorrect = free in the strategy's map but "
+             "occupied or unknown in the reference (DESIGN §3.7). Mesh accuracy: mean distance from "
+             "points on the reference map's mesh to the strategy's mesh (DESIGN §3.7; it also "
+             "penalises missing surfaces); 'mesh → reference' and 'mesh → scene': from points on "
+             "the strategy's mesh to the reference mesh and to the true scene mesh (wrong "
+             "surfaces only)." if evaluated else
+             "Free space (p < 0.04 %) discovered after 25/50/75/100 % of the sequence (Table II of "
+             "the paper).")
+
+    md = [f"# {title}", "", "; ".join(info) + ".", "", intro, "", _markdown_table(head, rows), ""]
+    if claims:
+        md += ["## The paper's claims", ""]
+        md += [f"- {'PASS' if c['passed'] else 'FAIL'}: {c['claim']} ({c['value']})" for c in claims]
+        md.append("")
+    md += ["## Free space over the sequence", "", f"![free space curves]({FIGURES_DIR}/{curves.name})", ""]
+    if sections is not None:
+        md += ["## Cross-sections", "", f"![cross-sections]({FIGURES_DIR}/{sections.name})", ""]
+    md_path = out_dir / "report.md"
+    atomic_write_text(md_path, "\n".join(md))
+
+    body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape('; '.join(info))}.</p>",
+            f"<p>{html.escape(intro)}</p>", _html_table(head, rows)]
+    if claims:
+        body.append("<h2>The paper's claims</h2><ul>")
+        for c in claims:
+            cls = "pass" if c["passed"] else "fail"
+            body.append(f"<li><span class='{cls}'>{'PASS' if c['passed'] else 'FAIL'}</span>: "
+                        f"{html.escape(c['claim'])} ({html.escape(c['value'])})</li>")
+        body.append("</ul>")
+    body += ["<h2>Free space over the sequence</h2>",
+             f"<img src='{FIGURES_DIR}/{curves.name}' alt='free space curves'>"]
+    if sections is not None:
+        body += ["<h2>Cross-sections</h2>", f"<img src='{FIGURES_DIR}/{sections.name}' alt='cross-sections'>"]
+    page = (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{_CSS}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+    html_path = out_dir / "report.html"
+    atomic_write_text(html_path, page)
+    written = {"markdown": md_path, "html": html_path, "curves": curves}
+    if sections is not None:
+        written["sections"] = sections
+    return written

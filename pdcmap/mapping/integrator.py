@@ -1,0 +1,811 @@
+"""Integration of one depth frame into the octree (DESIGN.md §3.2-3.4).
+
+Per frame:
+
+1. :func:`prepare_frame` cleans the inputs (invalid pixels -> depth 0) and builds the
+   per-pixel sigma image; :func:`pdcmap.mapping.pyramid.build_pyramid` pools it.
+2. :func:`classify_octants` (one parallel pass per level, top-down from the root)
+   labels each octant SKIP, FREE or SPLIT against the pooled depth of its image
+   footprint. SPLIT octants' children form the next level's work list; SPLIT at block
+   level means "integrate voxel by voxel".
+3. :func:`apply_free` integrates FREE octants in bulk: one update of the node value and
+   of every node and block already below it. The FREE test guarantees that every voxel
+   centre inside would have received l_min, so bulk integration equals voxel-by-voxel
+   integration.
+4. :func:`allocate_blocks` creates the blocks to integrate; :func:`integrate_blocks`
+   (parallel over blocks) picks each block's scale, updates its cells with the inverse
+   sensor model and recomputes its summary.
+5. :func:`finish_frame` drops new blocks nothing reached, then recomputes summaries
+   bottom-up along the traversed octants, pruning saturated free space.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import njit, prange
+
+from pdcmap.mapping import octree as ot
+from pdcmap.mapping.octree import (BK_MAX, BK_MIN, BK_NODE, BK_SCALE, BK_UNOBS, BK_X, BK_Y, BK_Z,
+                                   BLOCK_LEVEL, ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_MIN, ND_O,
+                                   ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
+from pdcmap.mapping.pyramid import FULLY_VALID, NO_DATA, query_rect_nb
+from pdcmap.mapping.sensor_model import fuse_o_nb, inverse_sensor_model_inv_nb, sigma_nb, tau_nb
+
+SKIP, FREE, SPLIT = 0, 1, 2
+# SPLIT, refined: entirely in front of the surface, inside the image, but over a partly
+# valid footprint (holes, speckle), so only the voxels over valid pixels get l_min.
+FRONT = 3
+
+# fastmath without the no-NaN / no-inf assumptions: the kernels use +-inf sentinels.
+FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+# Margin of the bulk-free test: farthest corner < pooled min depth - FREE_MARGIN * sigma.
+FREE_MARGIN = 1.25 * 3.0
+
+_CHILD_OFFSETS = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], dtype=np.int32)
+
+
+# ------------------------------------------------------------------ inputs
+
+@njit(cache=True)
+def _prepare(depth, sigma_in, has_sigma, free_in, has_free, model, k_sigma, s_min, s_max, near, far, out):
+    h, w = depth.shape
+    n_valid = 0
+    for v in range(h):
+        for u in range(w):
+            z = depth[v, u]
+            ok = z >= near and z <= far  # False for NaN
+            if has_sigma:
+                s = sigma_in[v, u]
+                ok = ok and s > 0.0 and s < np.inf
+            else:
+                s = sigma_nb(z, model, k_sigma, s_min, s_max) if ok else 0.0
+            if ok:
+                inv3 = 1.0 / (3.0 * s)
+                out[v, u, 0] = z
+                out[v, u, 1] = -inv3 if (has_free and free_in[v, u]) else inv3
+                n_valid += 1
+            else:
+                out[v, u, 0] = 0.0
+                out[v, u, 1] = 0.0
+    return n_valid
+
+
+def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.ndarray | None,
+                  sensor, near: float, far: float):
+    """Validate and clean one frame's inputs into a packed image.
+
+    Parameters
+    ----------
+    depth : (H, W) array
+        Depth (m); 0, NaN, inf and values outside [near, far] are invalid.
+    sigma : (H, W) array or None
+        Per-pixel uncertainty (m); None uses sigma(z) of ``sensor``. Pixels with a
+        non-finite or non-positive sigma are invalid.
+    free_only : (H, W) bool array or None
+        Pixels integrated as free space only.
+    sensor : SensorConfig
+    near, far : float
+        Valid depth range (m).
+
+    Returns
+    -------
+    image : (H, W, 2) float32
+        Per pixel (depth, 1 / (3 sigma)): depth 0 where invalid; the second value
+        negated where the pixel is free space only (one gather per voxel reads all).
+    n_valid : int
+
+    Raises
+    ------
+    ValueError
+        On wrong shapes or negative depth.
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or depth.size == 0:
+        raise ValueError(f"depth must be a non-empty 2-D image, got shape {depth.shape}")
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth must be floating point metres, got dtype {depth.dtype}")
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        if (depth < 0).any():
+            raise ValueError("depth has negative values (invalid pixels must be 0 or NaN)")
+    h, w = depth.shape
+    has_sigma = sigma is not None
+    if has_sigma:
+        sigma = np.asarray(sigma)
+        if sigma.shape != depth.shape:
+            raise ValueError(f"sigma has shape {sigma.shape}, depth {depth.shape}")
+        sigma = np.ascontiguousarray(sigma, dtype=np.float32)
+    else:
+        sigma = depth
+    has_free = free_only is not None
+    if has_free:
+        free_only = np.asarray(free_only)
+        if free_only.shape != depth.shape:
+            raise ValueError(f"free_only has shape {free_only.shape}, depth {depth.shape}")
+        free_only = np.ascontiguousarray(free_only, dtype=bool)
+    else:
+        free_only = np.zeros((1, 1), bool)
+    out = np.empty((h, w, 2), np.float32)
+    n_valid = _prepare(depth, sigma, has_sigma, free_only, has_free, sensor.sigma_model_id,
+                       float(sensor.k_sigma), float(sensor.sigma_min), float(sensor.sigma_max),
+                       float(near), float(far), out)
+    return out, int(n_valid)
+
+
+# ------------------------------------------------------------------ traversal
+
+@njit(cache=True, inline="always")
+def _grow(bounds, px, py, pz, fx, fy, cx, cy):
+    """Bounds (u_min, u_max, v_min, v_max) grown by the projection of a camera point."""
+    iz = 1.0 / pz
+    u = fx * px * iz + cx
+    v = fy * py * iz + cy
+    return min(bounds[0], u), max(bounds[1], u), min(bounds[2], v), max(bounds[3], v)
+
+
+@njit(cache=True, inline="always")
+def _pixel_index(u, limit):
+    # Nearest pixel floor(u + 0.5), clamped into [-1, limit] so huge values stay ints.
+    x = u + 0.5
+    if x < -1.0:
+        return -1
+    if x > limit + 1.0:
+        return limit
+    return int(np.floor(x))
+
+
+@njit(cache=True, inline="always")
+def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx, fy, cx, cy,
+                    width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free):
+    """SKIP / FREE / SPLIT for a box with camera-frame corner p and edge vectors e (m).
+
+    SKIP: no voxel centre inside can get an update (behind the camera, outside the
+    image, no valid pixel in the footprint, or everything at least tau behind the
+    surface). FREE: every voxel centre gets l_min (in front of the surface by more than
+    3.75 sigma over a fully valid footprint inside the image). FRONT: as FREE but over a
+    partly valid footprint (or FREE when ``can_free`` is off). SPLIT: anything else.
+    """
+    z_lo = p2 + min(ex2, 0.0) + min(ey2, 0.0) + min(ez2, 0.0)
+    z_hi = p2 + max(ex2, 0.0) + max(ey2, 0.0) + max(ez2, 0.0)
+    if z_hi <= near:
+        return SKIP
+    straddle = z_lo <= near
+    bounds = (np.inf, -np.inf, np.inf, -np.inf)
+    for c in range(8):
+        a, b, e = (c >> 2) & 1, (c >> 1) & 1, c & 1
+        qz = p2 + a * ex2 + b * ey2 + e * ez2
+        if qz > near:
+            bounds = _grow(bounds, p0 + a * ex0 + b * ey0 + e * ez0, p1 + a * ex1 + b * ey1 + e * ez1,
+                           qz, fx, fy, cx, cy)
+    if straddle:
+        # Clip against the near plane: add the edges' intersections with it.
+        for c in range(8):
+            a, b, e = (c >> 2) & 1, (c >> 1) & 1, c & 1
+            qx = p0 + a * ex0 + b * ey0 + e * ez0
+            qy = p1 + a * ex1 + b * ey1 + e * ez1
+            qz = p2 + a * ex2 + b * ey2 + e * ez2
+            for axis in range(3):
+                if (c >> (2 - axis)) & 1:
+                    continue  # visit each edge once, from its lower corner
+                if axis == 0:
+                    rx, ry, rz = qx + ex0, qy + ex1, qz + ex2
+                elif axis == 1:
+                    rx, ry, rz = qx + ey0, qy + ey1, qz + ey2
+                else:
+                    rx, ry, rz = qx + ez0, qy + ez1, qz + ez2
+                if (qz > near) != (rz > near):
+                    f = (near - qz) / (rz - qz)
+                    bounds = _grow(bounds, qx + f * (rx - qx), qy + f * (ry - qy), near, fx, fy, cx, cy)
+    u0 = _pixel_index(bounds[0], width)
+    u1 = _pixel_index(bounds[1], width)
+    v0 = _pixel_index(bounds[2], height)
+    v1 = _pixel_index(bounds[3], height)
+    if u1 < 0 or v1 < 0 or u0 > width - 1 or v0 > height - 1:
+        return SKIP
+    inside = u0 >= 0 and v0 >= 0 and u1 <= width - 1 and v1 <= height - 1
+    u0 = max(u0, 0)
+    v0 = max(v0, 0)
+    u1 = min(u1, width - 1)
+    v1 = min(v1, height - 1)
+    return _classify_footprint(pcells, pinfo, u0, u1, v0, v1, inside, straddle, z_lo, z_hi, near,
+                               k_tau, tau_min, tau_max, can_free)
+
+
+@njit(cache=True, inline="always")
+def _classify_footprint(pcells, pinfo, u0, u1, v0, v1, inside, straddle, z_lo, z_hi, near,
+                        k_tau, tau_min, tau_max, can_free):
+    st, zmn, zmx, smx = query_rect_nb(pcells, pinfo, u0, u1, v0, v1)
+    if st == NO_DATA:
+        return SKIP
+    # Every voxel is at least tau(z_r) behind its pixel's surface: no update.
+    if max(z_lo, near) - zmx >= tau_nb(zmx, k_tau, tau_min, tau_max):
+        return SKIP
+    if z_hi < zmn - FREE_MARGIN * smx and inside and not straddle:
+        if can_free and st == FULLY_VALID:
+            return FREE
+        return FRONT
+    return SPLIT
+
+
+@njit(cache=True, inline="always")
+def classify_aabb_nb(cx_, cy_, cz_, hx, hy, hz, fx, fy, cx, cy, width, height, pcells, pinfo, near,
+                     k_tau, tau_min, tau_max, can_free):
+    """:func:`classify_box_nb` for a camera-frame axis-aligned box (centre, half sizes).
+
+    Cheaper than projecting eight corners: the footprint of the box clipped to
+    z >= near is bounded by the extreme ratios x / z and y / z over its x-z and y-z
+    rectangles. Used on a rotated box's bounding box the answer stays conservative.
+    """
+    z_lo = cz_ - hz
+    z_hi = cz_ + hz
+    if z_hi <= near:
+        return SKIP
+    straddle = z_lo <= near
+    iz0 = 1.0 / max(z_lo, near)
+    iz1 = 1.0 / z_hi
+    x0 = cx_ - hx
+    x1 = cx_ + hx
+    y0 = cy_ - hy
+    y1 = cy_ + hy
+    u_lo = fx * x0 * (iz0 if x0 < 0.0 else iz1) + cx
+    u_hi = fx * x1 * (iz0 if x1 > 0.0 else iz1) + cx
+    v_lo = fy * y0 * (iz0 if y0 < 0.0 else iz1) + cy
+    v_hi = fy * y1 * (iz0 if y1 > 0.0 else iz1) + cy
+    u0 = _pixel_index(u_lo, width)
+    u1 = _pixel_index(u_hi, width)
+    v0 = _pixel_index(v_lo, height)
+    v1 = _pixel_index(v_hi, height)
+    if u1 < 0 or v1 < 0 or u0 > width - 1 or v0 > height - 1:
+        return SKIP
+    inside = u0 >= 0 and v0 >= 0 and u1 <= width - 1 and v1 <= height - 1
+    u0 = max(u0, 0)
+    v0 = max(v0, 0)
+    u1 = min(u1, width - 1)
+    v1 = min(v1, height - 1)
+    return _classify_footprint(pcells, pinfo, u0, u1, v0, v1, inside, straddle, z_lo, z_hi, near,
+                               k_tau, tau_min, tau_max, can_free)
+
+
+def _classify_octants(coords, level, R, t, fx, fy, cx, cy, width, height, pcells, pinfo,
+                      origin, voxel_size, near, k_tau, tau_min, tau_max, can_free, codes):
+    """Label octants at ``level`` SKIP / FREE / SPLIT (DESIGN §3.4 step 2).
+
+    Parameters
+    ----------
+    coords : (n, 3) int32
+        Octant coordinates in units of 2^level voxels.
+    R, t : (3, 3), (3,) float64
+        World-to-camera rotation and translation.
+    pcells, pinfo
+        The frame's :class:`~pdcmap.mapping.pyramid.DepthPyramid` fields.
+    can_free : bool
+        Whether octants of this level may be integrated as free in bulk.
+    codes : (n,) int8
+        Output labels (see :func:`classify_box_nb`).
+    """
+    size = voxel_size * (1 << level)
+    ex0, ex1, ex2 = R[0, 0] * size, R[1, 0] * size, R[2, 0] * size
+    ey0, ey1, ey2 = R[0, 1] * size, R[1, 1] * size, R[2, 1] * size
+    ez0, ez1, ez2 = R[0, 2] * size, R[1, 2] * size, R[2, 2] * size
+    for i in prange(coords.shape[0]):
+        wx = origin[0] + coords[i, 0] * size
+        wy = origin[1] + coords[i, 1] * size
+        wz = origin[2] + coords[i, 2] * size
+        p0 = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz + t[0]
+        p1 = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz + t[1]
+        p2 = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz + t[2]
+        code = classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx, fy, cx, cy,
+                               width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free)
+        codes[i] = SPLIT if code == FRONT else code
+
+
+# Small work lists run serially: on a shared machine a parallel region can cost a
+# scheduler time slice (milliseconds) before the second thread runs.
+_classify_serial = njit(cache=True, fastmath=FASTMATH)(_classify_octants)
+_classify_parallel = njit(cache=True, fastmath=FASTMATH, parallel=True)(_classify_octants)
+PARALLEL_MIN_OCTANTS = 4096
+
+
+def classify_octants(coords, *args):
+    """Label octants SKIP / FREE / SPLIT; see :func:`_classify_octants` for arguments."""
+    fn = _classify_parallel if coords.shape[0] >= PARALLEL_MIN_OCTANTS else _classify_serial
+    fn(coords, *args)
+
+
+# ------------------------------------------------------------------ bulk free space
+
+@njit(cache=True)
+def apply_free(T, levels, coords, l_min, w_max, saturated, order, stack):
+    """Integrate octants as free in bulk: their value and everything already below.
+
+    Parameters
+    ----------
+    levels : (n,) int64 ; coords : (n, 3) int32
+        The FREE octants.
+    order, stack : int32 scratch of node capacity.
+    """
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    for i in range(levels.shape[0]):
+        nid = ot.find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta,
+                                   levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
+        order[0] = nid
+        cnt = 1
+        head = 0
+        while head < cnt:
+            m = order[head]
+            head += 1
+            lv = nd_i[m, ND_LEVEL]
+            if lv == BLOCK_LEVEL:
+                bid = nd_i[m, ND_BLOCK]
+                if bid >= 0:
+                    n = 8 >> bk_i[bid, BK_SCALE]
+                    for c in range(n * n * n):
+                        o, w = fuse_o_nb(bk_o[bid, c], bk_w[bid, c], l_min, w_max)
+                        bk_o[bid, c] = o
+                        bk_w[bid, c] = w
+                    ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
+                    continue
+            mask = nd_u[m, ND_MASK]
+            if mask != 255:
+                o, w = fuse_o_nb(nd_f[m, ND_O], nd_u[m, ND_W], l_min, w_max)
+                nd_f[m, ND_O] = o
+                nd_u[m, ND_W] = w
+            if mask != 0:
+                x, y, z = nd_i[m, ND_X], nd_i[m, ND_Y], nd_i[m, ND_Z]
+                for c in range(8):
+                    if mask & (1 << c):
+                        cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+                        order[cnt] = ot.ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
+                        cnt += 1
+        for j in range(cnt - 1, -1, -1):
+            ot.refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta, order[j], saturated, w_max, stack)
+
+
+# ------------------------------------------------------------------ blocks
+
+@njit(cache=True, inline="always")
+def scale_for_depth(z, z_thresholds, max_scale):
+    """Block scale for a block centre at depth z: thresholds on z, capped."""
+    s = 0
+    while s < max_scale and z >= z_thresholds[s]:
+        s += 1
+    return s
+
+
+@njit(cache=True, inline="always")
+def _block_centre_depth(bx, by, bz, R, t, origin, voxel_size):
+    h = 4.0 * voxel_size
+    wx = origin[0] + bx * 8.0 * voxel_size + h
+    wy = origin[1] + by * 8.0 * voxel_size + h
+    wz = origin[2] + bz * 8.0 * voxel_size + h
+    return R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz + t[2]
+
+
+@njit(cache=True)
+def allocate_blocks(T, coords, R, t, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
+    """Find or create the blocks at ``coords`` (block units); new ones get s(z) directly."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    missing = 0
+    for i in range(coords.shape[0]):  # fast path: existing blocks
+        nid = ot.ix_get(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, coords[i, 0], coords[i, 1], coords[i, 2])
+        bid = nd_i[nid, ND_BLOCK] if nid >= 0 else -1
+        bids[i] = bid
+        nids[i] = nid
+        is_new[i] = bid < 0
+        missing += bid < 0
+    if missing == 0:
+        return
+    for i in range(coords.shape[0]):
+        if not is_new[i]:
+            continue
+        bx, by, bz = coords[i, 0], coords[i, 1], coords[i, 2]
+        z = _block_centre_depth(bx, by, bz, R, t, origin, voxel_size)
+        s = scale_for_depth(z, z_thresholds, max_scale)
+        bid, new = ot.make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta, bx, by, bz, s)
+        bids[i] = bid
+        nids[i] = bk_i[bid, BK_NODE]
+
+
+@njit(cache=True, inline="always")
+def _coarsen(bk_o, bk_w, b, s):
+    """Scale s -> s + 1 in place: mean o and rounded mean w of observed children."""
+    n = 8 >> s
+    m = n >> 1
+    for a in range(m):
+        for bb in range(m):
+            for c in range(m):
+                so = 0.0
+                sw = 0.0
+                k = 0
+                for da in range(2):
+                    for db in range(2):
+                        for dc in range(2):
+                            q = ((2 * a + da) * n + 2 * bb + db) * n + 2 * c + dc
+                            wq = bk_w[b, q]
+                            if wq > 0:
+                                so += bk_o[b, q]
+                                sw += wq
+                                k += 1
+                p = (a * m + bb) * m + c
+                if k > 0:
+                    bk_o[b, p] = so / k
+                    bk_w[b, p] = max(1, int(np.floor(sw / k + 0.5)))
+                else:
+                    bk_o[b, p] = 0.0
+                    bk_w[b, p] = 0
+
+
+@njit(cache=True, inline="always")
+def _refine(bk_o, bk_w, b, s):
+    """Scale s -> s - 1 in place: every child copies its parent (descending order)."""
+    n = 8 >> s
+    f = n << 1
+    for q in range(f * f * f - 1, -1, -1):
+        i = q // (f * f)
+        j = (q // f) % f
+        k = q % f
+        p = ((i >> 1) * n + (j >> 1)) * n + (k >> 1)
+        bk_o[b, q] = bk_o[b, p]
+        bk_w[b, q] = bk_w[b, p]
+
+
+@njit(cache=True, inline="always")
+def _integrate_cells(bk_o, bk_w, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
+                     image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max):
+    """Per-cell inverse sensor model updates of cells [i0, i1) x [j0, j1) x [k0, k1).
+
+    (p0x, p0y, p0z) is the camera-frame centre of cell (0, 0, 0) of the block.
+    """
+    height, width = image.shape[0], image.shape[1]
+    cnt = 0
+    for i in range(i0, i1):
+        for j in range(j0, j1):
+            qx = p0x + i * cell * R[0, 0] + j * cell * R[0, 1]
+            qy = p0y + i * cell * R[1, 0] + j * cell * R[1, 1]
+            qz = p0z + i * cell * R[2, 0] + j * cell * R[2, 1]
+            base = (i * n + j) * n
+            for k in range(k0, k1):
+                z = qz + k * cell * R[2, 2]
+                if z <= near:
+                    continue
+                x = qx + k * cell * R[0, 2]
+                y = qy + k * cell * R[1, 2]
+                iz = 1.0 / z
+                uf = fx * x * iz + cx + 0.5
+                vf = fy * y * iz + cy + 0.5
+                if uf < 0.0 or vf < 0.0 or uf >= width or vf >= height:
+                    continue
+                ui = int(uf)
+                vi = int(vf)
+                zr = image[vi, ui, 0]
+                if zr <= 0.0:
+                    continue
+                dz = z - zr
+                if dz >= tau_max:  # d >= dz: beyond any tau
+                    continue
+                inv3 = image[vi, ui, 1]  # 1 / (3 sigma), negative for free-space-only pixels
+                free_only = inv3 < 0.0
+                inv3 = abs(inv3)
+                if dz * inv3 < -1.0:  # d <= dz < -3 sigma: the free plateau, no range needed
+                    l = l_min
+                else:
+                    tau_ = tau_nb(zr, k_tau, tau_min, tau_max)
+                    d = dz * np.sqrt(x * x + y * y + z * z) * iz
+                    if d >= tau_:
+                        continue
+                    l = inverse_sensor_model_inv_nb(d, inv3, tau_, l_min, l_max)
+                    if free_only and l >= 0.0:
+                        continue
+                c = base + k
+                o, w = fuse_o_nb(bk_o[b, c], bk_w[b, c], l, w_max)
+                bk_o[b, c] = o
+                bk_w[b, c] = w
+                cnt += 1
+    return cnt
+
+
+@njit(cache=True, inline="always")
+def _free_cells(bk_o, bk_w, b, n, i0, j0, k0, m, l_min, w_max):
+    """l_min into the m^3 cells from (i0, j0, k0)."""
+    for i in range(i0, i0 + m):
+        for j in range(j0, j0 + m):
+            base = (i * n + j) * n
+            for k in range(k0, k0 + m):
+                o, w = fuse_o_nb(bk_o[b, base + k], bk_w[b, base + k], l_min, w_max)
+                bk_o[b, base + k] = o
+                bk_w[b, base + k] = w
+    return m * m * m
+
+
+@njit(cache=True, inline="always")
+def _free_pairs(bk_o, bk_w, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
+                l_min, w_max):
+    """l_min into 2 x 2 x 2-cell groups of a FRONT sub-cube whose centre pixel is valid.
+
+    Coarse free-space integration (as a block at the next scale would): one projection
+    per group instead of eight. FRONT guarantees that every valid pixel of the
+    footprint lies more than 3.75 sigma behind the sub-cube, so a group is only ever
+    given free space, over a measured pixel next to its cells' own ones.
+    """
+    cnt = 0
+    for gi in range(i0, i0 + m, 2):
+        for gj in range(j0, j0 + m, 2):
+            for gk in range(k0, k0 + m, 2):
+                fa, fb, fc = (gi + 0.5) * cell, (gj + 0.5) * cell, (gk + 0.5) * cell
+                x = p0x + fa * R[0, 0] + fb * R[0, 1] + fc * R[0, 2]
+                y = p0y + fa * R[1, 0] + fb * R[1, 1] + fc * R[1, 2]
+                z = p0z + fa * R[2, 0] + fb * R[2, 1] + fc * R[2, 2]
+                iz = 1.0 / z
+                ui = int(fx * x * iz + cx + 0.5)
+                vi = int(fy * y * iz + cy + 0.5)
+                if image[vi, ui, 0] <= 0.0:
+                    continue
+                cnt += _free_cells(bk_o, bk_w, b, n, gi, gj, gk, 2, l_min, w_max)
+    return cnt
+
+
+@njit(parallel=True, cache=True, fastmath=FASTMATH)
+def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, R, t, fx, fy, cx, cy, image, pcells, pinfo,
+                     origin, voxel_size, near, k_tau, tau_min, tau_max, l_min, l_max, w_max,
+                     z_thresholds, hysteresis, max_scale, coarse_free, n_updates):
+    """Voxel-by-voxel integration of blocks (DESIGN §3.2-3.4), parallel over blocks.
+
+    Existing blocks first move at most one scale step towards s(z) of their centre's
+    depth, with ``hysteresis`` metres of margin. Each half-block sub-cube is then
+    classified like an octant: skipped, integrated as free in one go (every cell gets
+    l_min, exactly what the per-cell model gives there), or updated cell by cell from
+    each cell centre's nearest pixel. With ``coarse_free``, sub-cubes in front of the
+    surface over a partly valid footprint are integrated in 2^3-cell groups
+    (:func:`_free_pairs`). ``n_updates[i]`` receives the number of cells updated in
+    block ``bids[i]``.
+    """
+    height, width = image.shape[0], image.shape[1]
+    # Camera-frame half sizes of a box per unit of world edge (its bounding box).
+    ax = 0.5 * (abs(R[0, 0]) + abs(R[0, 1]) + abs(R[0, 2]))
+    ay = 0.5 * (abs(R[1, 0]) + abs(R[1, 1]) + abs(R[1, 2]))
+    az = 0.5 * (abs(R[2, 0]) + abs(R[2, 1]) + abs(R[2, 2]))
+    for ii in prange(bids.shape[0]):
+        b = bids[ii]
+        bx, by, bz = bk_i[b, BK_X], bk_i[b, BK_Y], bk_i[b, BK_Z]
+        s = bk_i[b, BK_SCALE]
+        if not is_new[ii]:
+            zc = _block_centre_depth(bx, by, bz, R, t, origin, voxel_size)
+            up = scale_for_depth(zc - hysteresis, z_thresholds, max_scale)
+            down = scale_for_depth(zc + hysteresis, z_thresholds, max_scale)
+            if up > s:
+                _coarsen(bk_o, bk_w, b, s)
+                s += 1
+            elif down < s:
+                _refine(bk_o, bk_w, b, s)
+                s -= 1
+            bk_i[b, BK_SCALE] = s
+        n = 8 >> s
+        cell = voxel_size * (1 << s)
+        # Camera coordinates of the block's minimum corner and of its first cell centre.
+        wx = origin[0] + bx * 8.0 * voxel_size
+        wy = origin[1] + by * 8.0 * voxel_size
+        wz = origin[2] + bz * 8.0 * voxel_size
+        c0x = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz + t[0]
+        c0y = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz + t[1]
+        c0z = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz + t[2]
+        h = 0.5 * cell
+        p0x = c0x + h * (R[0, 0] + R[0, 1] + R[0, 2])
+        p0y = c0y + h * (R[1, 0] + R[1, 1] + R[1, 2])
+        p0z = c0z + h * (R[2, 0] + R[2, 1] + R[2, 2])
+        cnt = 0
+        if n < 4:
+            cnt = _integrate_cells(bk_o, bk_w, b, n, 0, n, 0, n, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
+                                   image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max)
+        else:
+            m = n >> 1
+            e = m * cell
+            for sc in range(8):
+                a, bb, c = (sc >> 2) & 1, (sc >> 1) & 1, sc & 1
+                # Centre of the sub-cube = corner + (a + 1/2, b + 1/2, c + 1/2) e along world axes.
+                fa, fb, fc = (a + 0.5) * e, (bb + 0.5) * e, (c + 0.5) * e
+                qx = c0x + fa * R[0, 0] + fb * R[0, 1] + fc * R[0, 2]
+                qy = c0y + fa * R[1, 0] + fb * R[1, 1] + fc * R[1, 2]
+                qz = c0z + fa * R[2, 0] + fb * R[2, 1] + fc * R[2, 2]
+                code = classify_aabb_nb(qx, qy, qz, ax * e, ay * e, az * e, fx, fy, cx, cy, width, height,
+                                        pcells, pinfo, near, k_tau, tau_min, tau_max, True)
+                if code == SKIP:
+                    continue
+                if code == FREE:
+                    cnt += _free_cells(bk_o, bk_w, b, n, a * m, bb * m, c * m, m, l_min, w_max)
+                elif code == FRONT and coarse_free:
+                    cnt += _free_pairs(bk_o, bk_w, b, n, a * m, bb * m, c * m, m, p0x, p0y, p0z, cell, R,
+                                       fx, fy, cx, cy, image, l_min, w_max)
+                else:
+                    cnt += _integrate_cells(bk_o, bk_w, b, n, a * m, a * m + m, bb * m, bb * m + m,
+                                            c * m, c * m + m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
+                                            image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max)
+        n_updates[ii] = cnt
+        ot.block_summary(bk_o, bk_w, bk_f, bk_i, b)
+        nid = bk_i[b, BK_NODE]  # the level-3 node's summary is its block's
+        nd_f[nid, ND_MAX] = bk_f[b, BK_MAX]
+        nd_f[nid, ND_MIN] = bk_f[b, BK_MIN]
+        nd_u[nid, ND_UNOBS] = bk_i[b, BK_UNOBS]
+
+
+@njit(cache=True)
+def finish_frame(T, bids, nids, is_new, n_updates, split_levels, split_coords, saturated, w_max, stack):
+    """Release untouched new blocks; refresh summaries bottom-up along the traversal.
+
+    The blocks' level-3 nodes already hold their block's summary
+    (:func:`integrate_blocks` writes it); here they are only checked for pruning.
+    """
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    for i in range(bids.shape[0]):
+        nid = nids[i]
+        if is_new[i] and n_updates[i] == 0:
+            ot.bk_release(bk_i, bk_free, nd_i, meta, bids[i])  # the node's value stands for it
+        elif nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= saturated:
+            ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
+                          hvals, meta, nid, w_max, stack)
+    for i in range(split_levels.shape[0]):
+        nid = ot.ix_get(dense, linfo, hkeys, hvals, meta, split_levels[i], split_coords[i, 0], split_coords[i, 1],
+                        split_coords[i, 2])
+        if nid >= 0 and ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid,
+                                     saturated):
+            ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
+                          hvals, meta, nid, w_max, stack)
+
+
+# ------------------------------------------------------------------ driver
+
+def pose_world_to_camera(T_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R_CW, t_CW) of a camera-to-world pose, validated."""
+    T_WC = np.asarray(T_WC, dtype=np.float64)
+    if T_WC.shape != (4, 4) or not np.isfinite(T_WC).all():
+        raise ValueError(f"T_WC must be a finite 4x4 matrix, got shape {T_WC.shape}")
+    if not np.allclose(T_WC[3], [0, 0, 0, 1], atol=1e-9):
+        raise ValueError(f"T_WC's last row must be [0, 0, 0, 1], got {T_WC[3]}")
+    R = T_WC[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
+        raise ValueError("T_WC's rotation is not orthonormal with determinant +1")
+    R_CW = np.ascontiguousarray(R.T)
+    return R_CW, np.ascontiguousarray(-R_CW @ T_WC[:3, 3])
+
+
+def intrinsics_tuple(intrinsics) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) from a tuple or an object with those attributes."""
+    if all(hasattr(intrinsics, a) for a in ("fx", "fy", "cx", "cy")):
+        vals = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
+    else:
+        vals = tuple(intrinsics)[:4]
+        if len(vals) != 4:
+            raise ValueError("intrinsics must be (fx, fy, cx, cy) or have those attributes")
+    fx, fy, cx, cy = (float(v) for v in vals)
+    if not all(np.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        raise ValueError(f"invalid intrinsics fx={fx}, fy={fy}, cx={cx}, cy={cy}")
+    return fx, fy, cx, cy
+
+
+def children_of(coords: np.ndarray) -> np.ndarray:
+    """(8n, 3) int32 child octant coordinates of (n, 3) octants."""
+    return (coords[:, None, :] * 2 + _CHILD_OFFSETS[None, :, :]).reshape(-1, 3)
+
+
+def traverse(tree: ot.Octree, config, R, t, intr, width, height, pyr):
+    """Top-down classification of the map's octants for one frame.
+
+    Returns
+    -------
+    free_levels : (n,) int64 ; free_coords : (n, 3) int32
+    voxel_coords : (m, 3) int32 (blocks to integrate voxel by voxel)
+    split_levels : (p,) int64 ; split_coords : (p, 3) int32 (ascending level)
+    """
+    fx, fy, cx, cy = intr
+    sensor = config.sensor
+    origin = config.origin_m
+    bulk_min = config.bulk_free_min_level
+    work = np.zeros((1, 3), np.int32)
+    free_l, free_c, split_l, split_c = [], [], [], []
+    voxel = np.zeros((0, 3), np.int32)
+    for level in range(tree.levels, BLOCK_LEVEL - 1, -1):
+        if work.shape[0] == 0:
+            break
+        codes = np.empty(work.shape[0], np.int8)
+        classify_octants(work, level, R, t, fx, fy, cx, cy, width, height, pyr.cells, pyr.info,
+                         origin, config.voxel_size, config.near_plane,
+                         sensor.k_tau, sensor.tau_min, sensor.tau_max, level >= bulk_min, codes)
+        f = work[codes == FREE]
+        if f.shape[0]:
+            free_l.append(np.full(f.shape[0], level, np.int64))
+            free_c.append(f)
+        s = work[codes == SPLIT]
+        if level > BLOCK_LEVEL:
+            split_l.append(np.full(s.shape[0], level, np.int64))
+            split_c.append(s)
+            work = children_of(s)
+        else:
+            voxel = s
+
+    def cat(parts, shape, dtype):
+        return np.concatenate(parts) if parts else np.zeros(shape, dtype)
+
+    return (cat(free_l, (0,), np.int64), cat(free_c, (0, 3), np.int32), np.ascontiguousarray(voxel),
+            cat(split_l[::-1], (0,), np.int64), cat(split_c[::-1], (0, 3), np.int32))
+
+
+class _Stopwatch:
+    """Accumulates wall and CPU seconds per stage into a dict (diagnostics only)."""
+
+    def __init__(self, sink: dict | None):
+        self.sink = sink
+        self._t = (time.perf_counter(), time.process_time())
+
+    def lap(self, name: str) -> None:
+        if self.sink is None:
+            return
+        now = (time.perf_counter(), time.process_time())
+        wall, cpu = self.sink.get(name, (0.0, 0.0))
+        self.sink[name] = (wall + now[0] - self._t[0], cpu + now[1] - self._t[1])
+        self._t = now
+
+
+def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None, free_only=None,
+                    timings: dict | None = None) -> dict:
+    """Integrate one frame into ``tree`` (see :meth:`OccupancyMap.integrate`).
+
+    Parameters
+    ----------
+    timings : dict, optional
+        If given, (wall s, CPU s) per stage are added to it.
+
+    Returns
+    -------
+    dict
+        Counts for diagnostics: valid pixels, FREE octants, voxel blocks, ...
+    """
+    from pdcmap.mapping.pyramid import build_pyramid_packed
+
+    clock = _Stopwatch(timings)
+    sensor = config.sensor
+    R, t = pose_world_to_camera(T_WC)
+    intr = intrinsics_tuple(intrinsics)
+    image, n_valid = prepare_frame(depth, sigma, free_only, sensor, config.near_plane, config.far_plane)
+    stats = {"valid_pixels": n_valid, "free_octants": 0, "voxel_blocks": 0, "new_blocks": 0, "voxel_updates": 0}
+    if n_valid == 0:
+        return stats
+    height, width = image.shape[:2]
+    pyr = build_pyramid_packed(image)
+    clock.lap("prepare")
+    free_l, free_c, voxel_c, split_l, split_c = traverse(tree, config, R, t, intr, width, height, pyr)
+    clock.lap("traverse")
+    n_voxel = voxel_c.shape[0]
+    tree.reserve(free_l.shape[0] + n_voxel + split_l.shape[0], n_voxel)
+    scratch_a = np.empty(tree.nd_f.shape[0], np.int32)
+    scratch_b = np.empty(tree.nd_f.shape[0], np.int32)
+    l_min, l_max = float(sensor.log_odds_min), float(sensor.log_odds_max)
+    w_max = int(sensor.weight_max)
+    sat = float(config.saturated_free_log_odds)
+    origin = config.origin_m
+    if free_l.shape[0]:
+        apply_free(tree.arrays(), free_l, free_c, l_min, w_max, sat, scratch_a, scratch_b)
+    clock.lap("bulk_free")
+    bids = np.empty(n_voxel, np.int64)
+    nids = np.empty(n_voxel, np.int64)
+    is_new = np.empty(n_voxel, np.bool_)
+    z_thr = np.asarray(config.scale_ratios, np.float64) * intr[0] * config.voxel_size
+    allocate_blocks(tree.arrays(), voxel_c, R, t, origin, config.voxel_size, z_thr,
+                    int(config.max_scale), bids, nids, is_new)
+    clock.lap("allocate")
+    n_upd = np.zeros(n_voxel, np.int32)
+    fx, fy, cx, cy = intr
+    if n_voxel:
+        integrate_blocks(tree.bk_o, tree.bk_w, tree.bk_f, tree.bk_i, tree.nd_f, tree.nd_u, bids, is_new, R, t,
+                         fx, fy, cx, cy,
+                         image, pyr.cells, pyr.info, origin, config.voxel_size, config.near_plane,
+                         sensor.k_tau, sensor.tau_min, sensor.tau_max, l_min, l_max, w_max,
+                         z_thr, float(config.scale_hysteresis), int(config.max_scale),
+                         config.free_space_integration_level > 0, n_upd)
+    clock.lap("voxels")
+    finish_frame(tree.arrays(), bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a)
+    clock.lap("propagate")
+    stats.update(free_octants=int(free_l.shape[0]), voxel_blocks=int(n_voxel),
+                 new_blocks=int(is_new.sum()), voxel_updates=int(n_upd.sum()))
+    return stats

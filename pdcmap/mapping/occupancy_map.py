@@ -1,0 +1,392 @@
+"""The multi-resolution occupancy map: :class:`OccupancyMap`.
+
+Ties together the storage (:mod:`~pdcmap.mapping.octree`), the integrator
+(:mod:`~pdcmap.mapping.integrator`) and the queries (:mod:`~pdcmap.mapping.queries`).
+Outputs (meshes, cross-sections, files, OctoMap export) live in their own modules and
+are reached through thin methods here.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pdcmap.mapping import queries as q
+from pdcmap.mapping.config import MapConfig
+from pdcmap.mapping.integrator import integrate_frame
+from pdcmap.mapping.octree import Octree
+
+STATE_FORMAT = "pdcmap.OccupancyMap"
+STATE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Leaves:
+    """Leaves of the map: cells at the coarsest level that holds data there.
+
+    Attributes
+    ----------
+    coords : (N, 3) int64
+        Minimum corner in finest-voxel units (map frame: voxel (0, 0, 0) starts at the
+        map origin).
+    size : (N,) int64
+        Edge in voxels (a power of two).
+    log_odds : (N,) float32
+        o = L w (0 where unobserved).
+    observed : (N,) bool
+    voxel_size : float
+        Edge of a finest voxel (m).
+    origin : (3,) float64
+        World coordinates (m) of the map's minimum corner.
+    """
+
+    coords: np.ndarray
+    size: np.ndarray
+    log_odds: np.ndarray
+    observed: np.ndarray
+    voxel_size: float
+    origin: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.size.shape[0])
+
+    @property
+    def centres_m(self) -> np.ndarray:
+        """(N, 3) float64 world coordinates of the leaf centres (m)."""
+        return self.origin + (self.coords + 0.5 * self.size[:, None]) * self.voxel_size
+
+    @property
+    def size_m(self) -> np.ndarray:
+        """(N,) float64 edge of each leaf (m)."""
+        return self.size * self.voxel_size
+
+    @property
+    def volume_m3(self) -> np.ndarray:
+        """(N,) float64 volume of each leaf (m^3)."""
+        return self.size_m ** 3
+
+
+class OccupancyMap:
+    """Probabilistic occupancy map with MultiresOFusion semantics (DESIGN.md §3).
+
+    Parameters
+    ----------
+    config : MapConfig, optional
+        Voxel size, cube, sensor model, ... (default: the paper's 15 m map at 0.0146 m).
+
+    Examples
+    --------
+    >>> m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=8.0))
+    >>> m.integrate(depth, T_WC, (fx, fy, cx, cy))            # doctest: +SKIP
+    >>> m.classify(points)                                    # doctest: +SKIP
+    """
+
+    def __init__(self, config: MapConfig | None = None):
+        self.config = config if config is not None else MapConfig()
+        self._tree = Octree(self.config.size_voxels)
+        self.frames_integrated = 0
+        self.last_stats: dict = {}
+        #: Set to a dict to collect (wall s, CPU s) per integration stage.
+        self.timings: dict | None = None
+
+    # ---------------------------------------------------------------- geometry
+    @property
+    def voxel_size(self) -> float:
+        """Edge of a finest voxel (m)."""
+        return float(self.config.voxel_size)
+
+    @property
+    def origin(self) -> np.ndarray:
+        """World coordinates (m) of the cube's minimum corner, (3,) float64."""
+        return self.config.origin_m
+
+    @property
+    def size_voxels(self) -> int:
+        """Edge of the cube in finest voxels (2^k)."""
+        return self._tree.size_voxels
+
+    @property
+    def n_blocks(self) -> int:
+        """Live 8^3-voxel blocks."""
+        return self._tree.n_blocks
+
+    @property
+    def n_nodes(self) -> int:
+        """Live octree nodes (levels 3 and above)."""
+        return self._tree.n_nodes
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the map's arrays (pools grow by 1.5x, so this exceeds the data)."""
+        return self._tree.nbytes()
+
+    # ---------------------------------------------------------------- integration
+    def integrate(self, depth: np.ndarray, T_WC: np.ndarray, intrinsics, sigma: np.ndarray | None = None,
+                  free_only: np.ndarray | None = None) -> dict:
+        """Integrate one depth frame (DESIGN.md §3.2-3.4).
+
+        Parameters
+        ----------
+        depth : (H, W) float array
+            Depth z in metres; 0 or NaN (or outside the near/far planes) = no measurement.
+        T_WC : (4, 4) array
+            Camera-to-world pose (OpenCV camera axes).
+        intrinsics : (fx, fy, cx, cy) or object with those attributes
+            Pinhole intrinsics in pixels (pixel centres at integer coordinates).
+        sigma : (H, W) float array, optional
+            Per-pixel depth uncertainty (m); default sigma(z) of the sensor config.
+        free_only : (H, W) bool array, optional
+            Pixels integrated as free space only (only negative updates).
+
+        Returns
+        -------
+        dict
+            Diagnostics of this frame (valid pixels, bulk-free octants, voxel blocks, ...).
+        """
+        stats = integrate_frame(self._tree, self.config, depth, T_WC, intrinsics, sigma, free_only,
+                                timings=self.timings)
+        self.frames_integrated += 1
+        self.last_stats = stats
+        return stats
+
+    # ---------------------------------------------------------------- point queries
+    def _lookup(self, points) -> tuple[np.ndarray, np.ndarray]:
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        o = np.empty(pts.shape[0], np.float32)
+        w = np.empty(pts.shape[0], np.uint8)
+        q.lookup_points(self._tree.arrays(), pts, self.origin, self.voxel_size, o, w)
+        return o, w
+
+    def log_odds(self, points) -> np.ndarray:
+        """o = L w at world points (N, 3) (finest level holding data; 0 where unobserved)."""
+        return self._lookup(points)[0]
+
+    def weights(self, points) -> np.ndarray:
+        """Observation count w (uint8, capped) at world points (N, 3)."""
+        return self._lookup(points)[1]
+
+    def observed(self, points) -> np.ndarray:
+        """Whether each world point (N, 3) lies in observed space."""
+        return self._lookup(points)[1] > 0
+
+    def classify(self, points, free_threshold_log_odds: float = 0.0) -> np.ndarray:
+        """Classes of world points (N, 3): 0 unknown, 1 free, 2 occupied (int8).
+
+        Free means observed with o < ``free_threshold_log_odds`` (e.g. -7.82 for
+        p < 0.0004); occupied means o > 0; anything else (never observed, or o between
+        the threshold and 0) is unknown.
+        """
+        o, w = self._lookup(points)
+        out = np.zeros(o.shape[0], np.int8)
+        obs = w > 0
+        out[obs & (o < free_threshold_log_odds)] = 1
+        out[obs & (o > 0)] = 2
+        return out
+
+    # ---------------------------------------------------------------- region queries
+    def _voxel_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray, bool]:
+        lo = np.asarray(lo, np.float64).reshape(3)
+        hi = np.asarray(hi, np.float64).reshape(3)
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or (hi < lo).any():
+            raise ValueError(f"invalid box lo={lo}, hi={hi}")
+        a = np.floor((lo - self.origin) / self.voxel_size).astype(np.int64)
+        b = np.ceil((hi - self.origin) / self.voxel_size).astype(np.int64)
+        b = np.maximum(b, a + 1)
+        n = self.size_voxels
+        outside = bool((a < 0).any() or (b > n).any())
+        return np.clip(a, 0, n), np.clip(b, 0, n), outside
+
+    def max_log_odds_in_box(self, lo, hi) -> float:
+        """Maximum o over every voxel touching the world box [lo, hi] (m).
+
+        Unobserved space (and space outside the map) counts as o = 0, so a result < 0
+        means the whole box is observed free: a conservative answer for planners.
+        """
+        a, b, outside = self._voxel_box(lo, hi)
+        best = 0.0 if outside else -np.inf
+        if (b > a).all():
+            best = max(best, float(q.max_in_box(self._tree.arrays(), a, b)))
+        return best
+
+    def is_segment_free(self, a, b, threshold: float = 0.0) -> bool:
+        """Whether every voxel the segment a -> b (world, m) crosses is observed with o < threshold."""
+        return bool(self.segments_free(np.reshape(a, (1, 3)), np.reshape(b, (1, 3)), threshold)[0])
+
+    def segments_free(self, a, b, threshold: float = 0.0) -> np.ndarray:
+        """:meth:`is_segment_free` for many segments a[i] -> b[i], (N, 3) each; (N,) bool."""
+        a = np.ascontiguousarray(np.asarray(a, np.float64).reshape(-1, 3))
+        b = np.ascontiguousarray(np.asarray(b, np.float64).reshape(-1, 3))
+        if a.shape != b.shape:
+            raise ValueError(f"segment ends have shapes {a.shape} and {b.shape}")
+        out = np.empty(a.shape[0], np.bool_)
+        q.segments_free(self._tree.arrays(), a, b, self.origin, self.voxel_size, float(threshold), out)
+        return out
+
+    def free_volume(self, prob_threshold: float = 0.5) -> float:
+        """Observed volume (m^3) with occupancy probability below ``prob_threshold``.
+
+        Coarse cells count at their true size. DESIGN §3.7 uses 0.0004 (evaluated maps)
+        and 0.03 (reference maps).
+        """
+        if not 0.0 < prob_threshold < 1.0:
+            raise ValueError(f"prob_threshold must be in (0, 1), got {prob_threshold}")
+        thr = float(np.log(prob_threshold / (1.0 - prob_threshold)))
+        return q.volume_voxels(self._tree.arrays(), thr, 0) * self.voxel_size ** 3
+
+    def occupied_volume(self) -> float:
+        """Observed volume (m^3) with o > 0."""
+        return q.volume_voxels(self._tree.arrays(), 0.0, 1) * self.voxel_size ** 3
+
+    # ---------------------------------------------------------------- bulk outputs
+    def leaves(self, observed_only: bool = True, lo=None, hi=None) -> Leaves:
+        """The map's leaves (optionally only those touching the world box [lo, hi]).
+
+        With ``observed_only`` (default) the leaves partition the observed space;
+        otherwise every stored cell is listed, unobserved ones with ``observed`` False.
+        """
+        if lo is None and hi is None:
+            a = np.zeros(3, np.int64)
+            b = np.full(3, self.size_voxels, np.int64)
+        else:
+            lo = self.origin if lo is None else lo
+            hi = self.origin + self.size_voxels * self.voxel_size if hi is None else hi
+            a, b, _ = self._voxel_box(lo, hi)
+        coords, size, log_odds, observed = q.leaves_arrays(self._tree.arrays(), observed_only, a, b)
+        return Leaves(coords, size, log_odds, observed, self.voxel_size, self.origin.copy())
+
+    def observed_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) world box (m) of the observed space, or None if nothing is observed."""
+        a, b = q.observed_bounds(self._tree.arrays())
+        if (a >= b).any():
+            return None
+        return self.origin + a * self.voxel_size, self.origin + b * self.voxel_size
+
+    def dense_grid(self, lo=None, hi=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The map resampled to finest voxels over a world box.
+
+        Parameters
+        ----------
+        lo, hi : (3,) array_like, optional
+            World box (m); default the bounding box of the observed space. The grid
+            covers every map voxel touching the box, clipped to the cube.
+
+        Returns
+        -------
+        o : (X, Y, Z) float32
+            o = L w per voxel (0 where unobserved).
+        observed : (X, Y, Z) bool
+        origin_m : (3,) float64
+            World coordinates (m) of the grid's minimum corner; voxel (i, j, k) has its
+            centre at ``origin_m + (i + 0.5, j + 0.5, k + 0.5) * voxel_size``.
+        """
+        if lo is None and hi is None:
+            a, b = q.observed_bounds(self._tree.arrays())
+            if (a >= b).any():
+                return (np.zeros((0, 0, 0), np.float32), np.zeros((0, 0, 0), bool), self.origin.copy())
+        else:
+            bounds = self.observed_bounds()
+            if lo is None:
+                lo = bounds[0] if bounds else self.origin
+            if hi is None:
+                hi = bounds[1] if bounds else self.origin + self.voxel_size
+            a, b, _ = self._voxel_box(lo, hi)
+        shape = tuple(int(v) for v in np.maximum(b - a, 0))
+        o = np.zeros(shape, np.float32)
+        obs = np.zeros(shape, np.bool_)
+        if all(shape):
+            q.fill_dense(self._tree.arrays(), a.astype(np.int64), o, obs)
+        return o, obs, self.origin + a * self.voxel_size
+
+    # ---------------------------------------------------------------- state
+    def state_dict(self) -> dict:
+        """The map's full state as arrays and scalars (exact round trip).
+
+        Keys: ``format``, ``version``, ``config`` (JSON), ``frames_integrated``,
+        ``size_voxels`` and the octree arrays ``tree.*`` (nodes sorted by level and
+        coordinates, blocks in node order, unused cells zeroed), so equal maps give
+        equal states.
+        """
+        from pdcmap.config import to_dict
+
+        state: dict = {
+            "format": STATE_FORMAT,
+            "version": STATE_VERSION,
+            "config": json.dumps(to_dict(self.config), sort_keys=True),
+            "frames_integrated": int(self.frames_integrated),
+            "size_voxels": int(self.size_voxels),
+        }
+        for key, value in self._tree.export().items():
+            state[f"tree.{key}"] = value
+        return state
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> "OccupancyMap":
+        """Rebuild a map from :meth:`state_dict` output.
+
+        Raises
+        ------
+        ValueError
+            If the state is of another format or version, or inconsistent.
+        """
+        from pdcmap.config import from_dict
+
+        if state.get("format") != STATE_FORMAT:
+            raise ValueError(f"not an OccupancyMap state (format {state.get('format')!r})")
+        if int(state.get("version", -1)) != STATE_VERSION:
+            raise ValueError(f"unsupported OccupancyMap state version {state.get('version')!r}")
+        try:
+            config = from_dict(MapConfig, json.loads(str(state["config"])), where="config")
+        except (KeyError, json.JSONDecodeError) as exc:
+            raise ValueError(f"map state has no valid config: {exc}") from None
+        if int(state["size_voxels"]) != config.size_voxels:
+            raise ValueError(f"map state size {state['size_voxels']} does not match its config "
+                             f"({config.size_voxels} voxels)")
+        arrays = {}
+        for key in ("node_f", "node_u", "node_i", "block_o", "block_w", "block_f", "block_i"):
+            if f"tree.{key}" not in state:
+                raise ValueError(f"map state lacks tree.{key}")
+            arrays[key] = np.asarray(state[f"tree.{key}"])
+        m = cls(config)
+        m._tree = Octree.from_export(config.size_voxels, arrays)
+        m.frames_integrated = int(state["frames_integrated"])
+        return m
+
+    # ---------------------------------------------------------------- outputs (other modules)
+    def mesh(self, *args, **kwargs):
+        """Marching-cubes mesh at o = 0 (DESIGN §3.5): (vertices, faces); see
+        :func:`pdcmap.mapping.mesh.mesh_map`."""
+        from pdcmap.mapping.mesh import mesh_map
+
+        return mesh_map(self, *args, **kwargs)
+
+    def cross_section(self, axis, value, *args, **kwargs):
+        """Occupancy cross-section image; see :func:`pdcmap.mapping.cross_section.cross_section`."""
+        from pdcmap.mapping.cross_section import cross_section
+
+        return cross_section(self, axis, value, *args, **kwargs)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the map to ``path`` (versioned, checksummed, atomic); see :mod:`pdcmap.mapping.io`."""
+        from pdcmap.mapping.io import save_map
+
+        return save_map(self, path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "OccupancyMap":
+        """Read a map written by :meth:`save`."""
+        from pdcmap.mapping.io import load_map
+
+        return load_map(path, cls)
+
+    def export_octomap(self, path: str | Path, *args, **kwargs):
+        """Write an OctoMap ``.bt`` file; see :mod:`pdcmap.mapping.octomap_export`."""
+        from pdcmap.mapping.octomap_export import export_octomap
+
+        return export_octomap(self, path, *args, **kwargs)
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"OccupancyMap({self.size_voxels}^3 voxels of {c.voxel_size} m, "
+                f"{self.n_blocks} blocks, {self.n_nodes} nodes, {self.frames_integrated} frames)")

@@ -1,0 +1,753 @@
+"""Storage of the multi-resolution occupancy map (DESIGN.md §3.4, §3.8).
+
+The map is an octree over a cube of N = 2^K voxels. Level j holds cells of 2^j voxels:
+
+- **Nodes** exist at levels 3..K (level 3 = one 8^3-voxel block, level K = the root,
+  which always exists). A node holds one value (o = L w, w) that stands for the part of
+  its cube not covered by existing children ("own region"), the children mask
+  (levels >= 4) and summaries of its whole cube: max and min of o over the observed part
+  and whether any part is unobserved. A level-3 node may carry a **block**.
+- **Blocks** hold 8^3 voxels at one of scales 0..3: (8 >> s)^3 cells of 2^s voxels,
+  stored in the first (8 >> s)^3 entries of a 512-entry row, so a scale change needs no
+  reallocation. Cell (i, j, k) of a scale-s block is entry (i n + j) n + k, n = 8 >> s.
+
+A point's value is that of the finest existing node containing it (or of its block).
+A newly created node or block inherits the value of the finest node above it, so
+creating structure never changes the map.
+
+Everything lives in flat NumPy arrays handed to numba kernels as one tuple (see
+:meth:`Octree.arrays`); nodes are found through a per-level index, dense for levels of
+at most 128^3 cells (8 MB for the block level of a 1024^3 map), an open-addressing hash
+of (level, x, y, z) above that. Pools grow by doubling (``np.zeros`` pages are only
+committed when first written); freed nodes and blocks are reused.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+BLOCK_LEVEL = 3
+BLOCK_CELLS = 512
+
+# Column indices of the node arrays.
+ND_O, ND_MAX, ND_MIN = 0, 1, 2  # nd_f (float32)
+ND_W, ND_UNOBS, ND_MASK = 0, 1, 2  # nd_u (uint8)
+ND_LEVEL, ND_X, ND_Y, ND_Z, ND_BLOCK = 0, 1, 2, 3, 4  # nd_i (int32); level -1 = free slot
+# Column indices of the block arrays.
+BK_MAX, BK_MIN = 0, 1  # bk_f (float32)
+BK_X, BK_Y, BK_Z, BK_SCALE, BK_NODE, BK_UNOBS = 0, 1, 2, 3, 4, 5  # bk_i (int32); node -1 = free
+# Entries of the meta array (int64).
+M_N, M_K, M_NODES_HW, M_NODES_FREE, M_BLOCKS_HW, M_BLOCKS_FREE, M_HASH_LIVE, M_HASH_TOMB = range(8)
+M_NODES_LIVE, M_BLOCKS_LIVE = 8, 9
+META_SIZE = 16
+
+# Positions in the tuple returned by Octree.arrays().
+T_ND_F, T_ND_U, T_ND_I, T_ND_FREE, T_BK_O, T_BK_W, T_BK_F, T_BK_I, T_BK_FREE = range(9)
+T_DENSE, T_LINFO, T_HKEYS, T_HVALS, T_META = 9, 10, 11, 12, 13
+
+DENSE_MAX_CELLS = 128 ** 3
+HASH_EMPTY = -1
+HASH_TOMB = -2
+
+
+# ------------------------------------------------------------------ the index
+#
+# The compiled helpers take the arrays they use explicitly, never the tuple T: taking
+# an array out of a tuple inside a loop costs numba a reference-count round trip per
+# iteration (hundreds of ns). Kernels unpack T once, at their top:
+#
+#   nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+#
+# and pass the arrays on in that order. T-taking wrappers (idx_get, ensure_node, ...)
+# exist for Python callers and tests.
+
+@njit(cache=True, inline="always")
+def _hash_slot(key, mask):
+    h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
+    h = h ^ (h >> np.uint64(31))
+    return np.int64(h & np.uint64(mask))
+
+
+@njit(cache=True, inline="always")
+def _key(level, x, y, z, n):
+    return ((np.int64(level) * n + x) * n + y) * n + z
+
+
+@njit(cache=True, inline="always")
+def ix_get(dense, linfo, hkeys, hvals, meta, level, x, y, z):
+    """Node id at (level, x, y, z) in level-cell coordinates, or -1."""
+    off = linfo[level, 0]
+    side = linfo[level, 1]
+    if off >= 0:
+        return dense[off + (np.int64(x) * side + y) * side + z]
+    mask = hkeys.shape[0] - 1
+    key = _key(level, x, y, z, meta[M_N])
+    h = _hash_slot(key, mask)
+    while True:
+        k = hkeys[h]
+        if k == key:
+            return hvals[h]
+        if k == HASH_EMPTY:
+            return np.int32(-1)
+        h = (h + 1) & mask
+
+
+@njit(cache=True, inline="always")
+def ix_put(dense, linfo, hkeys, hvals, meta, level, x, y, z, value):
+    """Set the node id at (level, x, y, z) (the hash must have room: see reserve)."""
+    off = linfo[level, 0]
+    side = linfo[level, 1]
+    if off >= 0:
+        dense[off + (np.int64(x) * side + y) * side + z] = value
+        return
+    mask = hkeys.shape[0] - 1
+    key = _key(level, x, y, z, meta[M_N])
+    h = _hash_slot(key, mask)
+    tomb = -1
+    while True:
+        k = hkeys[h]
+        if k == key:
+            hvals[h] = value
+            return
+        if k == HASH_TOMB and tomb < 0:
+            tomb = h
+        if k == HASH_EMPTY:
+            break
+        h = (h + 1) & mask
+    if tomb >= 0:
+        h = tomb
+        meta[M_HASH_TOMB] -= 1
+    hkeys[h] = key
+    hvals[h] = value
+    meta[M_HASH_LIVE] += 1
+
+
+@njit(cache=True, inline="always")
+def ix_del(dense, linfo, hkeys, hvals, meta, level, x, y, z):
+    """Remove (level, x, y, z) from the index."""
+    off = linfo[level, 0]
+    side = linfo[level, 1]
+    if off >= 0:
+        dense[off + (np.int64(x) * side + y) * side + z] = -1
+        return
+    mask = hkeys.shape[0] - 1
+    key = _key(level, x, y, z, meta[M_N])
+    h = _hash_slot(key, mask)
+    while True:
+        k = hkeys[h]
+        if k == key:
+            hkeys[h] = HASH_TOMB
+            meta[M_HASH_LIVE] -= 1
+            meta[M_HASH_TOMB] += 1
+            return
+        if k == HASH_EMPTY:
+            return
+        h = (h + 1) & mask
+
+
+@njit(cache=True)
+def _rehash(old_keys, old_vals, new_keys, new_vals):
+    mask = new_keys.shape[0] - 1
+    live = 0
+    for i in range(old_keys.shape[0]):
+        key = old_keys[i]
+        if key < 0:
+            continue
+        h = _hash_slot(key, mask)
+        while new_keys[h] != HASH_EMPTY:
+            h = (h + 1) & mask
+        new_keys[h] = key
+        new_vals[h] = old_vals[i]
+        live += 1
+    return live
+
+
+# ------------------------------------------------------------------ pools
+
+@njit(cache=True, inline="always")
+def child_coords(x, y, z, c):
+    """Coordinates of child octant ``c`` (bit 2 = x, bit 1 = y, bit 0 = z) one level down."""
+    return 2 * x + ((c >> 2) & 1), 2 * y + ((c >> 1) & 1), 2 * z + (c & 1)
+
+
+@njit(cache=True, inline="always")
+def child_index(x, y, z):
+    """Octant index of a cell within its parent."""
+    return ((x & 1) << 2) | ((y & 1) << 1) | (z & 1)
+
+
+@njit(cache=True, inline="always")
+def nd_new(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
+    """A new node (not yet indexed) with value (o, w) and a uniform summary."""
+    if meta[M_NODES_FREE] > 0:
+        meta[M_NODES_FREE] -= 1
+        nid = nd_free[meta[M_NODES_FREE]]
+    else:
+        nid = meta[M_NODES_HW]
+        meta[M_NODES_HW] += 1
+    meta[M_NODES_LIVE] += 1
+    nd_f[nid, ND_O] = o
+    nd_u[nid, ND_W] = w
+    nd_u[nid, ND_MASK] = 0
+    nd_f[nid, ND_MAX] = o  # unobserved space holds o = 0
+    nd_f[nid, ND_MIN] = o
+    nd_u[nid, ND_UNOBS] = w == 0
+    nd_i[nid, ND_LEVEL] = level
+    nd_i[nid, ND_X] = x
+    nd_i[nid, ND_Y] = y
+    nd_i[nid, ND_Z] = z
+    nd_i[nid, ND_BLOCK] = -1
+    return nid
+
+
+@njit(cache=True, inline="always")
+def nd_release(nd_i, nd_free, meta, nid):
+    """Return a node slot to the free list (the caller removes it from the index)."""
+    nd_i[nid, ND_LEVEL] = -1
+    nd_i[nid, ND_BLOCK] = -1
+    nd_free[meta[M_NODES_FREE]] = nid
+    meta[M_NODES_FREE] += 1
+    meta[M_NODES_LIVE] -= 1
+
+
+@njit(cache=True, inline="always")
+def bk_new(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
+    """A new block for level-3 node ``nid``, every cell set to (o, w)."""
+    if meta[M_BLOCKS_FREE] > 0:
+        meta[M_BLOCKS_FREE] -= 1
+        bid = bk_free[meta[M_BLOCKS_FREE]]
+    else:
+        bid = meta[M_BLOCKS_HW]
+        meta[M_BLOCKS_HW] += 1
+    meta[M_BLOCKS_LIVE] += 1
+    n = 8 >> scale
+    m = n * n * n
+    for c in range(m):
+        bk_o[bid, c] = o
+        bk_w[bid, c] = w
+    for c in range(m, BLOCK_CELLS):
+        bk_o[bid, c] = 0.0
+        bk_w[bid, c] = 0
+    bk_i[bid, BK_X] = nd_i[nid, ND_X]
+    bk_i[bid, BK_Y] = nd_i[nid, ND_Y]
+    bk_i[bid, BK_Z] = nd_i[nid, ND_Z]
+    bk_i[bid, BK_SCALE] = scale
+    bk_i[bid, BK_NODE] = nid
+    bk_f[bid, BK_MAX] = o
+    bk_f[bid, BK_MIN] = o
+    bk_i[bid, BK_UNOBS] = w == 0
+    nd_i[nid, ND_BLOCK] = bid
+    return bid
+
+
+@njit(cache=True, inline="always")
+def bk_release(bk_i, bk_free, nd_i, meta, bid):
+    """Detach block ``bid`` from its node and return it to the free list."""
+    nid = bk_i[bid, BK_NODE]
+    if nid >= 0:
+        nd_i[nid, ND_BLOCK] = -1
+    bk_i[bid, BK_NODE] = -1
+    bk_free[meta[M_BLOCKS_FREE]] = bid
+    meta[M_BLOCKS_FREE] += 1
+    meta[M_BLOCKS_LIVE] -= 1
+
+
+# ------------------------------------------------------------------ structure
+
+@njit(cache=True)
+def make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z):
+    """Create the missing node at (level, x, y, z) and its missing ancestors.
+
+    New nodes inherit the value of the finest existing ancestor. (The slow path of
+    :func:`find_or_make_node`; kept out of line so that loops stay light.)
+    """
+    top = meta[M_K]
+    a = level + 1
+    pid = np.int32(-1)
+    while a <= top:
+        sh = a - level
+        pid = ix_get(dense, linfo, hkeys, hvals, meta, a, x >> sh, y >> sh, z >> sh)
+        if pid >= 0:
+            break
+        a += 1
+    o = nd_f[pid, ND_O]
+    w = nd_u[pid, ND_W]
+    for lv in range(a - 1, level - 1, -1):
+        sh = lv - level
+        cx, cy, cz = x >> sh, y >> sh, z >> sh
+        cid = nd_new(nd_f, nd_u, nd_i, nd_free, meta, lv, cx, cy, cz, o, w)
+        ix_put(dense, linfo, hkeys, hvals, meta, lv, cx, cy, cz, cid)
+        nd_u[pid, ND_MASK] |= np.uint8(1 << child_index(cx, cy, cz))
+        pid = cid
+    return pid
+
+
+@njit(cache=True, inline="always")
+def find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z):
+    """Id of the node at (level, x, y, z), created (with missing ancestors) if needed."""
+    nid = ix_get(dense, linfo, hkeys, hvals, meta, level, x, y, z)
+    if nid >= 0:
+        return np.int64(nid)
+    return np.int64(make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z))
+
+
+@njit(cache=True)
+def make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
+               meta, bx, by, bz, scale):
+    """Block id at block coordinates (bx, by, bz), creating node and block if needed.
+
+    Returns (block id, created).
+    """
+    nid = find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta,
+                            BLOCK_LEVEL, bx, by, bz)
+    bid = nd_i[nid, ND_BLOCK]
+    if bid >= 0:
+        return np.int64(bid), False
+    bid = bk_new(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, nd_f[nid, ND_O], nd_u[nid, ND_W])
+    return np.int64(bid), True
+
+
+@njit(cache=True, inline="always")
+def block_summary(bk_o, bk_w, bk_f, bk_i, bid):
+    """Recompute a block's summary: max / min of o over its cells, any unobserved.
+
+    Unobserved cells hold o = 0 (an invariant of every writer), so they count as 0
+    and the loops are plain, vectorisable reductions.
+    """
+    n = 8 >> bk_i[bid, BK_SCALE]
+    m = n * n * n
+    mx = np.float32(-3e38)
+    mn = np.float32(3e38)
+    for c in range(m):
+        v = bk_o[bid, c]
+        mx = v if v > mx else mx
+        mn = v if v < mn else mn
+    w_lo = np.uint8(255)
+    for c in range(m):
+        w_lo = min(w_lo, bk_w[bid, c])
+    bk_f[bid, BK_MAX] = mx
+    bk_f[bid, BK_MIN] = mn
+    bk_i[bid, BK_UNOBS] = w_lo == 0
+
+
+@njit(cache=True)
+def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
+                   meta, nid, stack):
+    """Remove node ``nid``, all its descendants and their blocks from the map.
+
+    The caller clears the parent's mask bit. ``stack`` is int32 scratch of node capacity.
+    """
+    top = 0
+    stack[top] = nid
+    top += 1
+    while top > 0:
+        top -= 1
+        n = stack[top]
+        lv = nd_i[n, ND_LEVEL]
+        x, y, z = nd_i[n, ND_X], nd_i[n, ND_Y], nd_i[n, ND_Z]
+        if lv == BLOCK_LEVEL:
+            if nd_i[n, ND_BLOCK] >= 0:
+                bk_release(bk_i, bk_free, nd_i, meta, nd_i[n, ND_BLOCK])
+        else:
+            mask = nd_u[n, ND_MASK]
+            for c in range(8):
+                if mask & (1 << c):
+                    cx, cy, cz = child_coords(x, y, z, c)
+                    cid = ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
+                    if cid >= 0:
+                        stack[top] = cid
+                        top += 1
+        ix_del(dense, linfo, hkeys, hvals, meta, lv, x, y, z)
+        nd_release(nd_i, nd_free, meta, n)
+
+
+@njit(cache=True)
+def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+               nid, w_max, stack):
+    """Drop the children (or block) of ``nid``; it keeps the single value (max o, w_max).
+
+    Out of line on purpose: it is rare, and keeping it out of the callers' loops keeps
+    those loops light.
+    """
+    mx = nd_f[nid, ND_MAX]
+    lv = nd_i[nid, ND_LEVEL]
+    if lv == BLOCK_LEVEL:
+        if nd_i[nid, ND_BLOCK] >= 0:
+            bk_release(bk_i, bk_free, nd_i, meta, nd_i[nid, ND_BLOCK])
+    else:
+        mask = nd_u[nid, ND_MASK]
+        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+        for c in range(8):
+            if mask & (1 << c):
+                cx, cy, cz = child_coords(x, y, z, c)
+                cid = ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
+                remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo,
+                               hkeys, hvals, meta, cid, stack)
+        nd_u[nid, ND_MASK] = 0
+    nd_f[nid, ND_O] = mx
+    nd_u[nid, ND_W] = w_max
+    nd_f[nid, ND_MIN] = mx
+
+
+@njit(cache=True, inline="always")
+def summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid, saturated):
+    """Recompute a node's summary from its value, block and children.
+
+    Summaries are the max and min of o over the node's whole cube (unobserved space
+    counting as o = 0) and whether any of it is unobserved; children's summaries must
+    be up to date. Returns whether the node should be pruned: it has children (or a
+    block), is fully observed and its maximum o is at or below ``saturated``.
+    """
+    lv = nd_i[nid, ND_LEVEL]
+    mx = -np.inf
+    mn = np.inf
+    unobs = 0
+    has_parts = False
+    if lv == BLOCK_LEVEL:
+        bid = nd_i[nid, ND_BLOCK]
+        if bid >= 0:
+            has_parts = True
+            mx = bk_f[bid, BK_MAX]
+            mn = bk_f[bid, BK_MIN]
+            unobs = bk_i[bid, BK_UNOBS]
+        else:
+            mx = nd_f[nid, ND_O]  # 0 where unobserved
+            mn = mx
+            unobs = nd_u[nid, ND_W] == 0
+    else:
+        mask = nd_u[nid, ND_MASK]
+        if mask != 255:
+            mx = nd_f[nid, ND_O]
+            mn = mx
+            unobs = nd_u[nid, ND_W] == 0
+        if mask != 0:
+            has_parts = True
+            x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+            for c in range(8):
+                if mask & (1 << c):
+                    cx, cy, cz = child_coords(x, y, z, c)
+                    cid = ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
+                    if nd_u[cid, ND_UNOBS]:
+                        unobs = 1
+                    mx = max(mx, nd_f[cid, ND_MAX])
+                    mn = min(mn, nd_f[cid, ND_MIN])
+    nd_f[nid, ND_MAX] = mx
+    nd_f[nid, ND_MIN] = mn
+    nd_u[nid, ND_UNOBS] = unobs
+    return has_parts and unobs == 0 and mx <= saturated
+
+
+@njit(cache=True, inline="always")
+def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+            nid, saturated, w_max, stack):
+    """:func:`summarise` then :func:`prune_node` if saturated free.
+
+    A fully observed region whose maximum o is at or below ``saturated`` loses its
+    children (or block) and keeps the single value (max o, w_max): conservative, no
+    part of it becomes more free.
+    """
+    if summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid, saturated):
+        prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
+                   meta, nid, w_max, stack)
+
+
+@njit(cache=True, inline="always")
+def voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
+    """(o, w) at finest voxel (vx, vy, vz) inside the cube (finest level holding data)."""
+    nid = ix_get(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, vx >> 3, vy >> 3, vz >> 3)
+    if nid >= 0:
+        bid = nd_i[nid, ND_BLOCK]
+        if bid >= 0:
+            s = bk_i[bid, BK_SCALE]
+            n = 8 >> s
+            c = ((((vx & 7) >> s) * n) + ((vy & 7) >> s)) * n + ((vz & 7) >> s)
+            return bk_o[bid, c], bk_w[bid, c]
+        return nd_f[nid, ND_O], nd_u[nid, ND_W]
+    top = meta[M_K]
+    for lv in range(BLOCK_LEVEL + 1, top + 1):
+        nid = ix_get(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
+        if nid >= 0:
+            return nd_f[nid, ND_O], nd_u[nid, ND_W]
+    return np.float32(0.0), np.uint8(0)
+
+
+@njit(cache=True)
+def _rebuild_index(T):
+    """Re-insert every live node into a cleared index (after loading or growing)."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    for nid in range(meta[M_NODES_HW]):
+        lv = nd_i[nid, ND_LEVEL]
+        if lv >= 0:
+            ix_put(dense, linfo, hkeys, hvals, meta, lv, nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z], nid)
+
+
+# ------------------------------------------------------------------ T-taking wrappers
+
+@njit(cache=True)
+def idx_get(T, level, x, y, z):
+    """Node id at (level, x, y, z), or -1 (for Python callers)."""
+    return ix_get(T[T_DENSE], T[T_LINFO], T[T_HKEYS], T[T_HVALS], T[T_META], level, x, y, z)
+
+
+@njit(cache=True)
+def idx_put(T, level, x, y, z, value):
+    """Index (level, x, y, z) -> value (for Python callers; reserve room first)."""
+    ix_put(T[T_DENSE], T[T_LINFO], T[T_HKEYS], T[T_HVALS], T[T_META], level, x, y, z, value)
+
+
+@njit(cache=True)
+def idx_del(T, level, x, y, z):
+    """Remove (level, x, y, z) from the index (for Python callers)."""
+    ix_del(T[T_DENSE], T[T_LINFO], T[T_HKEYS], T[T_HVALS], T[T_META], level, x, y, z)
+
+
+@njit(cache=True)
+def node_new(T, level, x, y, z, o, w):
+    """A new, unindexed node with value (o, w) (for Python callers)."""
+    return nd_new(T[T_ND_F], T[T_ND_U], T[T_ND_I], T[T_ND_FREE], T[T_META], level, x, y, z, o, w)
+
+
+@njit(cache=True)
+def ensure_node(T, level, x, y, z):
+    """Id of the node at (level, x, y, z), created with missing ancestors if needed."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    return find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z)
+
+
+@njit(cache=True)
+def ensure_block(T, bx, by, bz, scale):
+    """(block id, created) at block coordinates (bx, by, bz)."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    return make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
+                      meta, bx, by, bz, scale)
+
+
+@njit(cache=True)
+def block_release(T, bid):
+    """Detach block ``bid`` from its node and free it."""
+    bk_release(T[T_BK_I], T[T_BK_FREE], T[T_ND_I], T[T_META], bid)
+
+
+@njit(cache=True)
+def refresh_node(T, nid, saturated, w_max, stack):
+    """:func:`refresh` for Python callers."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+            nid, saturated, w_max, stack)
+
+
+@njit(cache=True)
+def lookup_voxel(T, vx, vy, vz):
+    """(o, w) at finest voxel (vx, vy, vz) (for Python callers)."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    return voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz)
+
+
+# ------------------------------------------------------------------ the container
+
+def _level_table(k: int) -> tuple[np.ndarray, int]:
+    """(linfo (k+1, 2) int64 of (dense offset or -1, side), total dense cells)."""
+    linfo = np.full((k + 1, 2), -1, dtype=np.int64)
+    off = 0
+    for lv in range(BLOCK_LEVEL, k + 1):
+        side = 1 << (k - lv)
+        linfo[lv, 1] = side
+        if side ** 3 <= DENSE_MAX_CELLS:
+            linfo[lv, 0] = off
+            off += side ** 3
+    return linfo, off
+
+
+class Octree:
+    """Node and block pools plus the per-level index of one map.
+
+    Parameters
+    ----------
+    size_voxels : int
+        Edge of the cube in finest voxels (a power of two, >= 16).
+    node_capacity, block_capacity : int
+        Initial pool sizes (they grow as needed).
+    """
+
+    def __init__(self, size_voxels: int, node_capacity: int = 4096, block_capacity: int = 1024):
+        k = int(size_voxels).bit_length() - 1
+        if size_voxels != (1 << k) or k < 4:
+            raise ValueError(f"size_voxels must be a power of two >= 16, got {size_voxels}")
+        self.size_voxels = int(size_voxels)
+        self.levels = k
+        self.linfo, n_dense = _level_table(k)
+        self.dense = np.full(n_dense, -1, dtype=np.int32)
+        self.hashed = bool((self.linfo[BLOCK_LEVEL:, 0] < 0).any())
+        hcap = 1 << 12 if self.hashed else 1
+        self.hkeys = np.full(hcap, HASH_EMPTY, dtype=np.int64)
+        self.hvals = np.full(hcap, -1, dtype=np.int32)
+        self.meta = np.zeros(META_SIZE, dtype=np.int64)
+        self.meta[M_N] = self.size_voxels
+        self.meta[M_K] = k
+        self._alloc_nodes(max(16, node_capacity))
+        self._alloc_blocks(max(16, block_capacity))
+        root = node_new(self.arrays(), k, 0, 0, 0, np.float32(0.0), np.uint8(0))
+        idx_put(self.arrays(), k, 0, 0, 0, root)
+
+    # -- pools ---------------------------------------------------------------
+    def _alloc_nodes(self, cap: int, old: "tuple | None" = None) -> None:
+        nd_f = np.zeros((cap, 3), np.float32)
+        nd_u = np.zeros((cap, 3), np.uint8)
+        nd_i = np.full((cap, 5), -1, np.int32)
+        nd_free = np.zeros(cap, np.int32)
+        if old is not None:
+            n = old[0].shape[0]
+            nd_f[:n], nd_u[:n], nd_i[:n], nd_free[:n] = old
+        self.nd_f, self.nd_u, self.nd_i, self.nd_free = nd_f, nd_u, nd_i, nd_free
+
+    def _alloc_blocks(self, cap: int, old: "tuple | None" = None) -> None:
+        bk_o = np.zeros((cap, BLOCK_CELLS), np.float32)
+        bk_w = np.zeros((cap, BLOCK_CELLS), np.uint8)
+        bk_f = np.zeros((cap, 2), np.float32)
+        bk_i = np.full((cap, 6), -1, np.int32)
+        bk_free = np.zeros(cap, np.int32)
+        if old is not None:
+            n = old[0].shape[0]
+            bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n] = old
+        self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free = bk_o, bk_w, bk_f, bk_i, bk_free
+
+    def reserve(self, n_nodes: int, n_blocks: int) -> None:
+        """Make room for ``n_nodes`` more nodes and ``n_blocks`` more blocks."""
+        meta = self.meta
+        need = int(meta[M_NODES_HW]) + max(0, n_nodes - int(meta[M_NODES_FREE]))
+        cap = self.nd_f.shape[0]
+        if need > cap:
+            old = (self.nd_f, self.nd_u, self.nd_i, self.nd_free)
+            self._alloc_nodes(max(need, 2 * cap), old)
+        need = int(meta[M_BLOCKS_HW]) + max(0, n_blocks - int(meta[M_BLOCKS_FREE]))
+        cap = self.bk_o.shape[0]
+        if need > cap:
+            old = (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free)
+            self.bk_o = self.bk_w = None  # let the old pool go as early as possible
+            self._alloc_blocks(max(need, 2 * cap), old)
+            del old
+        if self.hashed:
+            used = int(meta[M_HASH_LIVE] + meta[M_HASH_TOMB]) + n_nodes
+            if 2 * used > self.hkeys.shape[0]:
+                live = int(meta[M_HASH_LIVE]) + n_nodes
+                hcap = 1 << max(12, int(4 * live - 1).bit_length())
+                keys = np.full(hcap, HASH_EMPTY, dtype=np.int64)
+                vals = np.full(hcap, -1, dtype=np.int32)
+                meta[M_HASH_LIVE] = _rehash(self.hkeys, self.hvals, keys, vals)
+                meta[M_HASH_TOMB] = 0
+                self.hkeys, self.hvals = keys, vals
+
+    def arrays(self) -> tuple:
+        """The tuple of arrays the compiled functions take (see the T_* constants)."""
+        return (self.nd_f, self.nd_u, self.nd_i, self.nd_free, self.bk_o, self.bk_w, self.bk_f,
+                self.bk_i, self.bk_free, self.dense, self.linfo, self.hkeys, self.hvals, self.meta)
+
+    # -- inspection ------------------------------------------------------------
+    @property
+    def n_nodes(self) -> int:
+        """Live nodes (the root included)."""
+        return int(self.meta[M_NODES_LIVE])
+
+    @property
+    def n_blocks(self) -> int:
+        """Live blocks."""
+        return int(self.meta[M_BLOCKS_LIVE])
+
+    def live_block_ids(self) -> np.ndarray:
+        """Ids of live blocks, ascending, int64."""
+        hw = int(self.meta[M_BLOCKS_HW])
+        return np.flatnonzero(self.bk_i[:hw, BK_NODE] >= 0)
+
+    def live_node_ids(self) -> np.ndarray:
+        """Ids of live nodes, ascending, int64."""
+        hw = int(self.meta[M_NODES_HW])
+        return np.flatnonzero(self.nd_i[:hw, ND_LEVEL] >= 0)
+
+    def nbytes(self) -> int:
+        """Bytes held by the pools and index."""
+        return sum(a.nbytes for a in self.arrays())
+
+    # -- compact export / import (exact round trip) ----------------------------------
+    def export(self) -> dict[str, np.ndarray]:
+        """Live nodes and blocks in a canonical order, with unused cells zeroed.
+
+        Nodes are sorted by (level, x, y, z), blocks by their node's order, so two
+        octrees holding the same map export identical arrays.
+        """
+        nodes = self.live_node_ids()
+        ni = self.nd_i[nodes]
+        order = np.lexsort((ni[:, ND_Z], ni[:, ND_Y], ni[:, ND_X], ni[:, ND_LEVEL]))
+        nodes = nodes[order]
+        ni = self.nd_i[nodes].copy()
+        node_block = ni[:, ND_BLOCK]
+        has_block = node_block >= 0
+        blocks = node_block[has_block].astype(np.int64)
+        new_block_id = np.full(ni.shape[0], -1, np.int32)
+        new_block_id[has_block] = np.arange(int(has_block.sum()), dtype=np.int32)
+        bk_o = self.bk_o[blocks].copy()
+        bk_w = self.bk_w[blocks].copy()
+        bk_i = self.bk_i[blocks].copy()
+        scale = bk_i[:, BK_SCALE].astype(np.int64)
+        used = (8 >> scale) ** 3
+        cell = np.arange(BLOCK_CELLS)[None, :]
+        unused = cell >= used[:, None]
+        bk_o[unused] = 0.0
+        bk_w[unused] = 0
+        bk_i[:, BK_NODE] = np.flatnonzero(has_block).astype(np.int32)
+        ni[:, ND_BLOCK] = new_block_id
+        return {
+            "node_f": self.nd_f[nodes].copy(),
+            "node_u": self.nd_u[nodes].copy(),
+            "node_i": ni,
+            "block_o": bk_o,
+            "block_w": bk_w,
+            "block_f": self.bk_f[blocks].copy(),
+            "block_i": bk_i,
+        }
+
+    @classmethod
+    def from_export(cls, size_voxels: int, d: dict[str, np.ndarray]) -> "Octree":
+        """Rebuild an octree from :meth:`export` arrays (validated)."""
+        node_f = np.ascontiguousarray(d["node_f"], np.float32)
+        node_u = np.ascontiguousarray(d["node_u"], np.uint8)
+        node_i = np.ascontiguousarray(d["node_i"], np.int32)
+        block_o = np.ascontiguousarray(d["block_o"], np.float32)
+        block_w = np.ascontiguousarray(d["block_w"], np.uint8)
+        block_f = np.ascontiguousarray(d["block_f"], np.float32)
+        block_i = np.ascontiguousarray(d["block_i"], np.int32)
+        nn, nb = node_f.shape[0], block_o.shape[0]
+        tree = cls(size_voxels, node_capacity=nn + 16, block_capacity=nb + 16)
+        k = tree.levels
+        if (node_f.shape != (nn, 3) or node_u.shape != (nn, 3) or node_i.shape != (nn, 5)
+                or block_o.shape != (nb, BLOCK_CELLS) or block_w.shape != (nb, BLOCK_CELLS)
+                or block_f.shape != (nb, 2) or block_i.shape != (nb, 6)):
+            raise ValueError("octree arrays have inconsistent shapes")
+        lv = node_i[:, ND_LEVEL]
+        if nn == 0 or lv.min() < BLOCK_LEVEL or lv.max() > k or int((lv == k).sum()) != 1:
+            raise ValueError("octree nodes have invalid levels or no single root")
+        side = (1 << (k - lv)).astype(np.int64)
+        if (node_i[:, ND_X:ND_Z + 1] < 0).any() or (node_i[:, ND_X:ND_Z + 1] >= side[:, None]).any():
+            raise ValueError("octree node coordinates outside the cube")
+        nb_ref = node_i[:, ND_BLOCK]
+        if nb_ref.max(initial=-1) >= nb or ((nb_ref >= 0) & (lv != BLOCK_LEVEL)).any():
+            raise ValueError("octree node refers to a missing block")
+        if nb and ((block_i[:, BK_NODE] < 0).any() or (block_i[:, BK_NODE] >= nn).any()
+                   or (block_i[:, BK_SCALE] < 0).any() or (block_i[:, BK_SCALE] > 3).any()):
+            raise ValueError("octree block has an invalid node or scale")
+        # The root was created by __init__ as node 0; replace the whole pool.
+        tree.dense[:] = -1
+        tree.hkeys[:] = HASH_EMPTY
+        tree.meta[M_HASH_LIVE] = 0
+        tree.meta[M_HASH_TOMB] = 0
+        tree.reserve(nn, nb)
+        tree.nd_f[:nn], tree.nd_u[:nn], tree.nd_i[:nn] = node_f, node_u, node_i
+        tree.nd_i[nn:] = -1
+        tree.bk_o[:nb], tree.bk_w[:nb], tree.bk_f[:nb], tree.bk_i[:nb] = block_o, block_w, block_f, block_i
+        tree.bk_i[nb:] = -1
+        m = tree.meta
+        m[M_NODES_HW] = m[M_NODES_LIVE] = nn
+        m[M_BLOCKS_HW] = m[M_BLOCKS_LIVE] = nb
+        m[M_NODES_FREE] = m[M_BLOCKS_FREE] = 0
+        _rebuild_index(tree.arrays())
+        return tree

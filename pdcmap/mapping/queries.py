@@ -1,0 +1,413 @@
+"""Queries on the octree (compiled): point values, volumes, leaves, dense grids, regions.
+
+A point's occupancy is o = L w of the finest level holding data there (0 and
+"unobserved" where nothing was ever integrated). Region queries use the nodes' and
+blocks' max/min summaries to skip whole subtrees; unobserved space counts as o = 0 in
+:func:`max_log_odds_in_box`, so the answer is conservative for planners.
+
+All functions take the octree's array tuple ``T`` (:meth:`Octree.arrays`), the map's
+origin (m, world coordinates of the cube's minimum corner) and voxel size (m).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from pdcmap.mapping import octree as ot
+from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BK_UNOBS, BLOCK_LEVEL, M_K, M_N, M_NODES_HW,
+                                   ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X,
+                                   ND_Y, ND_Z, T_BK_F, T_BK_I, T_BK_O, T_BK_W, T_META, T_ND_F, T_ND_I,
+                                   T_ND_U)
+
+
+@njit(parallel=True, cache=True)
+def lookup_points(T, points, origin, voxel_size, out_o, out_w):
+    """(o, w) at each world point (N, 3); 0 / 0 outside the cube or where unobserved."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    n_side = meta[M_N]
+    for i in prange(points.shape[0]):
+        fx = (points[i, 0] - origin[0]) / voxel_size
+        fy = (points[i, 1] - origin[1]) / voxel_size
+        fz = (points[i, 2] - origin[2]) / voxel_size
+        ok = fx >= 0 and fy >= 0 and fz >= 0 and fx < n_side and fy < n_side and fz < n_side
+        if not ok:  # also catches NaN
+            out_o[i] = 0.0
+            out_w[i] = 0
+            continue
+        o, w = ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta,
+                              int(fx), int(fy), int(fz))
+        out_o[i] = o if w > 0 else 0.0
+        out_w[i] = w
+
+
+@njit(cache=True, inline="always")
+def _popcount8(m):
+    c = 0
+    for b in range(8):
+        c += (m >> b) & 1
+    return c
+
+
+@njit(cache=True)
+def volume_voxels(T, threshold, mode):
+    """Observed volume, in finest voxels, with o < threshold (mode 0) or o > threshold (1).
+
+    Coarse cells count at their true size.
+    """
+    nd_f = T[T_ND_F]
+    nd_u = T[T_ND_U]
+    nd_i = T[T_ND_I]
+    bk_o = T[T_BK_O]
+    bk_w = T[T_BK_W]
+    bk_i = T[T_BK_I]
+    total = 0.0
+    for nid in range(T[T_META][M_NODES_HW]):
+        lv = nd_i[nid, ND_LEVEL]
+        if lv < 0:
+            continue
+        if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
+            b = nd_i[nid, ND_BLOCK]
+            s = bk_i[b, BK_SCALE]
+            n = 8 >> s
+            cell = float(1 << (3 * s))
+            for c in range(n * n * n):
+                if bk_w[b, c] > 0:
+                    o = bk_o[b, c]
+                    if (mode == 0 and o < threshold) or (mode == 1 and o > threshold):
+                        total += cell
+            continue
+        if nd_u[nid, ND_W] == 0:
+            continue
+        o = nd_f[nid, ND_O]
+        if not ((mode == 0 and o < threshold) or (mode == 1 and o > threshold)):
+            continue
+        if lv == BLOCK_LEVEL:
+            total += 512.0
+        else:
+            missing = 8 - _popcount8(nd_u[nid, ND_MASK])
+            total += missing * float(1 << (3 * (lv - 1)))
+    return total
+
+
+@njit(cache=True)
+def _leaf_pass(T, observed_only, lo, hi, fill, coords, size, log_odds, observed):
+    """Count (fill=False) or write the leaves intersecting voxel box [lo, hi)."""
+    nd_f = T[T_ND_F]
+    nd_u = T[T_ND_U]
+    nd_i = T[T_ND_I]
+    bk_o = T[T_BK_O]
+    bk_w = T[T_BK_W]
+    bk_i = T[T_BK_I]
+    k = 0
+    for nid in range(T[T_META][M_NODES_HW]):
+        lv = nd_i[nid, ND_LEVEL]
+        if lv < 0:
+            continue
+        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+        e = 1 << lv
+        if (x * e >= hi[0] or y * e >= hi[1] or z * e >= hi[2]
+                or (x + 1) * e <= lo[0] or (y + 1) * e <= lo[1] or (z + 1) * e <= lo[2]):
+            continue
+        if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
+            b = nd_i[nid, ND_BLOCK]
+            s = bk_i[b, BK_SCALE]
+            n = 8 >> s
+            ce = 1 << s
+            for i in range(n):
+                for j in range(n):
+                    for kk in range(n):
+                        c = (i * n + j) * n + kk
+                        w = bk_w[b, c]
+                        if observed_only and w == 0:
+                            continue
+                        cx_, cy_, cz_ = x * 8 + i * ce, y * 8 + j * ce, z * 8 + kk * ce
+                        if (cx_ >= hi[0] or cy_ >= hi[1] or cz_ >= hi[2] or cx_ + ce <= lo[0]
+                                or cy_ + ce <= lo[1] or cz_ + ce <= lo[2]):
+                            continue
+                        if fill:
+                            coords[k, 0], coords[k, 1], coords[k, 2] = cx_, cy_, cz_
+                            size[k] = ce
+                            log_odds[k] = bk_o[b, c] if w > 0 else 0.0
+                            observed[k] = w > 0
+                        k += 1
+            continue
+        w = nd_u[nid, ND_W]
+        if observed_only and w == 0:
+            continue
+        o = nd_f[nid, ND_O] if w > 0 else 0.0
+        mask = nd_u[nid, ND_MASK]
+        if mask == 0:
+            if fill:
+                coords[k, 0], coords[k, 1], coords[k, 2] = x * e, y * e, z * e
+                size[k] = e
+                log_odds[k] = o
+                observed[k] = w > 0
+            k += 1
+            continue
+        h = e >> 1
+        for c in range(8):
+            if mask & (1 << c):
+                continue
+            cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+            if (cx_ * h >= hi[0] or cy_ * h >= hi[1] or cz_ * h >= hi[2] or (cx_ + 1) * h <= lo[0]
+                    or (cy_ + 1) * h <= lo[1] or (cz_ + 1) * h <= lo[2]):
+                continue
+            if fill:
+                coords[k, 0], coords[k, 1], coords[k, 2] = cx_ * h, cy_ * h, cz_ * h
+                size[k] = h
+                log_odds[k] = o
+                observed[k] = w > 0
+            k += 1
+    return k
+
+
+def leaves_arrays(T, observed_only: bool, lo: np.ndarray, hi: np.ndarray):
+    """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32, observed (N,) bool)."""
+    lo = np.asarray(lo, np.int64)
+    hi = np.asarray(hi, np.int64)
+    e3 = np.zeros((0, 3), np.int64)
+    e1 = np.zeros(0, np.int64)
+    n = _leaf_pass(T, observed_only, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_))
+    coords = np.empty((n, 3), np.int64)
+    size = np.empty(n, np.int64)
+    log_odds = np.empty(n, np.float32)
+    observed = np.empty(n, np.bool_)
+    _leaf_pass(T, observed_only, lo, hi, True, coords, size, log_odds, observed)
+    return coords, size, log_odds, observed
+
+
+@njit(cache=True)
+def observed_bounds(T):
+    """(lo (3,), hi (3,)) int64 voxel box of all observed data; lo > hi when none."""
+    nd_u = T[T_ND_U]
+    nd_i = T[T_ND_I]
+    bk_w = T[T_BK_W]
+    bk_i = T[T_BK_I]
+    n_side = T[T_META][M_N]
+    lo = np.full(3, n_side, np.int64)
+    hi = np.zeros(3, np.int64)
+    for nid in range(T[T_META][M_NODES_HW]):
+        lv = nd_i[nid, ND_LEVEL]
+        if lv < 0:
+            continue
+        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+        e = 1 << lv
+        if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
+            b = nd_i[nid, ND_BLOCK]
+            s = bk_i[b, BK_SCALE]
+            n = 8 >> s
+            ce = 1 << s
+            for i in range(n):
+                for j in range(n):
+                    for kk in range(n):
+                        if bk_w[b, (i * n + j) * n + kk] > 0:
+                            c0 = (x * 8 + i * ce, y * 8 + j * ce, z * 8 + kk * ce)
+                            for a in range(3):
+                                lo[a] = min(lo[a], c0[a])
+                                hi[a] = max(hi[a], c0[a] + ce)
+            continue
+        if nd_u[nid, ND_W] == 0:
+            continue
+        mask = nd_u[nid, ND_MASK]
+        h = e >> 1
+        for c in range(8):
+            if mask & (1 << c):
+                continue
+            if lv == BLOCK_LEVEL:
+                c0 = (x * e, y * e, z * e)
+                ce = e
+            else:
+                cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+                c0 = (cx_ * h, cy_ * h, cz_ * h)
+                ce = h
+            for a in range(3):
+                lo[a] = min(lo[a], c0[a])
+                hi[a] = max(hi[a], c0[a] + ce)
+            if lv == BLOCK_LEVEL:
+                break
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _paint(o_grid, w_grid, lo, c0x, c0y, c0z, e, o, w):
+    gx, gy, gz = o_grid.shape
+    x0 = max(c0x - lo[0], 0)
+    y0 = max(c0y - lo[1], 0)
+    z0 = max(c0z - lo[2], 0)
+    x1 = min(c0x + e - lo[0], gx)
+    y1 = min(c0y + e - lo[1], gy)
+    z1 = min(c0z + e - lo[2], gz)
+    for a in range(x0, x1):
+        for b in range(y0, y1):
+            for c in range(z0, z1):
+                o_grid[a, b, c] = o
+                w_grid[a, b, c] = w
+
+
+@njit(cache=True)
+def fill_dense(T, lo, o_grid, obs_grid):
+    """Paint every observed leaf into grids whose [0, 0, 0] is voxel ``lo``."""
+    nd_f = T[T_ND_F]
+    nd_u = T[T_ND_U]
+    nd_i = T[T_ND_I]
+    bk_o = T[T_BK_O]
+    bk_w = T[T_BK_W]
+    bk_i = T[T_BK_I]
+    gx, gy, gz = o_grid.shape
+    hi0, hi1, hi2 = lo[0] + gx, lo[1] + gy, lo[2] + gz
+    for nid in range(T[T_META][M_NODES_HW]):
+        lv = nd_i[nid, ND_LEVEL]
+        if lv < 0:
+            continue
+        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+        e = 1 << lv
+        if (x * e >= hi0 or y * e >= hi1 or z * e >= hi2
+                or (x + 1) * e <= lo[0] or (y + 1) * e <= lo[1] or (z + 1) * e <= lo[2]):
+            continue
+        if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
+            b = nd_i[nid, ND_BLOCK]
+            s = bk_i[b, BK_SCALE]
+            n = 8 >> s
+            ce = 1 << s
+            for i in range(n):
+                for j in range(n):
+                    for kk in range(n):
+                        c = (i * n + j) * n + kk
+                        if bk_w[b, c] > 0:
+                            _paint(o_grid, obs_grid, lo, x * 8 + i * ce, y * 8 + j * ce, z * 8 + kk * ce,
+                                   ce, bk_o[b, c], True)
+            continue
+        if nd_u[nid, ND_W] == 0:
+            continue
+        o = nd_f[nid, ND_O]
+        mask = nd_u[nid, ND_MASK]
+        if mask == 0:
+            _paint(o_grid, obs_grid, lo, x * e, y * e, z * e, e, o, True)
+            continue
+        h = e >> 1
+        for c in range(8):
+            if not mask & (1 << c):
+                cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+                _paint(o_grid, obs_grid, lo, cx_ * h, cy_ * h, cz_ * h, h, o, True)
+
+
+@njit(cache=True)
+def max_in_box(T, lo, hi):
+    """Max o over finest voxels in [lo, hi) (voxel units, inside the cube); unobserved = 0."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    k_top = meta[M_K]
+    stack = np.empty(8 * (k_top + 1) + 8, np.int64)
+    top = 0
+    stack[top] = ot.ix_get(dense, linfo, hkeys, hvals, meta, k_top, 0, 0, 0)
+    top += 1
+    best = -np.inf
+    while top > 0:
+        top -= 1
+        nid = stack[top]
+        lv = nd_i[nid, ND_LEVEL]
+        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+        e = 1 << lv
+        x0, y0, z0 = x * e, y * e, z * e
+        if x0 >= hi[0] or y0 >= hi[1] or z0 >= hi[2] or x0 + e <= lo[0] or y0 + e <= lo[1] or z0 + e <= lo[2]:
+            continue
+        if (x0 >= lo[0] and y0 >= lo[1] and z0 >= lo[2]
+                and x0 + e <= hi[0] and y0 + e <= hi[1] and z0 + e <= hi[2]):
+            m = nd_f[nid, ND_MAX]
+            if nd_u[nid, ND_UNOBS] and m < 0.0:
+                m = 0.0
+            best = max(best, m)
+            continue
+        if lv == BLOCK_LEVEL:
+            b = nd_i[nid, ND_BLOCK]
+            if b < 0:
+                best = max(best, nd_f[nid, ND_O] if nd_u[nid, ND_W] > 0 else 0.0)
+                continue
+            s = bk_i[b, BK_SCALE]
+            n = 8 >> s
+            ce = 1 << s
+            for i in range(n):
+                cx0 = x0 + i * ce
+                if cx0 >= hi[0] or cx0 + ce <= lo[0]:
+                    continue
+                for j in range(n):
+                    cy0 = y0 + j * ce
+                    if cy0 >= hi[1] or cy0 + ce <= lo[1]:
+                        continue
+                    for kk in range(n):
+                        cz0 = z0 + kk * ce
+                        if cz0 >= hi[2] or cz0 + ce <= lo[2]:
+                            continue
+                        c = (i * n + j) * n + kk
+                        best = max(best, bk_o[b, c] if bk_w[b, c] > 0 else 0.0)
+            continue
+        mask = nd_u[nid, ND_MASK]
+        h = e >> 1
+        own = nd_f[nid, ND_O] if nd_u[nid, ND_W] > 0 else 0.0
+        for c in range(8):
+            cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+            if (cx_ * h >= hi[0] or cy_ * h >= hi[1] or cz_ * h >= hi[2] or (cx_ + 1) * h <= lo[0]
+                    or (cy_ + 1) * h <= lo[1] or (cz_ + 1) * h <= lo[2]):
+                continue
+            if mask & (1 << c):
+                stack[top] = ot.ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
+                top += 1
+            else:
+                best = max(best, own)
+    return best
+
+
+@njit(cache=True)
+def _segment_free(T, ax, ay, az, bx, by, bz, threshold):
+    """Whether every finest voxel the segment a-b (voxel units) crosses has o < threshold."""
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    n_side = meta[M_N]
+    for v in (ax, ay, az, bx, by, bz):
+        if not (v >= 0.0 and v < n_side):
+            return False
+    p = (ax, ay, az)
+    d = (bx - ax, by - ay, bz - az)
+    vx, vy, vz = int(ax), int(ay), int(az)
+    ex, ey, ez = int(bx), int(by), int(bz)
+    cur = np.array([vx, vy, vz], np.int64)
+    step = np.zeros(3, np.int64)
+    t_max = np.full(3, np.inf)
+    t_delta = np.full(3, np.inf)
+    for a in range(3):
+        if d[a] > 0:
+            step[a] = 1
+            t_max[a] = (cur[a] + 1 - p[a]) / d[a]
+            t_delta[a] = 1.0 / d[a]
+        elif d[a] < 0:
+            step[a] = -1
+            t_max[a] = (p[a] - cur[a]) / -d[a]
+            t_delta[a] = -1.0 / d[a]
+    for _ in range(3 * n_side + 3):
+        o, w = ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta,
+                              cur[0], cur[1], cur[2])
+        if w == 0 or o >= threshold:
+            return False
+        if cur[0] == ex and cur[1] == ey and cur[2] == ez:
+            return True
+        a = 0
+        if t_max[1] < t_max[a]:
+            a = 1
+        if t_max[2] < t_max[a]:
+            a = 2
+        if t_max[a] > 1.0:
+            return True
+        cur[a] += step[a]
+        if cur[a] < 0 or cur[a] >= n_side:
+            return True
+        t_max[a] += t_delta[a]
+    return True
+
+
+@njit(parallel=True, cache=True)
+def segments_free(T, a, b, origin, voxel_size, threshold, out):
+    """:func:`_segment_free` for many world-space segments a[i] -> b[i] (m)."""
+    for i in prange(a.shape[0]):
+        out[i] = _segment_free(T, (a[i, 0] - origin[0]) / voxel_size, (a[i, 1] - origin[1]) / voxel_size,
+                               (a[i, 2] - origin[2]) / voxel_size, (b[i, 0] - origin[0]) / voxel_size,
+                               (b[i, 1] - origin[1]) / voxel_size, (b[i, 2] - origin[2]) / voxel_size,
+                               threshold)

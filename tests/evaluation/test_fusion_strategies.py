@@ -1,0 +1,149 @@
+"""The five fusion strategies of DESIGN §3.6 on hand-made frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pdcmap.errors import ConfigError, DataError
+from pdcmap.evaluation.fusion import (
+    STRATEGIES,
+    FusionConfig,
+    fuse,
+    model_sigma,
+    parse_strategies,
+)
+from pdcmap.mapping.config import interiornet, tum
+
+NAN = np.nan
+SENSOR = interiornet()  # sigma(z) = clamp(0.0016 z^2, 0.005, 0.02)
+
+# 2 x 4 frame. Raw: valid 2 m, 3 m; holes as 0, NaN, 0, 0, NaN, -1.
+RAW = np.array([[2.0, 0.0, NAN, 3.0], [0.0, 0.0, NAN, -1.0]], np.float32)
+# Completion: depth everywhere except one pixel the network left empty (0).
+COMPLETED = np.array([[2.1, 4.0, 1.0, 3.2], [2.5, 0.0, 5.0, 3.0]], np.float32)
+# Network sigma: at 4 m sigma(z) = 0.0256 -> clamp 0.02, 2x = 0.04; at 1 m 0.005 -> 0.01;
+# at 2.5 m 0.01 -> 0.02; at 5 m 0.02 -> 0.04; at 3 m 0.0144 -> 0.0288.
+SIGMA = np.array([[0.01, 0.05, 0.009, 0.02], [0.03, 0.2, 0.039, 0.03]], np.float32)
+
+
+def quad(z):
+    return np.clip(0.0016 * np.float64(z) ** 2, 0.005, 0.02)
+
+
+def test_model_sigma_is_the_maps_quadratic_model():
+    s = model_sigma(RAW, SENSOR)
+    assert s[0, 0] == pytest.approx(quad(2.0)) and s[0, 3] == pytest.approx(quad(3.0))
+    assert np.all(s[~(np.nan_to_num(RAW) > 0)] == 0)
+    # TUM preset clamps differently: 0.0025 * 1^2 -> 0.0098.
+    assert model_sigma(np.array([[1.0]], np.float32), tum())[0, 0] == pytest.approx(0.0098)
+
+
+def test_R_is_raw_depth_with_the_sensor_model():
+    f = fuse("R", RAW, sensor=SENSOR)
+    np.testing.assert_array_equal(f.depth, [[2, 0, 0, 3], [0, 0, 0, 0]])
+    assert f.depth.dtype == np.float32
+    assert f.sigma is None and f.free_only is None  # map's own quadratic sigma
+    # R ignores any completion given.
+    g = fuse("R", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    np.testing.assert_array_equal(g.depth, f.depth)
+
+
+def test_C_uses_completion_everywhere_with_network_sigma_and_free_only_rule():
+    f = fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    expected_depth = COMPLETED.copy()
+    np.testing.assert_allclose(f.depth, expected_depth)
+    np.testing.assert_allclose(f.sigma[COMPLETED > 0], SIGMA[COMPLETED > 0])
+    assert f.sigma[1, 1] == 0  # no completed depth there
+    limit = 2 * quad(COMPLETED)
+    expected_free = (SIGMA > limit) & (COMPLETED > 0)
+    np.testing.assert_array_equal(f.free_only, expected_free)
+    # Hand check: (0,1) 0.05 > 0.04 yes; (0,2) 0.009 < 0.01 no; (1,0) 0.03 > 0.02 yes;
+    # (1,2) 0.039 < 0.04 no; (1,3) 0.03 > 0.0288 yes; (0,0) 0.01 < 0.0141 no.
+    np.testing.assert_array_equal(f.free_only, [[False, True, False, False], [True, False, False, True]])
+
+
+def test_RC_quadratic_fills_holes_with_completion_and_quadratic_sigma():
+    f = fuse("RC-quadratic", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    np.testing.assert_allclose(f.depth, [[2.0, 4.0, 1.0, 3.0], [2.5, 0.0, 5.0, 3.0]])
+    assert f.sigma is None and f.free_only is None
+    # The network sigma is not needed.
+    g = fuse("RC-quadratic", RAW, COMPLETED, None, sensor=SENSOR)
+    np.testing.assert_array_equal(g.depth, f.depth)
+
+
+def test_RC_maxdepth_fills_every_hole_with_8m_and_three_sigma_8m():
+    f = fuse("RC-maxdepth", RAW, sensor=SENSOR)
+    np.testing.assert_allclose(f.depth, [[2.0, 8.0, 8.0, 3.0], [8.0, 8.0, 8.0, 8.0]])
+    np.testing.assert_allclose(f.sigma[0, [0, 3]], [quad(2.0), quad(3.0)], rtol=1e-6)
+    hole = ~(np.nan_to_num(RAW) > 0)
+    np.testing.assert_allclose(f.sigma[hole], 8.0 / 3.0, rtol=1e-6)
+    assert f.free_only is None
+    g = fuse("RC-maxdepth", RAW, sensor=SENSOR, config=FusionConfig(max_depth_fill_m=6.0,
+                                                                        max_depth_three_sigma_m=3.0))
+    np.testing.assert_allclose(g.depth[hole], 6.0)
+    np.testing.assert_allclose(g.sigma[hole], 1.0)
+
+
+def test_RC_ours_keeps_raw_with_quadratic_sigma_and_fills_holes_with_network():
+    f = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    np.testing.assert_allclose(f.depth, [[2.0, 4.0, 1.0, 3.0], [2.5, 0.0, 5.0, 3.0]])
+    # Raw pixels: quadratic sigma of the *raw* depth, not the network's.
+    assert f.sigma[0, 0] == pytest.approx(quad(2.0))
+    assert f.sigma[0, 3] == pytest.approx(quad(3.0))
+    # Filled pixels: the network sigma.
+    np.testing.assert_allclose(f.sigma[[0, 0, 1, 1, 1], [1, 2, 0, 2, 3]], SIGMA[[0, 0, 1, 1, 1], [1, 2, 0, 2, 3]])
+    assert f.sigma[1, 1] == 0 and f.depth[1, 1] == 0
+    # Free-only only among filled pixels: raw pixel (0,3) with sigma 0.02 < 0.0288 and
+    # (0,0) are never free-only even though the network was unsure there.
+    np.testing.assert_array_equal(f.free_only, [[False, True, False, False], [True, False, False, True]])
+    assert not f.free_only[~(np.nan_to_num(RAW) <= 0)].any()
+
+
+def test_free_only_factor_is_configurable():
+    strict = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_factor=1.0))
+    loose = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_factor=3.0))
+    default = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    assert strict.free_only.sum() > default.free_only.sum() > loose.free_only.sum()
+    # factor 3: only (0,1) 0.05 > 0.06? no; (1,0) 0.03 > 0.03? no; (1,3) 0.03 > 0.0432? no.
+    assert loose.free_only.sum() == 0
+    off = fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_factor=float("inf")))
+    assert off.free_only is None
+
+
+def test_bad_completion_inputs():
+    with pytest.raises(DataError, match="mismatched resolutions"):
+        fuse("RC", RAW, COMPLETED[:, :3], SIGMA[:, :3], sensor=SENSOR)
+    with pytest.raises(DataError, match="required"):
+        fuse("C", RAW, None, None, sensor=SENSOR)
+    with pytest.raises(DataError, match="network sigma"):
+        fuse("RC", RAW, COMPLETED, None, sensor=SENSOR)
+    # Non-positive or NaN sigma: the pixel is not integrated rather than given sigma 0.
+    bad = SIGMA.copy()
+    bad[0, 1] = 0.0
+    bad[1, 0] = np.nan
+    f = fuse("RC", RAW, COMPLETED, bad, sensor=SENSOR)
+    assert f.depth[0, 1] == 0 and f.depth[1, 0] == 0
+
+
+def test_every_strategy_by_name():
+    for name in STRATEGIES:
+        f = fuse(name, RAW, COMPLETED, SIGMA, sensor=SENSOR)
+        assert f.depth.shape == RAW.shape and f.depth.dtype == np.float32
+        assert np.all(np.isfinite(f.depth)) and np.all(f.depth >= 0)
+        if f.sigma is not None:
+            assert np.all(f.sigma[f.depth > 0] > 0)
+        kw = f.integrate_kwargs()
+        assert set(kw) == {"depth", "sigma", "free_only"}
+    with pytest.raises(ConfigError, match="unknown fusion strategy"):
+        fuse("RC-best", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+
+
+def test_parse_strategies():
+    assert parse_strategies("R, C,RC-quadratic,RC-maxdepth,RC") == list(STRATEGIES)
+    with pytest.raises(ConfigError, match="unknown"):
+        parse_strategies("R,X")
+    with pytest.raises(ConfigError, match="twice"):
+        parse_strategies("R,R")
+    with pytest.raises(ConfigError):
+        parse_strategies("")

@@ -1,0 +1,209 @@
+"""Mapping a sequence with a strategy: outputs, resume, bad input."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pdcmap.data.frame import Frame, InMemorySequence
+from pdcmap.errors import ConfigError, DataError
+from pdcmap.evaluation.runner import (
+    GROUND_TRUTH,
+    BaselineCompletion,
+    CompletedFolder,
+    SequenceMapper,
+    map_sequence,
+)
+
+from pdcmap.mapping import OccupancyMap
+
+from _eval_scene import OracleCompletion, map_config, room_sequence
+
+
+@pytest.fixture(scope="module")
+def room():
+    return room_sequence(8)
+
+
+def assert_same_map(a, b):
+    sa, sb = a.state_dict(), b.state_dict()
+    assert sa.keys() == sb.keys()
+    for key in sa:
+        if isinstance(sa[key], np.ndarray):
+            np.testing.assert_array_equal(sa[key], sb[key], err_msg=key)
+        else:
+            assert sa[key] == sb[key], key
+
+
+def read_csv(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_map_sequence_writes_map_and_per_frame_csv(tmp_path, room):
+    cfg = map_config()
+    result = map_sequence(room, "R", cfg, tmp_path, save_every=3, progress=False)
+    m = result.maps["R"]
+    assert m.frames_integrated == len(room)
+    assert (tmp_path / "map.pdcmap").is_file()
+    rows = read_csv(tmp_path / "frames.csv")
+    assert [int(r["frame"]) for r in rows] == list(range(len(room)))
+    free = np.array([float(r["free_m3"]) for r in rows])
+    assert free[-1] == pytest.approx(m.free_volume(0.0004))
+    # One observation gives l_min = -5.0 > -7.8: free (p < 0.04 %) needs two.
+    assert free[0] == 0 and free[-1] > free[2] > 0  # turning around discovers more
+    assert float(rows[-1]["occupied_m3"]) == pytest.approx(m.occupied_volume())
+    assert_same_map(OccupancyMap.load(tmp_path / "map.pdcmap"), m)
+
+
+class Interrupt(Exception):
+    pass
+
+
+@pytest.mark.parametrize("strategy", ["R", "RC"])
+def test_resume_gives_the_same_map_as_an_uninterrupted_run(tmp_path, room, strategy):
+    cfg = map_config()
+    completion = OracleCompletion(sigma=0.05, noise=0.02)
+    full = map_sequence(room, strategy, cfg, tmp_path / "full", completion=completion, save_every=3,
+                        progress=False)
+
+    def kill_at_5(i, frame, maps, extra):
+        if i == 4:  # frames 0..4 integrated, last checkpoint after frame 2
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        map_sequence(room, strategy, cfg, tmp_path / "cut", completion=completion, save_every=3,
+                     progress=False, on_step=kill_at_5)
+    assert not (tmp_path / "cut" / "map.pdcmap").exists()
+    # Only the newest checkpoint's files are kept (saved after frames 3 of 8).
+    assert [p.name for p in (tmp_path / "cut" / "checkpoint").glob("*.pdcmap")] == ["map0_000003.pdcmap"]
+    resumed = map_sequence(room, strategy, cfg, tmp_path / "cut", completion=completion, save_every=3,
+                           resume=True, progress=False)
+    assert resumed.resumed_from == 3
+    assert_same_map(resumed.maps[strategy], full.maps[strategy])
+    assert_same_map(OccupancyMap.load(tmp_path / "cut" / "map.pdcmap"), full.maps[strategy])
+    a, b = read_csv(tmp_path / "full" / "frames.csv"), read_csv(tmp_path / "cut" / "frames.csv")
+    assert [(r["frame"], r["free_m3"], r["occupied_m3"]) for r in a] == \
+        [(r["frame"], r["free_m3"], r["occupied_m3"]) for r in b]
+    # A finished run deletes its checkpoint (map.pdcmap holds the result).
+    assert not (tmp_path / "cut" / "checkpoint").exists()
+
+
+def test_resume_without_checkpoint_starts_over_and_other_settings_are_refused(tmp_path, room):
+    cfg = map_config()
+    r = map_sequence(room, "R", cfg, tmp_path, resume=True, progress=False, keep_checkpoint=True)
+    assert r.resumed_from == 0 and r.maps["R"].frames_integrated == len(room)
+    with pytest.raises(ConfigError, match="other settings"):
+        map_sequence(room, "RC-maxdepth", cfg, tmp_path, resume=True, progress=False)
+
+
+def test_strategies_needing_completion_refuse_to_run_without(tmp_path, room):
+    cfg = map_config()
+    for s in ("C", "RC", "RC-quadratic"):
+        with pytest.raises(ConfigError, match="need a completion"):
+            SequenceMapper(room, [s], cfg, tmp_path)
+    with pytest.raises(ConfigError, match="unknown fusion strategy"):
+        SequenceMapper(room, ["RCC"], cfg, tmp_path)
+
+
+def test_completion_is_shared_between_tracks(tmp_path, room):
+    cfg = map_config()
+    completion = OracleCompletion()
+    SequenceMapper(room, ["C", "RC", "RC-quadratic", "R"], cfg, tmp_path, completion=completion,
+                   volume_every=0, progress=False).run()
+    assert completion.calls == len(room)
+
+
+def _with_pose(seq, index, T):
+    frames = [seq[i] for i in range(len(seq))]
+    frames[index] = replace(frames[index], T_WC=T)
+    return InMemorySequence(frames, name="bad")
+
+
+@pytest.mark.parametrize("bad", [None, np.full((4, 4), np.nan), np.diag([2.0, 1, 1, 1])])
+def test_missing_or_invalid_pose_is_a_data_error(tmp_path, room, bad):
+    cfg = map_config()
+    seq = _with_pose(room, 2, bad)
+    with pytest.raises(DataError, match="frame 2"):
+        map_sequence(seq, "R", cfg, tmp_path, progress=False)
+
+
+def test_reference_track_needs_ground_truth(tmp_path, room):
+    cfg = map_config()
+    frames = [replace(room[i], depth_gt=None) for i in range(3)]
+    with pytest.raises(DataError, match="ground-truth depth"):
+        SequenceMapper(InMemorySequence(frames), [GROUND_TRUTH], cfg, tmp_path, progress=False).run()
+
+
+# ----------------------------------------------------------------- completion folders
+
+
+def _complete(seq, out):
+    from pdcmap.completion.completed_io import complete_sequence
+    from pdcmap.completion.methods import load_method
+
+    complete_sequence(seq, load_method("ipbasic"), out, info={"method": "ipbasic"}, copy_source=False,
+                      progress=False)
+    return out
+
+
+def test_completion_folder_roundtrip_matches_baseline(tmp_path, room):
+    folder = CompletedFolder(_complete(room, tmp_path / "comp"))
+    folder.check(room)
+    live = BaselineCompletion("ipbasic")
+    d1, s1 = folder.complete(3, room[3])
+    d2, s2 = live.complete(3, room[3])
+    valid = d2 > 0
+    np.testing.assert_allclose(d1[valid], d2[valid], atol=1.5 / 2000)  # PNG quantisation
+    assert np.all(np.isfinite(s1[d1 > 0]))
+
+
+def test_completion_folder_with_fewer_frames_is_a_data_error(tmp_path, room):
+    short = InMemorySequence([room[i] for i in range(5)])
+    folder = CompletedFolder(_complete(short, tmp_path / "comp"))
+    cfg = map_config()
+    with pytest.raises(DataError, match="5 completed frames but the sequence has 8"):
+        map_sequence(room, "RC", cfg, tmp_path / "out", completion=folder, progress=False)
+
+
+def test_completion_folder_of_another_resolution_is_a_data_error(tmp_path, room):
+    import cv2
+
+    small = []
+    for i in range(len(room)):
+        f = room[i]
+        intr = f.intrinsics.scaled(20, 15)
+        small.append(Frame(rgb=cv2.resize(f.rgb, (20, 15), interpolation=cv2.INTER_AREA),
+                           depth=cv2.resize(f.depth, (20, 15), interpolation=cv2.INTER_NEAREST),
+                           T_WC=f.T_WC, timestamp=f.timestamp, intrinsics=intr))
+    folder = CompletedFolder(_complete(InMemorySequence(small), tmp_path / "comp"))
+    cfg = map_config()
+    with pytest.raises(DataError, match="20x15.*40x30"):
+        map_sequence(room, "C", cfg, tmp_path / "out", completion=folder, progress=False)
+
+
+def test_unknown_baseline_is_a_config_error():
+    with pytest.raises(ConfigError):
+        BaselineCompletion("magic")
+
+
+def test_build_map_config_centres_the_cube_on_the_scene(room):
+    from pdcmap.evaluation.runner import FirstFrames, build_map_config
+
+    cfg = build_map_config(room, preset="tum", voxel_size=0.05, map_size=6.4)
+    assert cfg.sensor.k_sigma == pytest.approx(0.0025)  # the TUM preset
+    centre = np.asarray(cfg.origin) + cfg.cube_size / 2
+    np.testing.assert_allclose(centre, room.poses[:, :3, 3].mean(axis=0), atol=0.05)
+    assert np.allclose(np.asarray(cfg.origin) / 0.05, np.round(np.asarray(cfg.origin) / 0.05))
+
+    # A synthetic layout's meta.yaml bounds (the rooms) win over the camera positions.
+    class WithMeta(FirstFrames):
+        meta = {"scene": {"bounds": [[0.0, 0.0, 0.0], [12.0, 8.0, 4.0]]}}
+
+    cfg = build_map_config(WithMeta(room, len(room)), voxel_size=0.05, map_size=15.0)
+    np.testing.assert_allclose(np.asarray(cfg.origin) + cfg.cube_size / 2, [6.0, 4.0, 2.0], atol=0.05)
+    with pytest.raises(ConfigError, match="preset"):
+        build_map_config(room, preset="kinect")
