@@ -26,7 +26,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("out", metavar="OUT", help="data set folder")
     p.add_argument("--train-scenes", type=int, default=40, metavar="N", help="training scenes (default 40)")
-    p.add_argument("--val-scenes", type=int, default=4, metavar="N", help="validation scenes (default 4)")
+    p.add_argument("--val-scenes", type=int, default=6, metavar="N", help="validation scenes (default 6)")
     p.add_argument("--test-scenes", type=int, default=6, metavar="N", help="test scenes (default 6)")
     p.add_argument("--frames", type=int, default=50, metavar="N", help="frames per scene (default 50)")
     p.add_argument("--size", type=_size, default=(320, 240), metavar="WxH", help="image size (default 320x240)")

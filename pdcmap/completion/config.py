@@ -35,6 +35,9 @@ class ModelConfig:
         Spectral normalisation of the gated convolutions' weights.
     normals_width, boundary_width, bc_width : int
         Base widths of the normal, boundary and boundary-consistency U-Nets.
+    aux_downsample : int
+        The normal and boundary networks run at 1 / this of the model resolution
+        (1, 2 or 4; their outputs are upsampled bilinearly).
     depth_norm_m : float
         Fixed constant (metres) that depth is divided by at the network input.
     residual_scale_m : float
@@ -58,6 +61,7 @@ class ModelConfig:
     normals_width: int = 12
     boundary_width: int = 12
     bc_width: int = 8
+    aux_downsample: int = 1
     depth_norm_m: float = 10.0
     residual_scale_m: float = 1.0
     sigma_unit_m: float = 0.1
@@ -74,6 +78,11 @@ class ModelConfig:
         for name in ("normals_width", "boundary_width", "bc_width", "image_width"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.aux_downsample not in (1, 2, 4):
+            raise ValueError(f"aux_downsample must be 1, 2 or 4, got {self.aux_downsample}")
+        if self.multiple < 8 * self.aux_downsample or self.multiple % (8 * self.aux_downsample):
+            raise ValueError(f"multiple must be a multiple of 8 * aux_downsample = {8 * self.aux_downsample}, "
+                             f"got {self.multiple}")
         if self.multiple < 8 or self.multiple % 8:
             raise ValueError(f"multiple must be a multiple of 8, got {self.multiple}")
         if self.sigma_init_m <= self.sigma_eps_m:

@@ -69,32 +69,47 @@ def _with_fill(x: torch.Tensor) -> torch.Tensor:
     return torch.cat([x, filled, level], dim=1)
 
 
+def _downsample(x: torch.Tensor, factor: int) -> torch.Tensor:
+    return x if factor == 1 else F.avg_pool2d(x, factor)
+
+
+def _upsample(x: torch.Tensor, size: torch.Size) -> torch.Tensor:
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+
+
 class NormalNet(nn.Module):
     """RGB-D -> unit surface normals.
 
     Input: the auxiliary tensor of :func:`pdcmap.completion.inputs.aux_input`
     ``(B, 5, H, W)`` (RGB in [0, 1], scaled depth, validity mask); a push-pull fill of
     the depth is appended internally. Output ``(B, 3, H, W)`` unit vectors in the camera
-    frame.
+    frame. With ``downsample`` > 1 the U-Net runs at ``1 / downsample`` of the input
+    resolution (2x2 means in, bilinear upsampling out), which is 4x cheaper at 2.
     """
 
-    def __init__(self, width: int = 12):
+    def __init__(self, width: int = 12, downsample: int = 1):
         super().__init__()
+        self.downsample = downsample
         self.net = UNet(AUX_CHANNELS + 2, 3, width)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.normalize(self.net(_with_fill(x)), dim=1, eps=1e-6)
+        out = self.net(_downsample(_with_fill(x), self.downsample))
+        return F.normalize(_upsample(out, x.shape[-2:]), dim=1, eps=1e-6)
 
 
 class BoundaryNet(nn.Module):
-    """RGB -> per-pixel logits of none / occlusion / crease, ``(B, 3, H, W)``."""
+    """RGB -> per-pixel logits of none / occlusion / crease, ``(B, 3, H, W)`` (at
+    ``1 / downsample`` resolution inside, like :class:`NormalNet`)."""
 
-    def __init__(self, width: int = 12):
+    def __init__(self, width: int = 12, downsample: int = 1):
         super().__init__()
+        self.downsample = downsample
         self.net = UNet(3, 3, width)
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
-        return self.net(rgb)
+        return _upsample(self.net(_downsample(rgb, self.downsample)), rgb.shape[-2:])
 
 
 class BoundaryConsistencyNet(nn.Module):
@@ -232,8 +247,8 @@ class CompletionNet(nn.Module):
 def build_networks(config: ModelConfig) -> dict[str, nn.Module]:
     """The four networks of a model, freshly initialised (call after seeding torch)."""
     return {
-        "normals": NormalNet(config.normals_width),
-        "boundaries": BoundaryNet(config.boundary_width),
+        "normals": NormalNet(config.normals_width, config.aux_downsample),
+        "boundaries": BoundaryNet(config.boundary_width, config.aux_downsample),
         "completion": CompletionNet(config),
         "bc": BoundaryConsistencyNet(config.bc_width),
     }

@@ -34,7 +34,7 @@ from pdcmap.completion.inputs import (
     scaled_size,
 )
 from pdcmap.completion.layers import remove_spectral_norm
-from pdcmap.completion.networks import BoundaryNet, CompletionNet, NormalNet
+from pdcmap.completion.networks import BoundaryNet, CompletionNet, NormalNet, build_networks
 from pdcmap.errors import CheckpointError
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.pt"
@@ -125,7 +125,8 @@ class CompletionPipeline:
         a parametrised module would share its class with the original).
         """
         config = completion.config
-        copies = (NormalNet(config.normals_width), BoundaryNet(config.boundary_width), CompletionNet(config))
+        built = build_networks(config)
+        copies = (built["normals"], built["boundaries"], built["completion"])
         for copy, net in zip(copies, (normals, boundaries, completion)):
             copy.load_state_dict(net.state_dict())
         module = PipelineModule(*copies)
@@ -156,8 +157,8 @@ class CompletionPipeline:
         ckpt = load_checkpoint(path, kind="model")
         config: ModelConfig = ckpt["model_config_obj"]
         check_architecture(ckpt, config)
-        normals, boundaries = NormalNet(config.normals_width), BoundaryNet(config.boundary_width)
-        completion = CompletionNet(config)
+        built = build_networks(config)
+        normals, boundaries, completion = built["normals"], built["boundaries"], built["completion"]
         load_network(normals, ckpt, "normals")
         load_network(boundaries, ckpt, "boundaries")
         load_network(completion, ckpt, "completion")

@@ -328,11 +328,11 @@ class Trainer:
                 raise ConfigError(f"{self.out_dir} already holds a training run ({LAST}); "
                                   "pass --resume to continue it or choose another out_dir")
             self._initialise_from_checkpoints()
-        self.log = RunLog(self.out_dir, self.dist.main, cfg.tensorboard,
-                          self.progress.global_step if resume else None)
         if self.dist.main:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             save_yaml(cfg, self.out_dir / "config.yaml")
+        self.log = RunLog(self.out_dir, self.dist.main, cfg.tensorboard,
+                          self.progress.global_step if resume else None)
 
     # -- setup helpers
 
@@ -489,6 +489,9 @@ class Trainer:
                 p.requires_grad_(True)
             if cfg.model.variant == "frozen":
                 for p in self.nets["completion"].depth_parameters():
+                    p.requires_grad_(False)
+            if cfg.loss.lambda_bc == 0:  # unused: DDP requires every trained parameter to get a gradient
+                for p in self.nets["bc"].parameters():
                     p.requires_grad_(False)
         params = [p for p in model.parameters() if p.requires_grad]
         return model, params

@@ -2,27 +2,37 @@
 
 Per frame:
 
-1. :func:`prepare_frame` cleans the inputs (invalid pixels -> depth 0) and builds the
-   per-pixel sigma image; :func:`pdcmap.mapping.pyramid.build_pyramid` pools it.
-2. :func:`classify_octants` (one parallel pass per level, top-down from the root)
-   labels each octant SKIP, FREE or SPLIT against the pooled depth of its image
-   footprint. SPLIT octants' children form the next level's work list; SPLIT at block
-   level means "integrate voxel by voxel".
+1. :func:`prepare_frame` cleans the inputs into one packed (depth, 1 / (3 sigma)) image
+   (invalid pixels -> depth 0, free-space-only pixels -> negative second value);
+   :func:`pdcmap.mapping.pyramid.build_pyramid_packed` pools it.
+2. :func:`classify_octants` (one pass per level, top-down from the root, parallel for
+   long work lists) labels each octant SKIP, FREE, SPLIT or FRONT against the pooled
+   depth of its image footprint (:func:`classify_box_nb`). Split octants' children
+   form the next level's work list; at block level they are integrated voxel by voxel.
 3. :func:`apply_free` integrates FREE octants in bulk: one update of the node value and
    of every node and block already below it. The FREE test guarantees that every voxel
    centre inside would have received l_min, so bulk integration equals voxel-by-voxel
-   integration.
-4. :func:`allocate_blocks` creates the blocks to integrate; :func:`integrate_blocks`
-   (parallel over blocks) picks each block's scale, updates its cells with the inverse
-   sensor model and recomputes its summary.
+   integration exactly.
+4. :func:`allocate_blocks` finds or creates the blocks; :func:`integrate_blocks`
+   (parallel over blocks) picks each block's scale, classifies its eight half-block
+   sub-cubes the same way (skip / all l_min / cell by cell), updates cells with the
+   inverse sensor model and recomputes the block's summary.
 5. :func:`finish_frame` drops new blocks nothing reached, then recomputes summaries
    bottom-up along the traversed octants, pruning saturated free space.
+
+With ``free_space_integration_level`` 0 the result equals the dense reference
+integrator voxel for voxel. With coarse free-space integration (>= 1, the default),
+FRONT regions (wholly in front of the surface but over a partly valid footprint, e.g.
+speckled dropouts) are integrated in 2^3-voxel groups that share their centre's pixel,
+as a block at scale 1 would be (DESIGN §3.4: "blocks integrated only as free may stay
+at scale 1"); this gives free space, never occupancy, and only next to valid pixels.
 """
 
 from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -284,7 +294,7 @@ def _classify_octants(coords, level, R, t, fx, fy, cx, cy, width, height, pcells
     can_free : bool
         Whether octants of this level may be integrated as free in bulk.
     codes : (n,) int8
-        Output labels (see :func:`classify_box_nb`).
+        Output labels SKIP / FREE / SPLIT / FRONT (see :func:`classify_box_nb`).
     """
     size = voxel_size * (1 << level)
     ex0, ex1, ex2 = R[0, 0] * size, R[1, 0] * size, R[2, 0] * size
@@ -299,7 +309,7 @@ def _classify_octants(coords, level, R, t, fx, fy, cx, cy, width, height, pcells
         p2 = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz + t[2]
         code = classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx, fy, cx, cy,
                                width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free)
-        codes[i] = SPLIT if code == FRONT else code
+        codes[i] = code
 
 
 # Small work lists run serially: on a shared machine a parallel region can cost a
@@ -548,7 +558,8 @@ def _free_pairs(bk_o, bk_w, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy,
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
-def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, R, t, fx, fy, cx, cy, image, pcells, pinfo,
+def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, front, R, t, fx, fy, cx, cy, image,
+                     pcells, pinfo,
                      origin, voxel_size, near, k_tau, tau_min, tau_max, l_min, l_max, w_max,
                      z_thresholds, hysteresis, max_scale, coarse_free, n_updates):
     """Voxel-by-voxel integration of blocks (DESIGN §3.2-3.4), parallel over blocks.
@@ -557,10 +568,10 @@ def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, R, t, fx,
     depth, with ``hysteresis`` metres of margin. Each half-block sub-cube is then
     classified like an octant: skipped, integrated as free in one go (every cell gets
     l_min, exactly what the per-cell model gives there), or updated cell by cell from
-    each cell centre's nearest pixel. With ``coarse_free``, sub-cubes in front of the
-    surface over a partly valid footprint are integrated in 2^3-cell groups
-    (:func:`_free_pairs`). ``n_updates[i]`` receives the number of cells updated in
-    block ``bids[i]``.
+    each cell centre's nearest pixel. With ``coarse_free``, blocks (``front[i]``) and
+    sub-cubes in front of the surface over a partly valid footprint are integrated in
+    2^3-cell groups (:func:`_free_pairs`). ``n_updates[i]`` receives the number of cells
+    updated in block ``bids[i]``.
     """
     height, width = image.shape[0], image.shape[1]
     # Camera-frame half sizes of a box per unit of world edge (its bounding box).
@@ -596,7 +607,10 @@ def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, R, t, fx,
         p0y = c0y + h * (R[1, 0] + R[1, 1] + R[1, 2])
         p0z = c0z + h * (R[2, 0] + R[2, 1] + R[2, 2])
         cnt = 0
-        if n < 4:
+        if coarse_free and front[ii] and n >= 2:
+            cnt = _free_pairs(bk_o, bk_w, b, n, 0, 0, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
+                              l_min, w_max)
+        elif n < 4:
             cnt = _integrate_cells(bk_o, bk_w, b, n, 0, n, 0, n, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
                                    image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max)
         else:
@@ -696,6 +710,7 @@ def traverse(tree: ot.Octree, config, R, t, intr, width, height, pyr):
     -------
     free_levels : (n,) int64 ; free_coords : (n, 3) int32
     voxel_coords : (m, 3) int32 (blocks to integrate voxel by voxel)
+    voxel_front : (m,) bool (those blocks lie wholly in front of the surface)
     split_levels : (p,) int64 ; split_coords : (p, 3) int32 (ascending level)
     """
     fx, fy, cx, cy = intr
@@ -705,6 +720,7 @@ def traverse(tree: ot.Octree, config, R, t, intr, width, height, pyr):
     work = np.zeros((1, 3), np.int32)
     free_l, free_c, split_l, split_c = [], [], [], []
     voxel = np.zeros((0, 3), np.int32)
+    front = np.zeros(0, np.bool_)
     for level in range(tree.levels, BLOCK_LEVEL - 1, -1):
         if work.shape[0] == 0:
             break
@@ -716,18 +732,20 @@ def traverse(tree: ot.Octree, config, R, t, intr, width, height, pyr):
         if f.shape[0]:
             free_l.append(np.full(f.shape[0], level, np.int64))
             free_c.append(f)
-        s = work[codes == SPLIT]
+        split = (codes == SPLIT) | (codes == FRONT)
+        s = work[split]
         if level > BLOCK_LEVEL:
             split_l.append(np.full(s.shape[0], level, np.int64))
             split_c.append(s)
             work = children_of(s)
         else:
             voxel = s
+            front = codes[split] == FRONT
 
     def cat(parts, shape, dtype):
         return np.concatenate(parts) if parts else np.zeros(shape, dtype)
 
-    return (cat(free_l, (0,), np.int64), cat(free_c, (0, 3), np.int32), np.ascontiguousarray(voxel),
+    return (cat(free_l, (0,), np.int64), cat(free_c, (0, 3), np.int32), np.ascontiguousarray(voxel), front,
             cat(split_l[::-1], (0,), np.int64), cat(split_c[::-1], (0, 3), np.int32))
 
 
@@ -774,7 +792,7 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
     height, width = image.shape[:2]
     pyr = build_pyramid_packed(image)
     clock.lap("prepare")
-    free_l, free_c, voxel_c, split_l, split_c = traverse(tree, config, R, t, intr, width, height, pyr)
+    free_l, free_c, voxel_c, voxel_front, split_l, split_c = traverse(tree, config, R, t, intr, width, height, pyr)
     clock.lap("traverse")
     n_voxel = voxel_c.shape[0]
     tree.reserve(free_l.shape[0] + n_voxel + split_l.shape[0], n_voxel)
@@ -797,12 +815,13 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
     n_upd = np.zeros(n_voxel, np.int32)
     fx, fy, cx, cy = intr
     if n_voxel:
-        integrate_blocks(tree.bk_o, tree.bk_w, tree.bk_f, tree.bk_i, tree.nd_f, tree.nd_u, bids, is_new, R, t,
-                         fx, fy, cx, cy,
-                         image, pyr.cells, pyr.info, origin, config.voxel_size, config.near_plane,
-                         sensor.k_tau, sensor.tau_min, sensor.tau_max, l_min, l_max, w_max,
-                         z_thr, float(config.scale_hysteresis), int(config.max_scale),
-                         config.free_space_integration_level > 0, n_upd)
+        # Dynamic chunks: blocks differ a lot in cost (surface, holes, free space).
+        with numba.parallel_chunksize(32):
+            integrate_blocks(tree.bk_o, tree.bk_w, tree.bk_f, tree.bk_i, tree.nd_f, tree.nd_u, bids, is_new,
+                             voxel_front, R, t, fx, fy, cx, cy, image, pyr.cells, pyr.info, origin,
+                             config.voxel_size, config.near_plane, sensor.k_tau, sensor.tau_min, sensor.tau_max,
+                             l_min, l_max, w_max, z_thr, float(config.scale_hysteresis), int(config.max_scale),
+                             config.free_space_integration_level > 0, n_upd)
     clock.lap("voxels")
     finish_frame(tree.arrays(), bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a)
     clock.lap("propagate")

@@ -118,9 +118,12 @@ class OccupancyMap:
         """Live octree nodes (levels 3 and above)."""
         return self._tree.n_nodes
 
-    def memory_bytes(self) -> int:
-        """Bytes held by the map's arrays (pools grow by 1.5x, so this exceeds the data)."""
-        return self._tree.nbytes()
+    def memory_bytes(self, live: bool = False) -> int:
+        """Bytes of the map's arrays: pool capacity (default), or only live nodes and blocks.
+
+        Pools double when full; pages of unused capacity are not resident until written.
+        """
+        return self._tree.nbytes(live=live)
 
     # ---------------------------------------------------------------- integration
     def integrate(self, depth: np.ndarray, T_WC: np.ndarray, intrinsics, sigma: np.ndarray | None = None,
@@ -238,6 +241,10 @@ class OccupancyMap:
     def occupied_volume(self) -> float:
         """Observed volume (m^3) with o > 0."""
         return q.volume_voxels(self._tree.arrays(), 0.0, 1) * self.voxel_size ** 3
+
+    def observed_volume(self) -> float:
+        """Volume (m^3) of all observed space."""
+        return q.volume_voxels(self._tree.arrays(), np.inf, 0) * self.voxel_size ** 3
 
     # ---------------------------------------------------------------- bulk outputs
     def leaves(self, observed_only: bool = True, lo=None, hi=None) -> Leaves:

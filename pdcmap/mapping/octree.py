@@ -5,15 +5,17 @@ The map is an octree over a cube of N = 2^K voxels. Level j holds cells of 2^j v
 - **Nodes** exist at levels 3..K (level 3 = one 8^3-voxel block, level K = the root,
   which always exists). A node holds one value (o = L w, w) that stands for the part of
   its cube not covered by existing children ("own region"), the children mask
-  (levels >= 4) and summaries of its whole cube: max and min of o over the observed part
-  and whether any part is unobserved. A level-3 node may carry a **block**.
+  (levels >= 4) and summaries of its whole cube: max and min of o (unobserved space
+  holding o = 0, so the max is conservative for planners) and whether any part is
+  unobserved. A level-3 node may carry a **block**.
 - **Blocks** hold 8^3 voxels at one of scales 0..3: (8 >> s)^3 cells of 2^s voxels,
   stored in the first (8 >> s)^3 entries of a 512-entry row, so a scale change needs no
   reallocation. Cell (i, j, k) of a scale-s block is entry (i n + j) n + k, n = 8 >> s.
 
 A point's value is that of the finest existing node containing it (or of its block).
 A newly created node or block inherits the value of the finest node above it, so
-creating structure never changes the map.
+creating structure never changes the map. Cells store o = L w and the count w (uint8);
+w = 0 means unobserved, and then o = 0.
 
 Everything lives in flat NumPy arrays handed to numba kernels as one tuple (see
 :meth:`Octree.arrays`); nodes are found through a per-level index, dense for levels of
@@ -664,9 +666,15 @@ class Octree:
         hw = int(self.meta[M_NODES_HW])
         return np.flatnonzero(self.nd_i[:hw, ND_LEVEL] >= 0)
 
-    def nbytes(self) -> int:
-        """Bytes held by the pools and index."""
-        return sum(a.nbytes for a in self.arrays())
+    def nbytes(self, live: bool = False) -> int:
+        """Bytes held by the pools and index (``live``: only live nodes and blocks)."""
+        if not live:
+            return sum(a.nbytes for a in self.arrays())
+        per_node = sum(a.itemsize * (a.size // a.shape[0]) for a in (self.nd_f, self.nd_u, self.nd_i, self.nd_free))
+        per_block = sum(a.itemsize * (a.size // a.shape[0])
+                        for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free))
+        index = self.dense.nbytes + self.hkeys.nbytes + self.hvals.nbytes
+        return self.n_nodes * per_node + self.n_blocks * per_block + index
 
     # -- compact export / import (exact round trip) ----------------------------------
     def export(self) -> dict[str, np.ndarray]:

@@ -15,10 +15,9 @@ import numpy as np
 from numba import njit, prange
 
 from pdcmap.mapping import octree as ot
-from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BK_UNOBS, BLOCK_LEVEL, M_K, M_N, M_NODES_HW,
-                                   ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X,
-                                   ND_Y, ND_Z, T_BK_F, T_BK_I, T_BK_O, T_BK_W, T_META, T_ND_F, T_ND_I,
-                                   T_ND_U)
+from pdcmap.mapping.octree import (BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, ND_BLOCK, ND_LEVEL,
+                                   ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z, T_BK_I,
+                                   T_BK_O, T_BK_W, T_META, T_ND_F, T_ND_I, T_ND_U)
 
 
 @njit(parallel=True, cache=True)

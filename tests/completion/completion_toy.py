@@ -62,7 +62,7 @@ def tiny_model_config(**overrides):
     """A completion model small enough for unit tests (c = 8, 4-wide U-Nets)."""
     from pdcmap.completion.config import ModelConfig
 
-    values = dict(width=8, normals_width=4, boundary_width=4, bc_width=4, image_width=64)
+    values = dict(width=8, normals_width=4, boundary_width=4, bc_width=4, image_width=64, aux_downsample=2)
     values.update(overrides)
     return ModelConfig(**values)
 

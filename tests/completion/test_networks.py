@@ -123,12 +123,13 @@ def test_variant_structure():
     assert not ids & {id(p) for p in two.sigma_decoder.parameters()}
 
 
-def test_auxiliary_networks():
+@pytest.mark.parametrize("downsample", [1, 2])
+def test_auxiliary_networks(downsample):
     x = _input(1)
-    normals = NormalNet(4)(x[:, :5])
+    normals = NormalNet(4, downsample)(x[:, :5])
     assert normals.shape == (1, 3, 48, 64)
     torch.testing.assert_close(normals.norm(dim=1), torch.ones(1, 48, 64), atol=1e-4, rtol=0)
-    assert BoundaryNet(4)(x[:, :3]).shape == (1, 3, 48, 64)
+    assert BoundaryNet(4, downsample)(x[:, :3]).shape == (1, 3, 48, 64)
     edges = BoundaryConsistencyNet(4)(x[:, 3:4])
     assert edges.shape == (1, 1, 48, 64) and edges.min() >= 0 and edges.max() <= 1
     nets = build_networks(tiny_model_config())
@@ -140,6 +141,8 @@ def test_model_config_validation():
         ModelConfig(variant="three_decoders")
     with pytest.raises(ValueError, match="even"):
         ModelConfig(width=7)
+    with pytest.raises(ValueError, match="aux_downsample"):
+        ModelConfig(aux_downsample=4, multiple=16)
     from pdcmap.config import from_dict
 
     with pytest.raises(ConfigError):

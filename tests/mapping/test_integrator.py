@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mapscene import dropout_mask, sequence
 
-from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
+from pdcmap.mapping import MapConfig, OccupancyMap
 from pdcmap.mapping.octree import BK_MAX, BK_SCALE, BK_UNOBS, BK_X, BK_Y, BK_Z
 from pdcmap.mapping.reference import DenseReferenceMap
 

@@ -12,7 +12,10 @@ from pdcmap.mapping import sensor_model as sm
 L_MAX = 5.015
 SETTINGS = settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 W, H = 32, 24
-INTR = (28.0, 28.0, 15.5, 11.5)
+# Principal point and camera position off the lattice's symmetries: with a camera exactly
+# on a voxel-centre plane, many voxel centres project exactly onto pixel borders, and
+# such ties go either way in floating point.
+INTR = (28.0, 28.0, 15.5 + 0.0137, 11.5 - 0.0291)
 CFG = MapConfig(voxel_size=0.05, map_size=6.4)  # cube [-3.2, 3.2)^3, 128 voxels
 
 sigmas = st.floats(0.001, 0.5)
@@ -53,7 +56,7 @@ def scenes(draw):
     Rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
     T = np.eye(4)
     T[:3, :3] = Rz @ Rx
-    T[:3, 3] = [draw(st.floats(-0.3, 0.3)) for _ in range(3)]
+    T[:3, 3] = [draw(st.floats(-0.3, 0.3)) + off for off in (0.0123, -0.0077, 0.0031)]
     return depth, T
 
 
