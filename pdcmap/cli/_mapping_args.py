@@ -35,6 +35,9 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--free-only-factor", type=float, default=2.0, metavar="F",
                    help="completed pixels with network sigma > F x quadratic sigma are free space "
                         "only (default 2; 0 disables)")
+    g.add_argument("--free-only-margin", type=float, default=0.0, metavar="K",
+                   help="integrate free-space-only pixels only up to K sigma in front of the "
+                        "completed depth (default 0: the paper's rule)")
 
 
 def map_config_from_args(args: argparse.Namespace, sequence):
@@ -48,7 +51,8 @@ def fusion_config_from_args(args: argparse.Namespace):
     from pdcmap.evaluation.fusion import FusionConfig
 
     factor = args.free_only_factor
-    return FusionConfig(free_only_factor=float("inf") if factor <= 0 else factor)
+    return FusionConfig(free_only_factor=float("inf") if factor <= 0 else factor,
+                        free_only_margin_sigmas=args.free_only_margin)
 
 
 def completion_from_args(args: argparse.Namespace, strategies: list[str]):

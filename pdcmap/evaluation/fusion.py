@@ -61,11 +61,20 @@ class FusionConfig:
         ``RC-maxdepth``: depth (m) given to pixels without raw depth.
     max_depth_three_sigma_m : float
         ``RC-maxdepth``: 3 sigma (m) of the filled pixels (paper: 8 m, so sigma = 8/3 m).
+    free_only_margin_sigmas : float
+        0 (the paper): a free-space-only pixel is integrated with its completed depth
+        and network sigma, so space up to 3 sigma in front of the estimate gets full
+        free updates and the band within 3 sigma of it weaker ones. k > 0: free space
+        only up to k sigma in front of the estimate -- the pixel is integrated with
+        depth ``z - k sigma`` and the sensor model's (small) sigma there -- so that
+        completions that overshoot a surface by less than k sigma carve nothing
+        behind it, even when many frames repeat the same overshoot.
     """
 
     free_only_factor: float = 2.0
     max_depth_fill_m: float = 8.0
     max_depth_three_sigma_m: float = 8.0
+    free_only_margin_sigmas: float = 0.0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.max_depth_fill_m) or self.max_depth_fill_m <= 0:
@@ -76,6 +85,8 @@ class FusionConfig:
             )
         if np.isnan(self.free_only_factor):
             raise ConfigError("free_only_factor must not be NaN")
+        if not np.isfinite(self.free_only_margin_sigmas) or self.free_only_margin_sigmas < 0:
+            raise ConfigError(f"free_only_margin_sigmas must be >= 0, got {self.free_only_margin_sigmas}")
 
     @property
     def free_only_enabled(self) -> bool:
@@ -205,6 +216,22 @@ def _free_only_rule(
     return candidates & (network_sigma > np.float32(config.free_only_factor) * quad)
 
 
+def _apply_free_only_margin(fused: FusedFrame, sensor: Any, config: FusionConfig) -> FusedFrame:
+    """Pull free-space-only pixels ``k`` sigma towards the camera (see FusionConfig)."""
+    k = float(config.free_only_margin_sigmas)
+    if k <= 0 or fused.free_only is None or fused.sigma is None or not fused.free_only.any():
+        return fused
+    m = fused.free_only
+    depth = fused.depth.copy()
+    sigma = fused.sigma.copy()
+    pulled = depth[m] - np.float32(k) * sigma[m]
+    pulled = np.where(pulled > 0, pulled, np.float32(0.0)).astype(np.float32)
+    depth[m] = pulled
+    sigma[m] = np.where(pulled > 0, np.asarray(sigma_from_depth(np.maximum(pulled, 1e-3), sensor),
+                                                  dtype=np.float32), np.float32(0.0))
+    return FusedFrame(depth=depth, sigma=sigma, free_only=m & (depth > 0))
+
+
 def fuse_raw(raw_depth: np.ndarray, sensor: Any = None, config: FusionConfig | None = None,
              **_: Any) -> FusedFrame:
     """``R``: raw depth with the sensor model's sigma (left to the map: ``sigma=None``)."""
@@ -224,7 +251,8 @@ def fuse_completed(raw_depth: np.ndarray, completed_depth: np.ndarray, network_s
     shape = np.shape(raw_depth)
     cd, cs, ok = _completed(completed_depth, network_sigma, shape)
     depth = np.where(ok, cd, np.float32(0.0)).astype(np.float32)
-    return FusedFrame(depth=depth, sigma=cs, free_only=_free_only_rule(cd, cs, ok, sensor, config))
+    fused = FusedFrame(depth=depth, sigma=cs, free_only=_free_only_rule(cd, cs, ok, sensor, config))
+    return _apply_free_only_margin(fused, sensor, config)
 
 
 def fuse_raw_completed_quadratic(raw_depth: np.ndarray, completed_depth: np.ndarray,
@@ -265,8 +293,9 @@ def fuse_raw_completed(raw_depth: np.ndarray, completed_depth: np.ndarray,
     fill = ~raw_ok & ok
     depth = np.where(raw_ok, raw, np.where(fill, cd, np.float32(0.0))).astype(np.float32)
     sigma = np.where(raw_ok, model_sigma(raw, sensor), np.where(fill, cs, np.float32(0.0)))
-    return FusedFrame(depth=depth, sigma=sigma.astype(np.float32),
-                      free_only=_free_only_rule(cd, cs, fill, sensor, config))
+    fused = FusedFrame(depth=depth, sigma=sigma.astype(np.float32),
+                       free_only=_free_only_rule(cd, cs, fill, sensor, config))
+    return _apply_free_only_margin(fused, sensor, config)
 
 
 _FUSERS = {

@@ -147,3 +147,22 @@ def test_parse_strategies():
         parse_strategies("R,R")
     with pytest.raises(ConfigError):
         parse_strategies("")
+
+
+def test_free_only_margin_pulls_uncertain_completions_towards_the_camera():
+    cfg = FusionConfig(free_only_margin_sigmas=1.0)
+    base = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    f = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=cfg)
+    fo = base.free_only
+    # Free-only pixels: depth z - 1 sigma and the sensor model's sigma there.
+    np.testing.assert_allclose(f.depth[fo], COMPLETED[fo] - SIGMA[fo], rtol=1e-6)
+    np.testing.assert_allclose(f.sigma[fo], quad(COMPLETED[fo] - SIGMA[fo]), rtol=1e-5)
+    np.testing.assert_array_equal(f.free_only, fo)
+    # Everything else is untouched.
+    np.testing.assert_array_equal(f.depth[~fo], base.depth[~fo])
+    np.testing.assert_array_equal(f.sigma[~fo], base.sigma[~fo])
+    # A margin larger than the depth leaves the pixel out.
+    g = fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_margin_sigmas=1000.0))
+    assert np.all(g.depth[fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR).free_only] == 0)
+    with pytest.raises(ConfigError):
+        FusionConfig(free_only_margin_sigmas=-1.0)
