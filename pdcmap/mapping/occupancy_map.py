@@ -247,11 +247,14 @@ class OccupancyMap:
         return q.volume_voxels(self._tree.arrays(), np.inf, 0) * self.voxel_size ** 3
 
     # ---------------------------------------------------------------- bulk outputs
-    def leaves(self, observed_only: bool = True, lo=None, hi=None) -> Leaves:
+    def leaves(self, observed_only: bool = True, lo=None, hi=None, merge: bool = True) -> Leaves:
         """The map's leaves (optionally only those touching the world box [lo, hi]).
 
         With ``observed_only`` (default) the leaves partition the observed space;
         otherwise every stored cell is listed, unobserved ones with ``observed`` False.
+        With ``merge`` (default), aligned cubes of a block's cells holding one value
+        (typically saturated free space) are listed as one leaf; the field is the same.
+        For bounds only, :meth:`observed_bounds` is much cheaper.
         """
         if lo is None and hi is None:
             a = np.zeros(3, np.int64)
@@ -260,7 +263,7 @@ class OccupancyMap:
             lo = self.origin if lo is None else lo
             hi = self.origin + self.size_voxels * self.voxel_size if hi is None else hi
             a, b, _ = self._voxel_box(lo, hi)
-        coords, size, log_odds, observed = q.leaves_arrays(self._tree.arrays(), observed_only, a, b)
+        coords, size, log_odds, observed = q.leaves_arrays(self._tree.arrays(), observed_only, a, b, merge)
         return Leaves(coords, size, log_odds, observed, self.voxel_size, self.origin.copy())
 
     def observed_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:

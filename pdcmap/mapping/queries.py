@@ -89,8 +89,98 @@ def volume_voxels(T, threshold, mode):
     return total
 
 
+@njit(cache=True, inline="always")
+def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi):
+    """Append leaf (x, y, z, e) if it touches [lo, hi); returns the new count."""
+    if x >= hi[0] or y >= hi[1] or z >= hi[2] or x + e <= lo[0] or y + e <= lo[1] or z + e <= lo[2]:
+        return k
+    if fill:
+        coords[k, 0], coords[k, 1], coords[k, 2] = x, y, z
+        size[k] = e
+        log_odds[k] = o if seen else 0.0
+        observed[k] = seen
+    return k + 1
+
+
 @njit(cache=True)
-def _leaf_pass(T, observed_only, lo, hi, fill, coords, size, log_odds, observed):
+def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi, fill, k,
+                  coords, size, log_odds, observed, val, obs, uni, stack):
+    """Leaves of one block: its cells, merged into aligned uniform cubes if ``merge``.
+
+    A cube of 2^l cells merges when all its cells hold the same o and are all observed
+    (or, listing unobserved space too, all unobserved).
+    """
+    levels = 0
+    while (1 << levels) < n:
+        levels += 1
+    if not merge:
+        levels = 0
+    # Level 0: the cells.
+    for c in range(n * n * n):
+        w = bk_w[b, c]
+        val[c] = bk_o[b, c] if w > 0 else 0.0
+        obs[c] = w > 0
+        uni[c] = True
+    off = 0
+    for lev in range(1, levels + 1):
+        m = n >> lev
+        mc = m << 1
+        child_off = off
+        off += mc * mc * mc
+        for a in range(m):
+            for bb in range(m):
+                for c in range(m):
+                    q0 = child_off + ((2 * a) * mc + 2 * bb) * mc + 2 * c
+                    v = val[q0]
+                    ob = obs[q0]
+                    u = True
+                    for d in range(8):
+                        q = child_off + ((2 * a + ((d >> 2) & 1)) * mc + 2 * bb + ((d >> 1) & 1)) * mc \
+                            + 2 * c + (d & 1)
+                        u = u and uni[q] and val[q] == v and obs[q] == ob
+                    p = off + (a * m + bb) * m + c
+                    uni[p] = u
+                    val[p] = v
+                    obs[p] = ob
+    # Top-down: emit uniform cubes, split the others. Stack entries: (level, a, b, c).
+    top = 0
+    if levels == 0:
+        for a in range(n):
+            for bb in range(n):
+                for c in range(n):
+                    q = (a * n + bb) * n + c
+                    if obs[q] or not observed_only:
+                        k = _emit(k, fill, coords, size, log_odds, observed, x0 + a * ce, y0 + bb * ce,
+                                  z0 + c * ce, ce, val[q], obs[q], lo, hi)
+        return k
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = levels, 0, 0, 0
+    top = 1
+    while top > 0:
+        top -= 1
+        lev, a, bb, c = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3]
+        m = n >> lev
+        base = 0
+        for l2 in range(lev):
+            side = n >> l2
+            base += side * side * side
+        p = base + (a * m + bb) * m + c
+        if uni[p] or lev == 0:
+            if obs[p] or not observed_only:
+                e = ce << lev
+                k = _emit(k, fill, coords, size, log_odds, observed, x0 + a * e, y0 + bb * e, z0 + c * e, e,
+                          val[p], obs[p], lo, hi)
+            continue
+        for d in range(8):
+            stack[top, 0] = lev - 1
+            stack[top, 1] = 2 * a + ((d >> 2) & 1)
+            stack[top, 2] = 2 * bb + ((d >> 1) & 1)
+            stack[top, 3] = 2 * c + (d & 1)
+            top += 1
+    return k
+
+
+@njit(cache=True)
+def _leaf_pass(T, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed):
     """Count (fill=False) or write the leaves intersecting voxel box [lo, hi)."""
     nd_f = T[T_ND_F]
     nd_u = T[T_ND_U]
@@ -98,6 +188,10 @@ def _leaf_pass(T, observed_only, lo, hi, fill, coords, size, log_odds, observed)
     bk_o = T[T_BK_O]
     bk_w = T[T_BK_W]
     bk_i = T[T_BK_I]
+    val = np.empty(585, np.float32)
+    obs = np.empty(585, np.bool_)
+    uni = np.empty(585, np.bool_)
+    stack = np.empty((40, 4), np.int64)
     k = 0
     for nid in range(T[T_META][M_NODES_HW]):
         lv = nd_i[nid, ND_LEVEL]
@@ -111,68 +205,38 @@ def _leaf_pass(T, observed_only, lo, hi, fill, coords, size, log_odds, observed)
         if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
             b = nd_i[nid, ND_BLOCK]
             s = bk_i[b, BK_SCALE]
-            n = 8 >> s
-            ce = 1 << s
-            for i in range(n):
-                for j in range(n):
-                    for kk in range(n):
-                        c = (i * n + j) * n + kk
-                        w = bk_w[b, c]
-                        if observed_only and w == 0:
-                            continue
-                        cx_, cy_, cz_ = x * 8 + i * ce, y * 8 + j * ce, z * 8 + kk * ce
-                        if (cx_ >= hi[0] or cy_ >= hi[1] or cz_ >= hi[2] or cx_ + ce <= lo[0]
-                                or cy_ + ce <= lo[1] or cz_ + ce <= lo[2]):
-                            continue
-                        if fill:
-                            coords[k, 0], coords[k, 1], coords[k, 2] = cx_, cy_, cz_
-                            size[k] = ce
-                            log_odds[k] = bk_o[b, c] if w > 0 else 0.0
-                            observed[k] = w > 0
-                        k += 1
+            k = _block_leaves(bk_o, bk_w, b, 8 >> s, 1 << s, x * 8, y * 8, z * 8, observed_only, merge, lo, hi,
+                              fill, k, coords, size, log_odds, observed, val, obs, uni, stack)
             continue
         w = nd_u[nid, ND_W]
         if observed_only and w == 0:
             continue
-        o = nd_f[nid, ND_O] if w > 0 else 0.0
+        o = nd_f[nid, ND_O]
         mask = nd_u[nid, ND_MASK]
         if mask == 0:
-            if fill:
-                coords[k, 0], coords[k, 1], coords[k, 2] = x * e, y * e, z * e
-                size[k] = e
-                log_odds[k] = o
-                observed[k] = w > 0
-            k += 1
+            k = _emit(k, fill, coords, size, log_odds, observed, x * e, y * e, z * e, e, o, w > 0, lo, hi)
             continue
         h = e >> 1
         for c in range(8):
             if mask & (1 << c):
                 continue
             cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
-            if (cx_ * h >= hi[0] or cy_ * h >= hi[1] or cz_ * h >= hi[2] or (cx_ + 1) * h <= lo[0]
-                    or (cy_ + 1) * h <= lo[1] or (cz_ + 1) * h <= lo[2]):
-                continue
-            if fill:
-                coords[k, 0], coords[k, 1], coords[k, 2] = cx_ * h, cy_ * h, cz_ * h
-                size[k] = h
-                log_odds[k] = o
-                observed[k] = w > 0
-            k += 1
+            k = _emit(k, fill, coords, size, log_odds, observed, cx_ * h, cy_ * h, cz_ * h, h, o, w > 0, lo, hi)
     return k
 
 
-def leaves_arrays(T, observed_only: bool, lo: np.ndarray, hi: np.ndarray):
+def leaves_arrays(T, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge: bool = True):
     """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32, observed (N,) bool)."""
     lo = np.asarray(lo, np.int64)
     hi = np.asarray(hi, np.int64)
     e3 = np.zeros((0, 3), np.int64)
     e1 = np.zeros(0, np.int64)
-    n = _leaf_pass(T, observed_only, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_))
+    n = _leaf_pass(T, observed_only, merge, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_))
     coords = np.empty((n, 3), np.int64)
     size = np.empty(n, np.int64)
     log_odds = np.empty(n, np.float32)
     observed = np.empty(n, np.bool_)
-    _leaf_pass(T, observed_only, lo, hi, True, coords, size, log_odds, observed)
+    _leaf_pass(T, observed_only, merge, lo, hi, True, coords, size, log_odds, observed)
     return coords, size, log_odds, observed
 
 

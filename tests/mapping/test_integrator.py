@@ -233,3 +233,19 @@ def test_depth_outside_near_far_is_invalid():
     depth[:, :10] = 0.3
     stats = m.integrate(depth, np.eye(4), (55.0, 55.0, 31.5, 23.5))
     assert stats["valid_pixels"] == 0 and m.n_blocks == 0
+
+
+def test_integration_is_deterministic():
+    """Parallel kernels write disjoint blocks: two runs give identical states."""
+    scene, intr, frames = sequence(4, width=160, height=120)
+    states = []
+    for _ in range(2):
+        m = OccupancyMap(MapConfig(voxel_size=0.04, map_size=10.24, origin=(-5.12, -5.12, -4.0)))
+        for depth, T in frames:
+            m.integrate(depth, T, intr)
+        states.append(m.state_dict())
+    for k, v in states[0].items():
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(v, states[1][k])
+        else:
+            assert v == states[1][k]

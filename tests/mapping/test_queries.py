@@ -197,3 +197,21 @@ def test_from_state_dict_rejects_foreign_states(room_map):
     bad["tree.node_i"][:, 0] = 99
     with pytest.raises(ValueError):
         OccupancyMap.from_state_dict(bad)
+
+
+def test_merged_leaves_describe_the_same_field(room_map):
+    m, o, obs, origin, _ = room_map
+    start = np.round((origin - m.origin) / VOXEL).astype(np.int64)
+    grids = []
+    for merge in (False, True):
+        leaves = m.leaves(merge=merge)
+        grid = np.full(o.shape, np.nan, np.float32)
+        rel, one = leaves.coords - start, leaves.size == 1
+        grid[rel[one, 0], rel[one, 1], rel[one, 2]] = leaves.log_odds[one]
+        for (x, y, z), s, v in zip(rel[~one], leaves.size[~one], leaves.log_odds[~one]):
+            grid[max(x, 0):x + s, max(y, 0):y + s, max(z, 0):z + s] = v
+        grids.append((len(leaves), grid))
+    (n_plain, g_plain), (n_merged, g_merged) = grids
+    np.testing.assert_array_equal(g_plain, g_merged)
+    np.testing.assert_array_equal(np.isfinite(g_merged), obs)
+    assert n_merged < n_plain
