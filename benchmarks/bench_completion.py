@@ -44,6 +44,17 @@ from pdcmap.completion.train import cpu_supports_bf16  # noqa: E402
 
 CONFIGS = {"default": ROOT / "pdcmap" / "configs" / "default.yaml",
            "paper": ROOT / "pdcmap" / "configs" / "paper.yaml"}
+SHIPPED = ROOT / "pdcmap" / "models" / "default.pt"  # "shipped": the architecture of the shipped model
+
+
+def load_config(name: str) -> TrainConfig:
+    """The training configuration ``name``; for ``shipped``, one holding the shipped model's
+    architecture (read from its checkpoint)."""
+    if name == "shipped":
+        from pdcmap.completion.checkpoint import load_checkpoint
+
+        return TrainConfig(model=load_checkpoint(SHIPPED)["model_config_obj"])
+    return load_train_config(CONFIGS[name])
 
 
 def interleaved(fns: dict, repeats: int, budget_s: float) -> dict[str, dict]:
@@ -129,20 +140,20 @@ def pipeline_variants(cfg: TrainConfig, compile_: bool) -> dict:
     nets = build_networks(cfg.model)
     base = dict(normals=nets["normals"], boundaries=nets["boundaries"], completion=nets["completion"])
     variants = {
-        "fp32": CompletionPipeline.from_networks(**base),
+        "fp32": CompletionPipeline.from_networks(**base, channels_last=False),
         "fp32_channels_last": CompletionPipeline.from_networks(**base, channels_last=True),
         "bf16_channels_last": CompletionPipeline.from_networks(**base, channels_last=True, bf16=True),
     }
     try:
         from pdcmap.completion.export import OnnxRuntimeModule
 
-        ort_pipe = CompletionPipeline.from_networks(**base)
+        ort_pipe = CompletionPipeline.from_networks(**base, channels_last=False)
         ort_pipe.module = OnnxRuntimeModule(ort_pipe.module)
         variants["onnxruntime"] = ort_pipe
     except ImportError:
         pass
     if compile_:
-        comp = CompletionPipeline.from_networks(**base)
+        comp = CompletionPipeline.from_networks(**base, channels_last=False)
         comp.module = torch.compile(comp.module)
         variants["torch_compile"] = comp
     return variants
@@ -171,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=9, help="timed runs per variant (default 9)")
     ap.add_argument("--budget", type=float, default=40.0, metavar="S",
                     help="seconds a variant may spend before it stops repeating (default 40)")
-    ap.add_argument("--models", default="default,paper", help="comma-separated: default, paper")
+    ap.add_argument("--models", default="shipped,default,paper",
+                    help="comma-separated: shipped (the architecture of pdcmap/models/default.pt), "
+                         "default (pdcmap/configs/default.yaml), paper (default: all three)")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
     ap.add_argument("--batch", type=int, default=4, help="training batch (default 4)")
     ap.add_argument("--skip-training", action="store_true")
@@ -189,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(f"torch {torch.__version__}, {result['environment']['cpu_capability']}, native bf16: "
           f"{result['environment']['cpu_native_bf16']}, {torch.get_num_threads()} threads")
-    cfgs = {name: load_train_config(CONFIGS[name]) for name in args.models.split(",")}
+    names = [n for n in args.models.split(",") if n != "shipped" or SHIPPED.is_file()]
+    cfgs = {name: load_config(name) for name in names}
     if not args.skip_training and "default" in cfgs:
         tr = bench_training(cfgs["default"], args.batch, args.repeats, args.budget)
         result["training"] = tr

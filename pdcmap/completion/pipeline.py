@@ -93,19 +93,24 @@ class CompletionPipeline:
         Frames per forward pass in :meth:`complete_batch`.
     upsample : {"nearest", "bilinear"}
         How outputs are scaled back to the input size.
-    channels_last, bf16 : bool
-        Channels-last memory format / bf16 autocast (fast only where the hardware
-        supports bf16; see ``benchmarks/bench_completion.py``).
+    channels_last : bool, optional
+        Channels-last memory format (default: on for the torch module on CPU, where it
+        measured 20 % faster).
+    bf16 : bool
+        bf16 autocast (fast only where the hardware supports bf16, e.g. AMX; 7x slower
+        on this AVX2 machine; see ``benchmarks/bench_completion.py``).
     metadata : dict
         The checkpoint's metadata (training summary, metrics).
     """
 
     def __init__(self, module: PipelineModule, config: ModelConfig, device: str | torch.device = "cpu",
-                 batch_size: int = 4, upsample: str = "nearest", channels_last: bool = False,
+                 batch_size: int = 4, upsample: str = "nearest", channels_last: bool | None = None,
                  bf16: bool = False, metadata: dict | None = None):
         if upsample not in ("nearest", "bilinear"):
             raise ValueError(f"upsample must be 'nearest' or 'bilinear', got {upsample!r}")
         self.device = torch.device(device)
+        if channels_last is None:  # measured faster on CPU (benchmarks/bench_completion.py)
+            channels_last = self.device.type == "cpu" and isinstance(module, PipelineModule)
         self.module = module.eval().to(self.device)
         if channels_last:
             self.module = self.module.to(memory_format=torch.channels_last)

@@ -8,10 +8,9 @@
 #
 # Base width c = 8 (the paper's is 64) so that the whole pipeline runs in about 0.2 s per
 # 320x240 frame and trains in 1-2 hours on 2 CPU cores: small crops first, then a short
-# fine-tune on full 320x240 frames. Departures from the paper, for this scale: the
-# auxiliary U-Nets run at half resolution, and the NLL's gradient on the depth is
-# beta-weighted (nll_beta 0.5) so that hole pixels train the depth as much as valid
-# ones (the plain NLL scales it by 1 / sigma^2: large-sigma holes hardly learn).
+# fine-tune on full 320x240 frames. The auxiliary U-Nets run at half resolution. The
+# loss is the paper's plain NLL (loss.nll_beta 0): beta-NLL (0.5) was tried and made the
+# depth overshoot in holes beyond the sensor's range.
 out_dir: runs/default
 seed: 0
 data:
@@ -45,5 +44,3 @@ batch_size: 4
 checkpoint_every: 200
 log_every: 20
 select_metric: hole_rmse
-loss:
-  nll_beta: 0.5
