@@ -35,9 +35,9 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--free-only-factor", type=float, default=2.0, metavar="F",
                    help="completed pixels with network sigma > F x quadratic sigma are free space "
                         "only (default 2; 0 disables)")
-    g.add_argument("--free-only-margin", type=float, default=0.0, metavar="K",
+    g.add_argument("--free-only-margin", type=float, default=1.0, metavar="K",
                    help="integrate free-space-only pixels only up to K sigma in front of the "
-                        "completed depth (default 0: the paper's rule)")
+                        "completed depth (default 1; 0 = the paper's rule)")
 
 
 def map_config_from_args(args: argparse.Namespace, sequence):

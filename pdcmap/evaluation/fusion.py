@@ -19,6 +19,16 @@ In ``C`` and ``RC`` a completed pixel whose network sigma exceeds
 ``free_only_factor`` (2) times the sensor-model sigma at its completed depth is
 integrated as free space only: the network is unsure *where* the surface is, but the
 space in front of its estimate is still very likely empty.
+
+One deliberate change from the paper: a free-space-only pixel carves free space only up
+to ``free_only_margin_sigmas`` (default 1) sigma in front of its completed depth. The
+network's errors are correlated from frame to frame (the same wall is guessed too far
+in every view), so the map's accumulation treats one systematic overshoot as many
+independent observations, and the paper's ramp (free updates right up to the estimate)
+then carves free space through walls. On the demo hall (240 frames, 3 cm) the paper's
+rule gives 87.3 m^3 correct / 23.0 m^3 incorrect free space, a 1 sigma margin
+80.4 / 2.85, 2 sigma 61.5 / 0.08 (R alone: 49.5 / 0.03). ``free_only_margin_sigmas=0``
+restores the paper's rule.
 """
 
 from __future__ import annotations
@@ -62,7 +72,7 @@ class FusionConfig:
     max_depth_three_sigma_m : float
         ``RC-maxdepth``: 3 sigma (m) of the filled pixels (paper: 8 m, so sigma = 8/3 m).
     free_only_margin_sigmas : float
-        0 (the paper): a free-space-only pixel is integrated with its completed depth
+        Default 1 (see the module docstring for why). 0 (the paper): a free-space-only pixel is integrated with its completed depth
         and network sigma, so space up to 3 sigma in front of the estimate gets full
         free updates and the band within 3 sigma of it weaker ones. k > 0: free space
         only up to k sigma in front of the estimate -- the pixel is integrated with
@@ -74,7 +84,7 @@ class FusionConfig:
     free_only_factor: float = 2.0
     max_depth_fill_m: float = 8.0
     max_depth_three_sigma_m: float = 8.0
-    free_only_margin_sigmas: float = 0.0
+    free_only_margin_sigmas: float = 1.0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.max_depth_fill_m) or self.max_depth_fill_m <= 0:

@@ -17,6 +17,8 @@ from pdcmap.mapping.config import interiornet, tum
 
 NAN = np.nan
 SENSOR = interiornet()  # sigma(z) = clamp(0.0016 z^2, 0.005, 0.02)
+# The paper's free-only rule (no margin); the project default adds a 1 sigma margin.
+PAPER = FusionConfig(free_only_margin_sigmas=0.0)
 
 # 2 x 4 frame. Raw: valid 2 m, 3 m; holes as 0, NaN, 0, 0, NaN, -1.
 RAW = np.array([[2.0, 0.0, NAN, 3.0], [0.0, 0.0, NAN, -1.0]], np.float32)
@@ -50,7 +52,7 @@ def test_R_is_raw_depth_with_the_sensor_model():
 
 
 def test_C_uses_completion_everywhere_with_network_sigma_and_free_only_rule():
-    f = fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    f = fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=PAPER)
     expected_depth = COMPLETED.copy()
     np.testing.assert_allclose(f.depth, expected_depth)
     np.testing.assert_allclose(f.sigma[COMPLETED > 0], SIGMA[COMPLETED > 0])
@@ -86,7 +88,7 @@ def test_RC_maxdepth_fills_every_hole_with_8m_and_three_sigma_8m():
 
 
 def test_RC_ours_keeps_raw_with_quadratic_sigma_and_fills_holes_with_network():
-    f = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    f = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=PAPER)
     np.testing.assert_allclose(f.depth, [[2.0, 4.0, 1.0, 3.0], [2.5, 0.0, 5.0, 3.0]])
     # Raw pixels: quadratic sigma of the *raw* depth, not the network's.
     assert f.sigma[0, 0] == pytest.approx(quad(2.0))
@@ -101,9 +103,9 @@ def test_RC_ours_keeps_raw_with_quadratic_sigma_and_fills_holes_with_network():
 
 
 def test_free_only_factor_is_configurable():
-    strict = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_factor=1.0))
-    loose = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_factor=3.0))
-    default = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    strict = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_factor=1.0, free_only_margin_sigmas=0.0))
+    loose = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_factor=3.0, free_only_margin_sigmas=0.0))
+    default = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=PAPER)
     assert strict.free_only.sum() > default.free_only.sum() > loose.free_only.sum()
     # factor 3: only (0,1) 0.05 > 0.06? no; (1,0) 0.03 > 0.03? no; (1,3) 0.03 > 0.0432? no.
     assert loose.free_only.sum() == 0
@@ -122,7 +124,7 @@ def test_bad_completion_inputs():
     bad = SIGMA.copy()
     bad[0, 1] = 0.0
     bad[1, 0] = np.nan
-    f = fuse("RC", RAW, COMPLETED, bad, sensor=SENSOR)
+    f = fuse("RC", RAW, COMPLETED, bad, sensor=SENSOR, config=PAPER)
     assert f.depth[0, 1] == 0 and f.depth[1, 0] == 0
 
 
@@ -151,7 +153,9 @@ def test_parse_strategies():
 
 def test_free_only_margin_pulls_uncertain_completions_towards_the_camera():
     cfg = FusionConfig(free_only_margin_sigmas=1.0)
-    base = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR)
+    paper = FusionConfig(free_only_margin_sigmas=0.0)
+    assert FusionConfig().free_only_margin_sigmas == 1.0  # the project's default
+    base = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=paper)
     f = fuse("RC", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=cfg)
     fo = base.free_only
     # Free-only pixels: depth z - 1 sigma and the sensor model's sigma there.
@@ -163,6 +167,37 @@ def test_free_only_margin_pulls_uncertain_completions_towards_the_camera():
     np.testing.assert_array_equal(f.sigma[~fo], base.sigma[~fo])
     # A margin larger than the depth leaves the pixel out.
     g = fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=FusionConfig(free_only_margin_sigmas=1000.0))
-    assert np.all(g.depth[fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR).free_only] == 0)
+    assert np.all(g.depth[fuse("C", RAW, COMPLETED, SIGMA, sensor=SENSOR, config=paper).free_only] == 0)
     with pytest.raises(ConfigError):
         FusionConfig(free_only_margin_sigmas=-1.0)
+
+
+def test_default_margin_stops_a_repeated_overshoot_carving_through_a_wall():
+    """A completion that guesses a wall 0.3 m too far in every frame (sigma 0.5 m, so
+    free-space-only) carves free space behind the wall with the paper's rule, because
+    the map averages the repeated free updates; the default 1 sigma margin does not."""
+    from pdcmap.data.frame import Intrinsics
+    from pdcmap.mapping import OccupancyMap
+    from pdcmap.mapping.config import MapConfig
+
+    intr = Intrinsics(fx=20.0, fy=20.0, cx=7.5, cy=5.5, width=16, height=12)
+    raw = np.zeros((12, 16), np.float32)  # the sensor sees nothing (e.g. beyond its range)
+    completed = np.full((12, 16), 2.3, np.float32)  # the wall is really at z = 2.0 m
+    sigma = np.full((12, 16), 0.5, np.float32)
+    behind_wall = np.array([[0.0, 0.0, 2.15]])
+    in_front = np.array([[0.0, 0.0, 0.8]])
+
+    def map_with(config):
+        m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=6.4, origin=(-3.2, -3.2, -1.0),
+                                   sensor=SENSOR))
+        for _ in range(25):
+            f = fuse("RC", raw, completed, sigma, sensor=SENSOR, config=config)
+            assert f.free_only is not None and f.free_only.all()
+            m.integrate(f.depth, np.eye(4), intr, sigma=f.sigma, free_only=f.free_only)
+        return m
+
+    free = np.log(0.0004 / 0.9996)  # DESIGN §3.7: free in an evaluated map below p = 0.04 %
+    paper, default = map_with(PAPER), map_with(FusionConfig())
+    assert paper.log_odds(behind_wall)[0] < free  # false free space behind the wall
+    assert not default.log_odds(behind_wall)[0] < free
+    assert default.log_odds(in_front)[0] < free  # free space in front is still found
