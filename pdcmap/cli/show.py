@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0 <= k < n:
         raise DataError(path, f"frame {args.frame} out of range: the sequence has {n} frames")
     frame = seq[k]
-    title = f"{getattr(seq, 'name', path.name)}  frame {k} / {n}  t = {frame.timestamp:.3f} s"
+    title = f"{sequence_label(seq, path)}  frame {k} / {n}  t = {frame.timestamp:.3f} s"
     if completion is None and (args.method or args.checkpoint):
         from pdcmap.completion.methods import load_method
 
@@ -65,6 +65,42 @@ def run(args: argparse.Namespace) -> int:
                    dpi=args.dpi)
     print(f"wrote {args.out}")
     return 0
+
+
+def sequence_label(seq, path: Path) -> str:
+    """What a panel title calls the sequence.
+
+    A plain sequence is named by itself. A completion folder is named after the
+    sequence it completes and the method that completed it (read from its
+    ``completion.yaml``), e.g. ``"rgbd_dataset_freiburg3_teddy (network: default)"``,
+    rather than after the output folder (often just ``completion``).
+
+    Parameters
+    ----------
+    seq : Sequence
+        The opened sequence or completion folder.
+    path : Path
+        The path it was opened from (fallback name).
+
+    Returns
+    -------
+    str
+    """
+    from pdcmap.completion.completed_io import FORMAT
+
+    name = str(getattr(seq, "name", None) or path.name)
+    meta = getattr(seq, "meta", None)
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        return name
+    source = meta.get("source")
+    if source:
+        name = Path(str(source).rstrip("/\\")).name or name
+    method = meta.get("method")
+    if method:
+        checkpoint = meta.get("checkpoint")
+        detail = f"{method}: {Path(str(checkpoint)).name}" if method == "network" and checkpoint else method
+        name += f" ({detail})"
+    return name
 
 
 def _open(path: Path, kind: str | None):

@@ -76,3 +76,20 @@ def test_show_draws_the_completion_panel_of_a_completion_folder(synthetic_seq, t
     assert main(["show", str(synthetic_seq), "--frame", "0", "--out", str(plain)]) == 0
     # A different panel (eight completion tiles), not the frame panel.
     assert Image.open(png).size != Image.open(plain).size
+
+
+def test_completion_panel_title_names_the_source_and_method(synthetic_seq, tmp_path):
+    # Regression: the title used the output folder's name ("completion") instead of the
+    # completed sequence, so a panel did not say what it shows.
+    from pathlib import Path
+
+    from pdcmap.cli.show import sequence_label
+    from pdcmap.completion.completed_io import read_completion
+    from pdcmap.data.open import open_sequence
+
+    comp = tmp_path / "completion"
+    assert main(["complete", str(synthetic_seq), "--out", str(comp), "--method", "ipbasic", "--no-progress"]) == 0
+    label = sequence_label(read_completion(comp), Path(comp))
+    assert label == f"{Path(synthetic_seq).name} (ipbasic)"
+    # A plain sequence keeps its own name.
+    assert sequence_label(open_sequence(synthetic_seq), Path(synthetic_seq)) == open_sequence(synthetic_seq).name
