@@ -1,4 +1,4 @@
-"""Small file helpers shared by every part: atomic writes.
+"""Small file helpers shared by every part: atomic writes, optional YAML files.
 
 Writing to a temporary file in the destination folder and renaming it means a crash or
 kill mid-write never leaves a half-written file where a good one was.
@@ -11,6 +11,10 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Iterator
+
+import yaml
+
+from pdcmap.errors import DataError
 
 
 @contextmanager
@@ -50,3 +54,21 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_optional_yaml_dict(path: str | Path) -> dict:
+    """The mapping an optional YAML file holds; ``{}`` if the file is absent or holds no mapping.
+
+    Raises
+    ------
+    DataError
+        If the file exists but is not valid YAML.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise DataError(path, f"not valid YAML ({exc})") from None
+    return data if isinstance(data, dict) else {}

@@ -40,6 +40,29 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
                         "completed depth (default 1; 0 = the paper's rule)")
 
 
+def add_mapping_options(parser: argparse.ArgumentParser, default_preset: str = "interiornet") -> None:
+    """The map, completion and fusion option groups together."""
+    add_map_options(parser, default_preset)
+    add_completion_options(parser)
+    add_fusion_options(parser)
+
+
+def add_single_strategy_arguments(parser: argparse.ArgumentParser) -> None:
+    """The sequence to map and its one fusion strategy (``pdcmap map`` and ``view``)."""
+    parser.add_argument("sequence", help="sequence folder (pdcmap layout, TUM, ...) or bag")
+    parser.add_argument("--strategy", default="RC", help="R, C, RC-quadratic, RC-maxdepth or RC (default RC)")
+
+
+def single_strategy_inputs(args: argparse.Namespace):
+    """(strategy, sequence, map config, completion source) from :func:`add_single_strategy_arguments`."""
+    from pdcmap.data.open import open_sequence
+    from pdcmap.evaluation.fusion import check_strategy
+
+    strategy = check_strategy(args.strategy)
+    sequence = open_sequence(args.sequence)
+    return strategy, sequence, map_config_from_args(args, sequence), completion_from_args(args, [strategy])
+
+
 def map_config_from_args(args: argparse.Namespace, sequence):
     from pdcmap.evaluation.runner import build_map_config
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pdcmap.cli._common_args import add_checkpoint_option, add_progress_option, check_at_least
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -18,8 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("sequence", metavar="SEQ", help="sequence folder or bag (any supported layout)")
     p.add_argument("--out", required=True, metavar="DIR", help="completion folder to write")
-    p.add_argument("--checkpoint", default=None, metavar="PATH",
-                   help="network checkpoint (default: the shipped model pdcmap/models/default.pt)")
+    add_checkpoint_option(p)
     p.add_argument("--method", default="network", metavar="NAME",
                    help="'network' (default) or a classical baseline: ipbasic, telea")
     p.add_argument("--batch-size", type=int, default=4, metavar="N", help="frames per network call (default 4)")
@@ -28,7 +29,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an earlier completion in DIR")
     p.add_argument("--no-copy", action="store_true",
                    help="do not copy the source frames into DIR (it then refers to SEQ by path)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_progress_option(p)
     p.set_defaults(func=run)
     return p
 
@@ -37,10 +38,8 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.completed_io import complete_sequence
     from pdcmap.completion.methods import NETWORK, load_method
     from pdcmap.data.open import open_sequence
-    from pdcmap.errors import ConfigError
 
-    if args.batch_size < 1:
-        raise ConfigError(f"--batch-size must be at least 1, got {args.batch_size}")
+    check_at_least(args.batch_size, "--batch-size", 1)
     method_name = args.method.strip().lower()
     method = load_method(method_name, args.checkpoint)
     checkpoint = None

@@ -9,13 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._mapping_args import (
-    add_completion_options,
-    add_fusion_options,
-    add_map_options,
-    completion_from_args,
-    map_config_from_args,
-)
+from pdcmap.cli._mapping_args import add_mapping_options, completion_from_args, map_config_from_args
 from pdcmap.cli.evaluate import add_evaluation_options, evaluation_config, open_for_evaluation
 
 
@@ -23,9 +17,7 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("discover", help="free space discovered per strategy (real data)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_evaluation_options(p, "R,RC")
-    add_map_options(p, default_preset="tum")
-    add_completion_options(p)
-    add_fusion_options(p)
+    add_mapping_options(p, default_preset="tum")
     p.set_defaults(func=run)
 
 

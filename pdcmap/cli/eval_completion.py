@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pdcmap.cli._common_args import add_progress_option
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -30,7 +32,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--max-pixels", type=int, default=5_000_000, metavar="N",
                    help="pixels kept per method and region for AUSE (uniform subsample beyond)")
     p.add_argument("--no-plots", action="store_true", help="skip the sparsification plots")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_progress_option(p)
     p.set_defaults(func=run)
     return p
 

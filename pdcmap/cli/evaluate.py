@@ -11,14 +11,9 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._mapping_args import (
-    add_completion_options,
-    add_fusion_options,
-    add_map_options,
-    completion_from_args,
-    fusion_config_from_args,
-    map_config_from_args,
-)
+from pdcmap.cli._common_args import add_progress_option
+from pdcmap.cli._mapping_args import (add_mapping_options, completion_from_args, fusion_config_from_args,
+                                      map_config_from_args)
 
 
 def add_evaluation_options(p: argparse.ArgumentParser, default_strategies: str) -> None:
@@ -36,7 +31,7 @@ def add_evaluation_options(p: argparse.ArgumentParser, default_strategies: str) 
                    help="cross-section position (default: mean camera position on that axis)")
     p.add_argument("--section-frame", type=int, default=None, metavar="K",
                    help="take the cross-sections after frame K (0-based; default the last)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_option(p)
 
 
 def add_parser(subparsers) -> None:
@@ -46,9 +41,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--mesh-samples", type=int, default=100_000, metavar="N",
                    help="points sampled on the reference mesh (default 100000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the mesh sampling")
-    add_map_options(p)
-    add_completion_options(p)
-    add_fusion_options(p)
+    add_mapping_options(p)
     p.set_defaults(func=run)
 
 

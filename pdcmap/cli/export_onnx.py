@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from pdcmap.cli._common_args import add_checkpoint_option, split_size
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -15,8 +17,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "10-channel completion input.",
     )
     p.add_argument("--out", required=True, metavar="FILE.onnx", help="ONNX file to write")
-    p.add_argument("--checkpoint", default=None, metavar="PATH",
-                   help="model checkpoint (default: the shipped pdcmap/models/default.pt)")
+    add_checkpoint_option(p)
     p.add_argument("--what", choices=("pipeline", "completion"), default="pipeline",
                    help="the full pipeline (default) or the completion network only")
     p.add_argument("--frame-size", default="320x240", metavar="WxH",
@@ -31,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.errors import ConfigError
 
     try:
-        w, h = (int(v) for v in args.frame_size.lower().split("x"))
+        w, h = split_size(args.frame_size)
     except ValueError:
         raise ConfigError(f"--frame-size must look like 320x240, got {args.frame_size!r}") from None
     path = export_onnx(args.out, args.checkpoint, args.what, (w, h), args.opset)

@@ -4,15 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 320x240, got {text!r}") from None
-    if w < 16 or h < 16:
-        raise argparse.ArgumentTypeError(f"size must be at least 16x16, got {text!r}")
-    return w, h
+from pdcmap.cli._common_args import add_progress_option, check_at_least, size_type
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -29,13 +21,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--val-scenes", type=int, default=6, metavar="N", help="validation scenes (default 6)")
     p.add_argument("--test-scenes", type=int, default=6, metavar="N", help="test scenes (default 6)")
     p.add_argument("--frames", type=int, default=50, metavar="N", help="frames per scene (default 50)")
-    p.add_argument("--size", type=_size, default=(320, 240), metavar="WxH", help="image size (default 320x240)")
+    p.add_argument("--size", type=size_type("320x240", minimum=16), default=(320, 240), metavar="WxH",
+                   help="image size (default 320x240)")
     p.add_argument("--seed", type=int, default=0, help="base scene seed (default 0)")
     p.add_argument("--families", default=None, metavar="A,B",
                    help="comma-separated scene families (default: all)")
     p.add_argument("--workers", type=int, default=1, metavar="N",
                    help="sequences generated in parallel processes (default 1)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_progress_option(p)
     p.set_defaults(func=run)
     return p
 
@@ -45,10 +38,8 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.errors import ConfigError
 
     for name in ("train_scenes", "val_scenes", "test_scenes"):
-        if getattr(args, name) < 0:
-            raise ConfigError(f"--{name.replace('_', '-')} must be >= 0")
-    if args.frames < 1:
-        raise ConfigError("--frames must be >= 1")
+        check_at_least(getattr(args, name), f"--{name.replace('_', '-')}", 0)
+    check_at_least(args.frames, "--frames", 1)
     families = [f.strip() for f in args.families.split(",") if f.strip()] if args.families else None
     if families:
         from pdcmap.data.scenes import SCENE_FAMILIES

@@ -11,43 +11,30 @@ from __future__ import annotations
 import argparse
 import time
 
-from pdcmap.cli._mapping_args import (
-    add_completion_options,
-    add_fusion_options,
-    add_map_options,
-    completion_from_args,
-    fusion_config_from_args,
-    map_config_from_args,
-)
+from pdcmap.cli._common_args import add_progress_option
+from pdcmap.cli._mapping_args import (add_mapping_options, add_single_strategy_arguments, fusion_config_from_args,
+                                      single_strategy_inputs)
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("map", help="map a sequence with one fusion strategy",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("sequence", help="sequence folder (pdcmap layout, TUM, ...) or bag")
-    p.add_argument("--strategy", default="RC", help="R, C, RC-quadratic, RC-maxdepth or RC (default RC)")
+    add_single_strategy_arguments(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--every", type=int, default=50, metavar="N", help="save a checkpoint every N frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--section-height", type=float, default=None, metavar="Z",
                    help="height (m) of the horizontal cross-section (default: mean camera height)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_map_options(p)
-    add_completion_options(p)
-    add_fusion_options(p)
+    add_progress_option(p)
+    add_mapping_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from pdcmap.data.open import open_sequence
-    from pdcmap.evaluation.fusion import check_strategy
     from pdcmap.evaluation.runner import map_sequence, write_map_outputs
 
-    strategy = check_strategy(args.strategy)
     t0 = time.perf_counter()
-    sequence = open_sequence(args.sequence)
-    config = map_config_from_args(args, sequence)
-    completion = completion_from_args(args, [strategy])
+    strategy, sequence, config, completion = single_strategy_inputs(args)
     result = map_sequence(sequence, strategy, config, args.out, completion=completion,
                           fusion=fusion_config_from_args(args), save_every=args.every,
                           resume=args.resume, progress=not args.no_progress)

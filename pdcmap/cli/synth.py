@@ -4,18 +4,11 @@ from __future__ import annotations
 
 import argparse
 
+from pdcmap.cli._common_args import add_progress_option, check_at_least, size_type
 from pdcmap.data.scenes import SCENE_FAMILIES
 
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``"640x480"`` -> ``(640, 480)``."""
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from None
-    if w < 8 or h < 8:
-        raise argparse.ArgumentTypeError(f"size must be at least 8x8, got {text!r}")
-    return w, h
+#: ``"640x480"`` -> ``(640, 480)``, each side at least 8 pixels.
+parse_size = size_type("640x480", minimum=8)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -36,7 +29,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="camera carrier (default: from the config, 'auto' = chosen by the seed)")
     p.add_argument("--config", default=None, help="YAML file with SynthConfig settings")
     p.add_argument("--overwrite", action="store_true", help="replace a sequence already in --out")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_option(p)
     p.set_defaults(func=run)
     return p
 
@@ -46,10 +39,8 @@ def run(args: argparse.Namespace) -> int:
 
     from pdcmap.config import load_yaml
     from pdcmap.data.synth import SynthConfig, write_synthetic_sequence
-    from pdcmap.errors import ConfigError
 
-    if args.frames < 1:
-        raise ConfigError(f"--frames must be at least 1, got {args.frames}")
+    check_at_least(args.frames, "--frames", 1)
     cfg = load_yaml(SynthConfig, args.config) if args.config else SynthConfig()
     cfg = replace(cfg, width=args.size[0], height=args.size[1])
     if args.mode is not None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from pdcmap.cli._common_args import add_progress_option
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -19,7 +21,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default=None, metavar="DIR", help="override the configuration's out_dir")
     p.add_argument("--data-root", default=None, metavar="DIR", help="override data.root")
     p.add_argument("--stop-after-steps", type=int, default=None, metavar="N", help=argparse.SUPPRESS)
-    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    add_progress_option(p)
     p.set_defaults(func=run)
     return p
 

@@ -43,6 +43,7 @@ from pdcmap.completion.inputs import (
 from pdcmap.completion.loss import IGNORE_LABEL
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import DataError
+from pdcmap.io_utils import read_optional_yaml_dict
 
 SPLITS = ("train", "val", "test")
 DATASET_INDEX = "dataset.yaml"
@@ -403,14 +404,7 @@ def make_dataset(out_dir: str | Path, n_train_scenes: int, n_val: int, n_test: i
 
 def dataset_summary(root: str | Path) -> dict:
     """Contents of a data set's ``dataset.yaml`` (empty dict if absent)."""
-    p = Path(root) / DATASET_INDEX
-    if not p.is_file():
-        return {}
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise DataError(p, f"not valid YAML ({exc})") from None
-    return data if isinstance(data, dict) else {}
+    return read_optional_yaml_dict(Path(root) / DATASET_INDEX)
 
 
 __all__ = [

@@ -49,7 +49,7 @@ from pdcmap.data.tum import (
     read_intrinsics_file,
 )
 from pdcmap.errors import DataError
-from pdcmap.io_utils import atomic_write_bytes, atomic_write_text
+from pdcmap.io_utils import atomic_write_bytes, atomic_write_text, read_optional_yaml_dict
 
 # Sub-folders of per-frame images, and the index files / single files of a layout.
 IMAGE_DIRS = ("rgb", "depth", "depth_gt", "normals_gt", "boundary_gt", "material", "hole_cause")
@@ -308,24 +308,12 @@ class LayoutSequence(FileSequence):
         gt_entries = read_index(gt_index, check_files) if gt_index.is_file() else []
         self._has_gt = gt_index.is_file()
 
-        depth_t = np.array([e.timestamp for e in depth_entries])
-        rgb_idx = associate(depth_t, np.array([e.timestamp for e in rgb_entries]), self.tolerance)
-        gt_idx = associate(depth_t, np.array([e.timestamp for e in gt_entries]), self.tolerance)
-        no_rgb, no_pose = [], []
-        for e, j, g in zip(depth_entries, rgb_idx, gt_idx):
-            if j < 0:
-                no_rgb.append(e.stamp)
-                continue
-            T = self.trajectory.interpolate(e.timestamp, self.tolerance)
-            if T is None:
-                no_pose.append(e.stamp)
-                continue
-            if g >= 0:
-                self._depth_gt[len(self._records)] = gt_entries[g].path
-            self._records.append(FrameRecord(e.timestamp, e.path, rgb_entries[j].path, T, e.stamp))
-        self.skipped_no_rgb, self.skipped_no_pose = len(no_rgb), len(no_pose)
-        self._warn_skipped("colour image", no_rgb, self.tolerance)
-        self._warn_skipped("pose", no_pose, self.tolerance)
+        kept = self._pair_records(depth_entries, rgb_entries, self.trajectory, self.tolerance)
+        gt_idx = associate(np.array([e.timestamp for e in depth_entries]),
+                           np.array([e.timestamp for e in gt_entries]), self.tolerance)
+        for record, i in enumerate(kept):
+            if gt_idx[i] >= 0:
+                self._depth_gt[record] = gt_entries[gt_idx[i]].path
         if not self._records:
             raise DataError(path, "the layout holds no complete frame (colour + depth + pose)")
 
@@ -355,14 +343,7 @@ class LayoutSequence(FileSequence):
     @property
     def meta(self) -> dict:
         """Contents of ``meta.yaml`` (empty if absent)."""
-        p = self.path / "meta.yaml"
-        if not p.is_file():
-            return {}
-        try:
-            data = yaml.safe_load(p.read_text())
-        except yaml.YAMLError as exc:
-            raise DataError(p, f"not valid YAML ({exc})") from None
-        return data if isinstance(data, dict) else {}
+        return read_optional_yaml_dict(self.path / "meta.yaml")
 
     def _extra(self, index: int, rec: FrameRecord, frame: Frame) -> None:
         shape = self.intrinsics.shape

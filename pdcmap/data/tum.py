@@ -277,14 +277,43 @@ class FileSequence(Sequence):
         self._extra(index, rec, frame)
         return frame
 
-    def _warn_skipped(self, what: str, stamps: list[str], tolerance: float) -> None:
+    def _pair_records(self, depth_entries: list[IndexEntry], rgb_entries: list[IndexEntry],
+                      trajectory: Trajectory, tolerance: float) -> list[int]:
+        """Append a record for each depth image with a colour image and a pose within ``tolerance`` s.
+
+        Counts and warns about the depth images skipped for lack of either.
+
+        Returns
+        -------
+        list of int
+            For each appended record, in order, the index of its entry in ``depth_entries``.
+        """
+        depth_t = np.array([e.timestamp for e in depth_entries])
+        rgb_idx = associate(depth_t, np.array([e.timestamp for e in rgb_entries]), tolerance)
+        kept, no_rgb, no_pose = [], [], []
+        for i, (e, j) in enumerate(zip(depth_entries, rgb_idx)):
+            if j < 0:
+                no_rgb.append(e.stamp)
+                continue
+            T = trajectory.interpolate(e.timestamp, tolerance)
+            if T is None:
+                no_pose.append(e.stamp)
+                continue
+            self._records.append(FrameRecord(e.timestamp, e.path, rgb_entries[j].path, T, e.stamp))
+            kept.append(i)
+        self.skipped_no_rgb, self.skipped_no_pose = len(no_rgb), len(no_pose)
+        self._warn_skipped("colour image", no_rgb, tolerance, stacklevel=4)
+        self._warn_skipped("pose", no_pose, tolerance, stacklevel=4)
+        return kept
+
+    def _warn_skipped(self, what: str, stamps: list[str], tolerance: float, stacklevel: int = 3) -> None:
         if stamps:
             shown = ", ".join(stamps[:3]) + (" ..." if len(stamps) > 3 else "")
             warnings.warn(
                 f"{self.path}: {len(stamps)} depth frame(s) have no {what} within {tolerance:g} s and "
                 f"were skipped (timestamps {shown})",
                 DataWarning,
-                stacklevel=3,
+                stacklevel=stacklevel,
             )
 
 
@@ -374,23 +403,7 @@ class TumSequence(FileSequence):
     def _build_records(self, depth_entries: list[IndexEntry], rgb_entries: list[IndexEntry]) -> None:
         if not depth_entries:
             raise DataError(self.path / "depth.txt", "lists no depth images")
-        depth_t = np.array([e.timestamp for e in depth_entries])
-        rgb_t = np.array([e.timestamp for e in rgb_entries])
-        rgb_idx = associate(depth_t, rgb_t, self.tolerance)
-        no_rgb, no_pose = [], []
-        for e, j in zip(depth_entries, rgb_idx):
-            if j < 0:
-                no_rgb.append(e.stamp)
-                continue
-            T = self.trajectory.interpolate(e.timestamp, self.tolerance)
-            if T is None:
-                no_pose.append(e.stamp)
-                continue
-            self._records.append(FrameRecord(e.timestamp, e.path, rgb_entries[j].path, T, e.stamp))
-        self.skipped_no_rgb = len(no_rgb)
-        self.skipped_no_pose = len(no_pose)
-        self._warn_skipped("colour image", no_rgb, self.tolerance)
-        self._warn_skipped("pose", no_pose, self.tolerance)
+        self._pair_records(depth_entries, rgb_entries, self.trajectory, self.tolerance)
         if not self._records:
             raise DataError(self.path, "no frame has both a colour image and a pose within "
                                        f"{self.tolerance:g} s of its depth image")

@@ -91,7 +91,8 @@ def cross_section(
     ----------
     occupancy_map : OccupancyMap
         Needs ``log_odds(points)``, ``observed(points)``, ``voxel_size`` and, for the
-        default extent, ``leaves()`` (or ``origin`` and ``size_voxels``).
+        default extent, ``observed_bounds()`` or else ``leaves()``, and ``origin`` and
+        ``size_voxels``.
     axis : {0, 1, 2, "x", "y", "z"}
         Axis normal to the plane.
     value : float
@@ -245,11 +246,18 @@ def _observed_box(occupancy_map: Any) -> tuple[np.ndarray, np.ndarray]:
     """World bounding box (m) of the observed leaves, else of the whole map cube."""
     voxel_size = float(occupancy_map.voxel_size)
     origin = np.asarray(occupancy_map.origin, dtype=np.float64).reshape(3)
-    leaves = occupancy_map.leaves()
-    seen = np.asarray(leaves.observed, bool).reshape(-1)
-    if seen.any():
-        coords = np.asarray(leaves.coords, np.int64).reshape(-1, 3)[seen]
-        size = np.asarray(leaves.size, np.int64).reshape(-1)[seen]
-        return origin + coords.min(axis=0) * voxel_size, origin + (coords + size[:, None]).max(axis=0) * voxel_size
+    bounds = getattr(occupancy_map, "observed_bounds", None)
+    if callable(bounds):  # OccupancyMap keeps it as a summary: much cheaper than leaves()
+        box = bounds()
+        if box is not None:
+            return (np.asarray(box[0], np.float64).reshape(3), np.asarray(box[1], np.float64).reshape(3))
+    else:
+        leaves = occupancy_map.leaves()
+        seen = np.asarray(leaves.observed, bool).reshape(-1)
+        if seen.any():
+            coords = np.asarray(leaves.coords, np.int64).reshape(-1, 3)[seen]
+            size = np.asarray(leaves.size, np.int64).reshape(-1)[seen]
+            return (origin + coords.min(axis=0) * voxel_size,
+                    origin + (coords + size[:, None]).max(axis=0) * voxel_size)
     size = np.broadcast_to(np.asarray(occupancy_map.size_voxels, np.float64), (3,))
     return origin, origin + size * voxel_size

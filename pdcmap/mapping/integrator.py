@@ -209,10 +209,18 @@ def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx,
                 if (qz > near) != (rz > near):
                     f = (near - qz) / (rz - qz)
                     bounds = _grow(bounds, qx + f * (rx - qx), qy + f * (ry - qy), near, fx, fy, cx, cy)
-    u0 = _pixel_index(bounds[0], width)
-    u1 = _pixel_index(bounds[1], width)
-    v0 = _pixel_index(bounds[2], height)
-    v1 = _pixel_index(bounds[3], height)
+    return _classify_footprint(pcells, pinfo, bounds[0], bounds[1], bounds[2], bounds[3], width, height,
+                               straddle, z_lo, z_hi, near, k_tau, tau_min, tau_max, can_free)
+
+
+@njit(cache=True, inline="always")
+def _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, straddle, z_lo, z_hi, near,
+                        k_tau, tau_min, tau_max, can_free):
+    """Label a box by its image footprint [u_lo, u_hi] x [v_lo, v_hi] (pixel coordinates)."""
+    u0 = _pixel_index(u_lo, width)
+    u1 = _pixel_index(u_hi, width)
+    v0 = _pixel_index(v_lo, height)
+    v1 = _pixel_index(v_hi, height)
     if u1 < 0 or v1 < 0 or u0 > width - 1 or v0 > height - 1:
         return SKIP
     inside = u0 >= 0 and v0 >= 0 and u1 <= width - 1 and v1 <= height - 1
@@ -220,13 +228,6 @@ def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx,
     v0 = max(v0, 0)
     u1 = min(u1, width - 1)
     v1 = min(v1, height - 1)
-    return _classify_footprint(pcells, pinfo, u0, u1, v0, v1, inside, straddle, z_lo, z_hi, near,
-                               k_tau, tau_min, tau_max, can_free)
-
-
-@njit(cache=True, inline="always")
-def _classify_footprint(pcells, pinfo, u0, u1, v0, v1, inside, straddle, z_lo, z_hi, near,
-                        k_tau, tau_min, tau_max, can_free):
     st, zmn, zmx, smx = query_rect_nb(pcells, pinfo, u0, u1, v0, v1)
     if st == NO_DATA:
         return SKIP
@@ -264,19 +265,8 @@ def classify_aabb_nb(cx_, cy_, cz_, hx, hy, hz, fx, fy, cx, cy, width, height, p
     u_hi = fx * x1 * (iz0 if x1 > 0.0 else iz1) + cx
     v_lo = fy * y0 * (iz0 if y0 < 0.0 else iz1) + cy
     v_hi = fy * y1 * (iz0 if y1 > 0.0 else iz1) + cy
-    u0 = _pixel_index(u_lo, width)
-    u1 = _pixel_index(u_hi, width)
-    v0 = _pixel_index(v_lo, height)
-    v1 = _pixel_index(v_hi, height)
-    if u1 < 0 or v1 < 0 or u0 > width - 1 or v0 > height - 1:
-        return SKIP
-    inside = u0 >= 0 and v0 >= 0 and u1 <= width - 1 and v1 <= height - 1
-    u0 = max(u0, 0)
-    v0 = max(v0, 0)
-    u1 = min(u1, width - 1)
-    v1 = min(v1, height - 1)
-    return _classify_footprint(pcells, pinfo, u0, u1, v0, v1, inside, straddle, z_lo, z_hi, near,
-                               k_tau, tau_min, tau_max, can_free)
+    return _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, straddle, z_lo, z_hi,
+                               near, k_tau, tau_min, tau_max, can_free)
 
 
 def _classify_octants(coords, level, R, t, fx, fy, cx, cy, width, height, pcells, pinfo,

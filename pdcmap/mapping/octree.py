@@ -77,22 +77,30 @@ def _key(level, x, y, z, n):
 
 
 @njit(cache=True, inline="always")
+def _hash_find(hkeys, key):
+    """Slot of ``key`` in the open-addressing table ``hkeys``, or -1 if absent."""
+    mask = hkeys.shape[0] - 1
+    h = _hash_slot(key, mask)
+    while True:
+        k = hkeys[h]
+        if k == key:
+            return h
+        if k == HASH_EMPTY:
+            return -1
+        h = (h + 1) & mask
+
+
+@njit(cache=True, inline="always")
 def ix_get(dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Node id at (level, x, y, z) in level-cell coordinates, or -1."""
     off = linfo[level, 0]
     side = linfo[level, 1]
     if off >= 0:
         return dense[off + (np.int64(x) * side + y) * side + z]
-    mask = hkeys.shape[0] - 1
-    key = _key(level, x, y, z, meta[M_N])
-    h = _hash_slot(key, mask)
-    while True:
-        k = hkeys[h]
-        if k == key:
-            return hvals[h]
-        if k == HASH_EMPTY:
-            return np.int32(-1)
-        h = (h + 1) & mask
+    h = _hash_find(hkeys, _key(level, x, y, z, meta[M_N]))
+    if h < 0:
+        return np.int32(-1)
+    return hvals[h]
 
 
 @njit(cache=True, inline="always")
@@ -133,19 +141,11 @@ def ix_del(dense, linfo, hkeys, hvals, meta, level, x, y, z):
     if off >= 0:
         dense[off + (np.int64(x) * side + y) * side + z] = -1
         return
-    mask = hkeys.shape[0] - 1
-    key = _key(level, x, y, z, meta[M_N])
-    h = _hash_slot(key, mask)
-    while True:
-        k = hkeys[h]
-        if k == key:
-            hkeys[h] = HASH_TOMB
-            meta[M_HASH_LIVE] -= 1
-            meta[M_HASH_TOMB] += 1
-            return
-        if k == HASH_EMPTY:
-            return
-        h = (h + 1) & mask
+    h = _hash_find(hkeys, _key(level, x, y, z, meta[M_N]))
+    if h >= 0:
+        hkeys[h] = HASH_TOMB
+        meta[M_HASH_LIVE] -= 1
+        meta[M_HASH_TOMB] += 1
 
 
 @njit(cache=True)
@@ -180,15 +180,34 @@ def child_index(x, y, z):
 
 
 @njit(cache=True, inline="always")
+def _pool_take(free_list, meta, m_free, m_hw, m_live):
+    """A slot of a pool (nodes or blocks): the last freed one, else the next unused one.
+
+    ``m_free``, ``m_hw`` and ``m_live`` are the pool's entries of ``meta``: the length
+    of ``free_list``, the high-water mark and the live count.
+    """
+    if meta[m_free] > 0:
+        meta[m_free] -= 1
+        slot = free_list[meta[m_free]]
+    else:
+        slot = meta[m_hw]
+        meta[m_hw] += 1
+    meta[m_live] += 1
+    return slot
+
+
+@njit(cache=True, inline="always")
+def _pool_put(free_list, meta, m_free, m_live, slot):
+    """Return ``slot`` to its pool's free list (see :func:`_pool_take`)."""
+    free_list[meta[m_free]] = slot
+    meta[m_free] += 1
+    meta[m_live] -= 1
+
+
+@njit(cache=True, inline="always")
 def nd_new(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
     """A new node (not yet indexed) with value (o, w) and a uniform summary."""
-    if meta[M_NODES_FREE] > 0:
-        meta[M_NODES_FREE] -= 1
-        nid = nd_free[meta[M_NODES_FREE]]
-    else:
-        nid = meta[M_NODES_HW]
-        meta[M_NODES_HW] += 1
-    meta[M_NODES_LIVE] += 1
+    nid = _pool_take(nd_free, meta, M_NODES_FREE, M_NODES_HW, M_NODES_LIVE)
     nd_f[nid, ND_O] = o
     nd_u[nid, ND_W] = w
     nd_u[nid, ND_MASK] = 0
@@ -208,21 +227,13 @@ def nd_release(nd_i, nd_free, meta, nid):
     """Return a node slot to the free list (the caller removes it from the index)."""
     nd_i[nid, ND_LEVEL] = -1
     nd_i[nid, ND_BLOCK] = -1
-    nd_free[meta[M_NODES_FREE]] = nid
-    meta[M_NODES_FREE] += 1
-    meta[M_NODES_LIVE] -= 1
+    _pool_put(nd_free, meta, M_NODES_FREE, M_NODES_LIVE, nid)
 
 
 @njit(cache=True, inline="always")
 def bk_new(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
     """A new block for level-3 node ``nid``, every cell set to (o, w)."""
-    if meta[M_BLOCKS_FREE] > 0:
-        meta[M_BLOCKS_FREE] -= 1
-        bid = bk_free[meta[M_BLOCKS_FREE]]
-    else:
-        bid = meta[M_BLOCKS_HW]
-        meta[M_BLOCKS_HW] += 1
-    meta[M_BLOCKS_LIVE] += 1
+    bid = _pool_take(bk_free, meta, M_BLOCKS_FREE, M_BLOCKS_HW, M_BLOCKS_LIVE)
     n = 8 >> scale
     m = n * n * n
     for c in range(m):
@@ -250,9 +261,7 @@ def bk_release(bk_i, bk_free, nd_i, meta, bid):
     if nid >= 0:
         nd_i[nid, ND_BLOCK] = -1
     bk_i[bid, BK_NODE] = -1
-    bk_free[meta[M_BLOCKS_FREE]] = bid
-    meta[M_BLOCKS_FREE] += 1
-    meta[M_BLOCKS_LIVE] -= 1
+    _pool_put(bk_free, meta, M_BLOCKS_FREE, M_BLOCKS_LIVE, bid)
 
 
 # ------------------------------------------------------------------ structure

@@ -16,8 +16,7 @@ from numba import njit, prange
 
 from pdcmap.mapping import octree as ot
 from pdcmap.mapping.octree import (BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, ND_BLOCK, ND_LEVEL,
-                                   ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z, T_BK_I,
-                                   T_BK_O, T_BK_W, T_META, T_ND_F, T_ND_I, T_ND_U)
+                                   ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
 
 
 @njit(parallel=True, cache=True)
@@ -54,14 +53,9 @@ def volume_voxels(T, threshold, mode):
 
     Coarse cells count at their true size.
     """
-    nd_f = T[T_ND_F]
-    nd_u = T[T_ND_U]
-    nd_i = T[T_ND_I]
-    bk_o = T[T_BK_O]
-    bk_w = T[T_BK_W]
-    bk_i = T[T_BK_I]
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
     total = 0.0
-    for nid in range(T[T_META][M_NODES_HW]):
+    for nid in range(meta[M_NODES_HW]):
         lv = nd_i[nid, ND_LEVEL]
         if lv < 0:
             continue
@@ -179,29 +173,33 @@ def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi
     return k
 
 
+@njit(cache=True, inline="always")
+def _node_misses_box(nd_i, nid, lo, hi):
+    """Whether node slot ``nid`` is unused or its cube misses the voxel box [lo, hi)."""
+    lv = nd_i[nid, ND_LEVEL]
+    if lv < 0:
+        return True
+    e = 1 << lv
+    x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+    return (x * e >= hi[0] or y * e >= hi[1] or z * e >= hi[2]
+            or (x + 1) * e <= lo[0] or (y + 1) * e <= lo[1] or (z + 1) * e <= lo[2])
+
+
 @njit(cache=True)
 def _leaf_pass(T, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed):
     """Count (fill=False) or write the leaves intersecting voxel box [lo, hi)."""
-    nd_f = T[T_ND_F]
-    nd_u = T[T_ND_U]
-    nd_i = T[T_ND_I]
-    bk_o = T[T_BK_O]
-    bk_w = T[T_BK_W]
-    bk_i = T[T_BK_I]
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
     val = np.empty(585, np.float32)
     obs = np.empty(585, np.bool_)
     uni = np.empty(585, np.bool_)
     stack = np.empty((40, 4), np.int64)
     k = 0
-    for nid in range(T[T_META][M_NODES_HW]):
-        lv = nd_i[nid, ND_LEVEL]
-        if lv < 0:
+    for nid in range(meta[M_NODES_HW]):
+        if _node_misses_box(nd_i, nid, lo, hi):
             continue
+        lv = nd_i[nid, ND_LEVEL]
         x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
         e = 1 << lv
-        if (x * e >= hi[0] or y * e >= hi[1] or z * e >= hi[2]
-                or (x + 1) * e <= lo[0] or (y + 1) * e <= lo[1] or (z + 1) * e <= lo[2]):
-            continue
         if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
             b = nd_i[nid, ND_BLOCK]
             s = bk_i[b, BK_SCALE]
@@ -240,55 +238,75 @@ def leaves_arrays(T, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge:
     return coords, size, log_odds, observed
 
 
+# One row of a node's observed leaves: min corner x, y, z and edge (finest voxels), and
+# the block cell holding the value (-1: the node's own value).
+LEAF_X, LEAF_Y, LEAF_Z, LEAF_EDGE, LEAF_CELL = range(5)
+MAX_NODE_LEAVES = 512  # a block of 8^3 cells
+
+
+@njit(cache=True, inline="always")
+def _put_leaf(out, k, x0, y0, z0, e, cell):
+    out[k, LEAF_X] = x0
+    out[k, LEAF_Y] = y0
+    out[k, LEAF_Z] = z0
+    out[k, LEAF_EDGE] = e
+    out[k, LEAF_CELL] = cell
+
+
+@njit(cache=True, inline="always")
+def _node_observed_leaves(nd_u, nd_i, bk_w, bk_i, nid, out):
+    """Write the observed leaves that live node ``nid`` holds into ``out`` (512, 5); their count.
+
+    A node with a block holds its observed cells; another observed node holds itself
+    when it has no children, else its octants without a child node.
+    """
+    lv = nd_i[nid, ND_LEVEL]
+    x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+    k = 0
+    if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
+        b = nd_i[nid, ND_BLOCK]
+        s = bk_i[b, BK_SCALE]
+        n = 8 >> s
+        ce = 1 << s
+        for i in range(n):
+            for j in range(n):
+                for kk in range(n):
+                    c = (i * n + j) * n + kk
+                    if bk_w[b, c] > 0:
+                        _put_leaf(out, k, x * 8 + i * ce, y * 8 + j * ce, z * 8 + kk * ce, ce, c)
+                        k += 1
+        return k
+    if nd_u[nid, ND_W] == 0:
+        return 0
+    e = 1 << lv
+    mask = nd_u[nid, ND_MASK]
+    if mask == 0:
+        _put_leaf(out, 0, x * e, y * e, z * e, e, -1)
+        return 1
+    h = e >> 1
+    for c in range(8):
+        if not mask & (1 << c):
+            cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+            _put_leaf(out, k, cx_ * h, cy_ * h, cz_ * h, h, -1)
+            k += 1
+    return k
+
+
 @njit(cache=True)
 def observed_bounds(T):
     """(lo (3,), hi (3,)) int64 voxel box of all observed data; lo > hi when none."""
-    nd_u = T[T_ND_U]
-    nd_i = T[T_ND_I]
-    bk_w = T[T_BK_W]
-    bk_i = T[T_BK_I]
-    n_side = T[T_META][M_N]
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    n_side = meta[M_N]
     lo = np.full(3, n_side, np.int64)
     hi = np.zeros(3, np.int64)
-    for nid in range(T[T_META][M_NODES_HW]):
-        lv = nd_i[nid, ND_LEVEL]
-        if lv < 0:
+    leaves = np.empty((MAX_NODE_LEAVES, 5), np.int64)
+    for nid in range(meta[M_NODES_HW]):
+        if nd_i[nid, ND_LEVEL] < 0:
             continue
-        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
-        e = 1 << lv
-        if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
-            b = nd_i[nid, ND_BLOCK]
-            s = bk_i[b, BK_SCALE]
-            n = 8 >> s
-            ce = 1 << s
-            for i in range(n):
-                for j in range(n):
-                    for kk in range(n):
-                        if bk_w[b, (i * n + j) * n + kk] > 0:
-                            c0 = (x * 8 + i * ce, y * 8 + j * ce, z * 8 + kk * ce)
-                            for a in range(3):
-                                lo[a] = min(lo[a], c0[a])
-                                hi[a] = max(hi[a], c0[a] + ce)
-            continue
-        if nd_u[nid, ND_W] == 0:
-            continue
-        mask = nd_u[nid, ND_MASK]
-        h = e >> 1
-        for c in range(8):
-            if mask & (1 << c):
-                continue
-            if lv == BLOCK_LEVEL:
-                c0 = (x * e, y * e, z * e)
-                ce = e
-            else:
-                cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
-                c0 = (cx_ * h, cy_ * h, cz_ * h)
-                ce = h
+        for q in range(_node_observed_leaves(nd_u, nd_i, bk_w, bk_i, nid, leaves)):
             for a in range(3):
-                lo[a] = min(lo[a], c0[a])
-                hi[a] = max(hi[a], c0[a] + ce)
-            if lv == BLOCK_LEVEL:
-                break
+                lo[a] = min(lo[a], leaves[q, a])
+                hi[a] = max(hi[a], leaves[q, a] + leaves[q, LEAF_EDGE])
     return lo, hi
 
 
@@ -311,48 +329,18 @@ def _paint(o_grid, w_grid, lo, c0x, c0y, c0z, e, o, w):
 @njit(cache=True)
 def fill_dense(T, lo, o_grid, obs_grid):
     """Paint every observed leaf into grids whose [0, 0, 0] is voxel ``lo``."""
-    nd_f = T[T_ND_F]
-    nd_u = T[T_ND_U]
-    nd_i = T[T_ND_I]
-    bk_o = T[T_BK_O]
-    bk_w = T[T_BK_W]
-    bk_i = T[T_BK_I]
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
     gx, gy, gz = o_grid.shape
-    hi0, hi1, hi2 = lo[0] + gx, lo[1] + gy, lo[2] + gz
-    for nid in range(T[T_META][M_NODES_HW]):
-        lv = nd_i[nid, ND_LEVEL]
-        if lv < 0:
+    hi = (lo[0] + gx, lo[1] + gy, lo[2] + gz)
+    leaves = np.empty((MAX_NODE_LEAVES, 5), np.int64)
+    for nid in range(meta[M_NODES_HW]):
+        if _node_misses_box(nd_i, nid, lo, hi):
             continue
-        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
-        e = 1 << lv
-        if (x * e >= hi0 or y * e >= hi1 or z * e >= hi2
-                or (x + 1) * e <= lo[0] or (y + 1) * e <= lo[1] or (z + 1) * e <= lo[2]):
-            continue
-        if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
-            b = nd_i[nid, ND_BLOCK]
-            s = bk_i[b, BK_SCALE]
-            n = 8 >> s
-            ce = 1 << s
-            for i in range(n):
-                for j in range(n):
-                    for kk in range(n):
-                        c = (i * n + j) * n + kk
-                        if bk_w[b, c] > 0:
-                            _paint(o_grid, obs_grid, lo, x * 8 + i * ce, y * 8 + j * ce, z * 8 + kk * ce,
-                                   ce, bk_o[b, c], True)
-            continue
-        if nd_u[nid, ND_W] == 0:
-            continue
-        o = nd_f[nid, ND_O]
-        mask = nd_u[nid, ND_MASK]
-        if mask == 0:
-            _paint(o_grid, obs_grid, lo, x * e, y * e, z * e, e, o, True)
-            continue
-        h = e >> 1
-        for c in range(8):
-            if not mask & (1 << c):
-                cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
-                _paint(o_grid, obs_grid, lo, cx_ * h, cy_ * h, cz_ * h, h, o, True)
+        b = nd_i[nid, ND_BLOCK]
+        for q in range(_node_observed_leaves(nd_u, nd_i, bk_w, bk_i, nid, leaves)):
+            c = leaves[q, LEAF_CELL]
+            _paint(o_grid, obs_grid, lo, leaves[q, LEAF_X], leaves[q, LEAF_Y], leaves[q, LEAF_Z],
+                   leaves[q, LEAF_EDGE], bk_o[b, c] if c >= 0 else nd_f[nid, ND_O], True)
 
 
 @njit(cache=True)

@@ -108,25 +108,25 @@ def log_odds_to_probability(o):
 # ---------------------------------------------------------------- compiled twins
 
 @njit(cache=True, inline="always")
+def _clamp(x: float, lo: float, hi: float) -> float:
+    """x clamped into [lo, hi] (NaN stays NaN)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@njit(cache=True, inline="always")
 def sigma_nb(z: float, model: int, k_sigma: float, sigma_min: float, sigma_max: float) -> float:
     """Scalar sigma(z); ``model`` 0 = quadratic, 1 = linear."""
-    s = k_sigma * z * z if model == 0 else k_sigma * z
-    if s < sigma_min:
-        return sigma_min
-    if s > sigma_max:
-        return sigma_max
-    return s
+    return _clamp(k_sigma * z * z if model == 0 else k_sigma * z, sigma_min, sigma_max)
 
 
 @njit(cache=True, inline="always")
 def tau_nb(z: float, k_tau: float, tau_min: float, tau_max: float) -> float:
     """Scalar tau(z)."""
-    t = k_tau * z
-    if t < tau_min:
-        return tau_min
-    if t > tau_max:
-        return tau_max
-    return t
+    return _clamp(k_tau * z, tau_min, tau_max)
 
 
 @njit(cache=True, inline="always")
@@ -135,12 +135,7 @@ def inverse_sensor_model_nb(d: float, sigma: float, tau_: float, l_min: float, l
     if d < -3.0 * sigma:
         return l_min
     dd = d if d < 0.5 * tau_ else 0.5 * tau_
-    l = l_max * dd / (3.0 * sigma)
-    if l < l_min:
-        return l_min
-    if l > l_max:
-        return l_max
-    return l
+    return _clamp(l_max * dd / (3.0 * sigma), l_min, l_max)
 
 
 @njit(cache=True, inline="always")
@@ -149,12 +144,7 @@ def inverse_sensor_model_inv_nb(d: float, inv3sigma: float, tau_: float, l_min: 
     if d * inv3sigma < -1.0:
         return l_min
     dd = d if d < 0.5 * tau_ else 0.5 * tau_
-    l = l_max * dd * inv3sigma
-    if l < l_min:
-        return l_min
-    if l > l_max:
-        return l_max
-    return l
+    return _clamp(l_max * dd * inv3sigma, l_min, l_max)
 
 
 @njit(cache=True, inline="always")

@@ -77,6 +77,24 @@ def test_frames_without_ground_truth(tmp_path):
     assert not (tmp_path / "seq" / "depth_gt.txt").exists()
 
 
+def test_frame_without_colour_is_skipped_and_ground_truth_stays_with_its_frame(tmp_path):
+    from pdcmap.data.imageio import DataWarning
+
+    frames = make_frames(4)
+    write_layout(tmp_path / "seq", frames, K)
+    rgb_index = tmp_path / "seq" / "rgb.txt"
+    lines = rgb_index.read_text().splitlines(keepends=True)
+    comments = [ln for ln in lines if ln.startswith("#")]
+    entries = [ln for ln in lines if not ln.startswith("#")]
+    rgb_index.write_text("".join(comments + entries[:1] + entries[2:]))  # drop frame 1's colour image
+    with pytest.warns(DataWarning, match="1 depth frame.* no colour image"):
+        seq = read_layout(tmp_path / "seq")
+    assert len(seq) == 3 and seq.skipped_no_rgb == 1 and seq.skipped_no_pose == 0
+    for g, f in zip(seq, [frames[0], frames[2], frames[3]]):
+        assert g.timestamp == pytest.approx(f.timestamp, abs=1e-6)
+        assert np.array_equal(g.depth_gt, decode_depth(encode_depth(f.depth_gt, 5000.0), 5000.0))
+
+
 def test_scene_mesh_and_meta(tmp_path):
     rng = np.random.default_rng(1)
     vertices, faces = rng.normal(size=(12, 3)), rng.integers(0, 12, (7, 3))

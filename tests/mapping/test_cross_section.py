@@ -7,6 +7,8 @@ import pytest
 from PIL import Image
 
 from fake_maps import DenseFakeMap
+from mapscene import sequence
+from pdcmap.mapping import MapConfig, OccupancyMap
 from pdcmap.mapping.cross_section import (
     FREE_RGB,
     OCCUPIED_RGB,
@@ -99,6 +101,31 @@ def test_unobserved_map_shows_the_whole_cube():
     cs = cross_section(empty, "z", 1.0)
     assert cs.extent == pytest.approx((0.0, 2.0, 0.0, 2.0))
     assert np.all(cs.rgb == UNKNOWN_RGB)
+
+
+class _LeavesOnly:
+    """A map-like object without ``observed_bounds``: the default extent comes from its leaves."""
+
+    def __init__(self, occupancy_map):
+        self._map = occupancy_map
+        self.voxel_size, self.origin, self.size_voxels = (occupancy_map.voxel_size, occupancy_map.origin,
+                                                          occupancy_map.size_voxels)
+        self.log_odds, self.observed, self.leaves = occupancy_map.log_odds, occupancy_map.observed, occupancy_map.leaves
+
+
+def test_default_extent_of_a_real_map_uses_observed_bounds_and_matches_the_leaves(monkeypatch):
+    _, intr, frames = sequence(3, width=80, height=60, holes=False)
+    m = OccupancyMap(MapConfig(voxel_size=0.08, map_size=10.24, origin=(-5.12, -5.12, -4.0)))
+    empty = cross_section(m, "z", 0.0, resolution=0.64)
+    assert empty.extent == pytest.approx((-5.12, 5.12, -5.12, 5.12))  # nothing observed: the cube
+    for depth, T in frames:
+        m.integrate(depth, T, intr)
+    from_leaves = [cross_section(_LeavesOnly(m), axis, 0.5).extent for axis in "xyz"]
+    leaves = m.leaves()
+    lo = m.origin + leaves.coords.min(axis=0) * m.voxel_size
+    assert from_leaves[2][0] == pytest.approx(lo[0]) and from_leaves[0][3] >= lo[2] + 1.0  # a real box
+    monkeypatch.setattr(OccupancyMap, "leaves", lambda *a, **k: pytest.fail("leaves() listed for the extent"))
+    assert [cross_section(m, axis, 0.5).extent for axis in "xyz"] == from_leaves
 
 
 def test_png_has_the_colours(room, tmp_path):

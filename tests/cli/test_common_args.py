@@ -1,0 +1,43 @@
+"""Options and argument types shared by several commands (pdcmap/cli/_common_args.py)."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from pdcmap import cli
+from pdcmap.cli._common_args import check_at_least, size_type, split_size
+from pdcmap.errors import ConfigError
+
+
+def test_size_type_reads_and_checks_sizes():
+    size = size_type("320x240", minimum=16)
+    assert size("64X48") == (64, 48) and split_size("640x480") == (640, 480)
+    with pytest.raises(argparse.ArgumentTypeError, match="look like 320x240"):
+        size("64x")
+    with pytest.raises(argparse.ArgumentTypeError, match="at least 16x16"):
+        size("15x100")
+    with pytest.raises(ValueError):
+        split_size("1x2x3")
+
+
+def test_check_at_least_names_the_option():
+    check_at_least(1, "--frames", 1)
+    with pytest.raises(ConfigError, match="--frames must be at least 1, got 0"):
+        check_at_least(0, "--frames", 1)
+
+
+def test_commands_share_the_options_with_their_defaults():
+    parser = cli.build_parser()
+    args = parser.parse_args(["make-dataset", "out"])
+    assert args.size == (320, 240) and args.no_progress is False
+    assert parser.parse_args(["synth", "--scene", "bedroom", "--out", "o", "--size", "32x24"]).size == (32, 24)
+    for argv in (["complete", "s", "--out", "o"], ["export-onnx", "--out", "f.onnx"]):
+        assert parser.parse_args(argv).checkpoint is None
+    for command in ("map", "view"):
+        args = parser.parse_args([command, "seq", "--out", "o"] if command == "map" else [command, "seq"])
+        assert (args.strategy, args.preset, args.free_only_factor, args.completion) == ("RC", "interiornet", 2.0, None)
+    assert parser.parse_args(["discover", "seq", "--out", "o"]).preset == "tum"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["make-dataset", "out", "--size", "8x8"])
