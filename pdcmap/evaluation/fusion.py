@@ -29,6 +29,14 @@ then carves free space through walls. On the demo hall (240 frames, 3 cm) the pa
 rule gives 87.3 m^3 correct / 23.0 m^3 incorrect free space, a 1 sigma margin
 80.4 / 2.85, 2 sigma 61.5 / 0.08 (R alone: 49.5 / 0.03). ``free_only_margin_sigmas=0``
 restores the paper's rule.
+
+A second safeguard, also on by default (``stop_at_known_surfaces``): a free-space-only
+ray stops in front of the first surface the map already holds as occupied
+(:func:`stop_at_surfaces`, using :meth:`pdcmap.mapping.OccupancyMap.first_occupied_depth`).
+The map integrates by projecting voxels into the image, so without it a completion that
+guesses a wall metres too far (a wall closer than the sensor's minimum range reads as
+a hole, and the network fills it with the room behind) carves free space through the
+wall into the next room.
 """
 
 from __future__ import annotations
@@ -79,12 +87,25 @@ class FusionConfig:
         depth ``z - k sigma`` and the sensor model's (small) sigma there -- so that
         completions that overshoot a surface by less than k sigma carve nothing
         behind it, even when many frames repeat the same overshoot.
+    stop_at_known_surfaces : bool
+        Free-space-only pixels carve only up to the first voxel the map already holds
+        with o > ``known_surface_log_odds`` along their ray (see :func:`stop_at_surfaces`).
+        Not in the paper; ``False`` restores its behaviour.
+    known_surface_log_odds : float
+        Log-odds above which a mapped voxel stops a free-space-only ray (0: more likely
+        occupied than free).
+    known_surface_stride : int
+        Cast one ray per ``stride x stride`` pixels (the nearest ray serves its
+        neighbours), to keep the cost per frame small.
     """
 
     free_only_factor: float = 2.0
     max_depth_fill_m: float = 8.0
     max_depth_three_sigma_m: float = 8.0
     free_only_margin_sigmas: float = 1.0
+    stop_at_known_surfaces: bool = True
+    known_surface_log_odds: float = 0.0
+    known_surface_stride: int = 2
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.max_depth_fill_m) or self.max_depth_fill_m <= 0:
@@ -97,6 +118,10 @@ class FusionConfig:
             raise ConfigError("free_only_factor must not be NaN")
         if not np.isfinite(self.free_only_margin_sigmas) or self.free_only_margin_sigmas < 0:
             raise ConfigError(f"free_only_margin_sigmas must be >= 0, got {self.free_only_margin_sigmas}")
+        if not np.isfinite(self.known_surface_log_odds):
+            raise ConfigError(f"known_surface_log_odds must be finite, got {self.known_surface_log_odds}")
+        if int(self.known_surface_stride) != self.known_surface_stride or self.known_surface_stride < 1:
+            raise ConfigError(f"known_surface_stride must be an integer >= 1, got {self.known_surface_stride}")
 
     @property
     def free_only_enabled(self) -> bool:
@@ -240,6 +265,51 @@ def _apply_free_only_margin(fused: FusedFrame, sensor: Any, config: FusionConfig
     sigma[m] = np.where(pulled > 0, np.asarray(sigma_from_depth(np.maximum(pulled, 1e-3), sensor),
                                                   dtype=np.float32), np.float32(0.0))
     return FusedFrame(depth=depth, sigma=sigma, free_only=m & (depth > 0))
+
+
+def stop_at_surfaces(fused: FusedFrame, surface_depth: np.ndarray, sensor: Any,
+                     voxel_size: float) -> FusedFrame:
+    """Keep free-space-only pixels from carving through known surfaces.
+
+    Parameters
+    ----------
+    fused : FusedFrame
+    surface_depth : ndarray, (H, W)
+        Camera depth (m) of the first occupied voxel along each pixel's ray in the map
+        being built (inf where none; see ``OccupancyMap.first_occupied_depth``).
+    sensor : pdcmap.mapping.SensorConfig
+    voxel_size : float
+        The map's finest voxel edge (m).
+
+    Returns
+    -------
+    FusedFrame
+        Free-space-only pixels whose depth reaches a surface are pulled in front of it,
+        to ``z_s - voxel_size - 3 sigma(z_s)``, so that not even the ramp of the inverse
+        sensor model touches the surface's voxels, and get the sensor-model sigma there;
+        pixels left with no depth are dropped. Other pixels are unchanged.
+    """
+    if fused.free_only is None or not fused.free_only.any():
+        return fused
+    surface_depth = np.asarray(surface_depth, dtype=np.float32)
+    if surface_depth.shape != fused.depth.shape:
+        raise DataError(None, f"surface depth has shape {surface_depth.shape}, the frame {fused.depth.shape}")
+    hit = fused.free_only & np.isfinite(surface_depth)
+    if not hit.any():
+        return fused
+    zs = surface_depth[hit]
+    limit = zs - np.float32(voxel_size) - np.float32(3.0) * np.asarray(sigma_from_depth(zs, sensor), np.float32)
+    m = hit.copy()
+    m[hit] = fused.depth[hit] > limit
+    if not m.any():
+        return fused
+    depth = fused.depth.copy()
+    sigma = fused.sigma.copy() if fused.sigma is not None else model_sigma(fused.depth, sensor)
+    new = np.maximum(limit[m[hit]], np.float32(0.0)).astype(np.float32)
+    depth[m] = new
+    sigma[m] = np.where(new > 0, np.asarray(sigma_from_depth(np.maximum(new, 1e-3), sensor), np.float32),
+                        np.float32(0.0))
+    return FusedFrame(depth=depth, sigma=sigma, free_only=fused.free_only & (depth > 0))
 
 
 def fuse_raw(raw_depth: np.ndarray, sensor: Any = None, config: FusionConfig | None = None,

@@ -35,6 +35,7 @@ from pdcmap.evaluation.fusion import (
     check_strategy,
     fuse,
     fuse_raw,
+    stop_at_surfaces,
 )
 from pdcmap.io_utils import atomic_write_text
 
@@ -234,6 +235,36 @@ def fused_inputs(track: str, frame: Any, index: int, sensor: Any,
         depth_c, sigma_c = completion.complete(index, frame)
         return fuse(track, frame.depth, depth_c, sigma_c, sensor=sensor, config=fusion)
     return fuse(track, frame.depth, sensor=sensor, config=fusion)
+
+
+def integrate_fused(occupancy_map: Any, fused: FusedFrame, T_WC: np.ndarray, intrinsics: Any,
+                    fusion: FusionConfig) -> dict:
+    """Integrate one fused frame, first stopping free-space-only rays at known surfaces.
+
+    With ``fusion.stop_at_known_surfaces`` the free-space-only pixels are cast into the
+    map being built (one ray per ``known_surface_stride``^2 pixels) and pulled in front
+    of the first occupied voxel they meet (:func:`pdcmap.evaluation.fusion.stop_at_surfaces`).
+    Returns the map's integration statistics.
+    """
+    if fusion.stop_at_known_surfaces and fused.free_only is not None and fused.free_only.any():
+        s = int(fusion.known_surface_stride)
+        mask = fused.free_only[::s, ::s]
+        hits = occupancy_map.first_occupied_depth(T_WC, _strided_intrinsics(intrinsics, s), mask,
+                                                  fused.depth[::s, ::s], fusion.known_surface_log_odds)
+        if s > 1:
+            h, w = fused.depth.shape
+            hits = np.repeat(np.repeat(hits, s, axis=0), s, axis=1)[:h, :w]
+        fused = stop_at_surfaces(fused, hits, occupancy_map.config.sensor, occupancy_map.voxel_size)
+    return occupancy_map.integrate(fused.depth, T_WC, intrinsics, sigma=fused.sigma, free_only=fused.free_only)
+
+
+def _strided_intrinsics(intrinsics: Any, s: int) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) of the image subsampled as ``image[::s, ::s]`` (pixel (i, j) there
+    is pixel (s i, s j) of the full image)."""
+    from pdcmap.mapping.integrator import intrinsics_tuple
+
+    fx, fy, cx, cy = intrinsics_tuple(intrinsics)
+    return fx / s, fy / s, cx / s, cy / s
 
 
 # --------------------------------------------------------------------------- the mapper
@@ -476,7 +507,7 @@ class SequenceMapper:
                 for name in self.tracks:
                     fused = fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq)
                     t1 = time.perf_counter()
-                    maps[name].integrate(fused.depth, T, intr, sigma=fused.sigma, free_only=fused.free_only)
+                    integrate_fused(maps[name], fused, T, intr, self.fusion)
                     ms = (time.perf_counter() - t1) * 1e3
                     if record_volume:
                         from pdcmap.evaluation.compare import FREE_PROB_EVALUATED

@@ -22,6 +22,7 @@ from pdcmap.evaluation.runner import (
     CompletionSource,
     check_frame_pose,
     fused_inputs,
+    integrate_fused,
 )
 
 #: The most occupied cells logged per map snapshot (the finest first are dropped first).
@@ -158,8 +159,7 @@ def view_sequence(sequence: Any, map_config: Any, strategy: str = "RC",
             frame = sequence[i]
             T = check_frame_pose(sequence, i, frame)
             fused = fused_inputs(strategy, frame, i, map_config.sensor, cache, fusion, sequence)
-            occupancy_map.integrate(fused.depth, T, frame.intrinsics, sigma=fused.sigma,
-                                    free_only=fused.free_only)
+            integrate_fused(occupancy_map, fused, T, frame.intrinsics, fusion)
             _set_frame(rec, i)
             rec.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
             trajectory.append(T[:3, 3].copy())

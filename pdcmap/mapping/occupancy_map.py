@@ -227,6 +227,57 @@ class OccupancyMap:
         q.segments_free(self._tree.arrays(), a, b, self.origin, self.voxel_size, float(threshold), out)
         return out
 
+    def first_occupied_depth(self, T_WC: np.ndarray, intrinsics, mask: np.ndarray,
+                             z_max: np.ndarray, threshold: float = 0.0, z_min: float | None = None) -> np.ndarray:
+        """Depth (m) of the first occupied voxel the map already holds along pixel rays.
+
+        Used to keep free-space-only updates from carving through surfaces the map has
+        already seen: a ray is marched from ``z_min`` to its ``z_max`` one voxel at a
+        time and stops at the first observed voxel with o > ``threshold``.
+
+        Parameters
+        ----------
+        T_WC : (4, 4) array
+            Camera-to-world pose.
+        intrinsics : (fx, fy, cx, cy) or object with those attributes
+        mask : (H, W) bool array
+            Pixels to cast.
+        z_max : (H, W) float array
+            Camera depth (m) up to which each pixel's ray is searched.
+        threshold : float
+            Log-odds above which a voxel blocks the ray (0: more likely occupied than free).
+        z_min : float, optional
+            Start depth (m); default the map's near plane.
+
+        Returns
+        -------
+        (H, W) float32 array
+            Camera depth z (m) of the first blocking voxel; inf where the ray is clear or
+            the pixel is not in ``mask``.
+        """
+        from pdcmap.mapping.integrator import intrinsics_tuple, pose_world_to_camera
+
+        mask = np.asarray(mask, dtype=bool)
+        z_max = np.asarray(z_max, dtype=np.float64)
+        if mask.ndim != 2 or z_max.shape != mask.shape:
+            raise ValueError(f"mask {mask.shape} and z_max {z_max.shape} must be the same 2-D shape")
+        R_CW, t_CW = pose_world_to_camera(T_WC)
+        fx, fy, cx, cy = intrinsics_tuple(intrinsics)
+        rows, cols = np.nonzero(mask & np.isfinite(z_max))
+        out = np.full(mask.shape, np.inf, np.float32)
+        if rows.size == 0:
+            return out
+        hits = np.empty(rows.size, np.float64)
+        R_WC = np.ascontiguousarray(R_CW.T)
+        c_W = np.ascontiguousarray(-R_WC @ t_CW)
+        q.first_occupied_depth(self._tree.arrays(), rows.astype(np.float64), cols.astype(np.float64),
+                               np.ascontiguousarray(z_max[rows, cols]), R_WC, c_W, fx, fy, cx, cy,
+                               np.asarray(self.origin, np.float64), float(self.voxel_size),
+                               float(self.config.near_plane if z_min is None else z_min),
+                               float(threshold), hits)
+        out[rows, cols] = hits.astype(np.float32)
+        return out
+
     def free_volume(self, prob_threshold: float = 0.5) -> float:
         """Observed volume (m^3) with occupancy probability below ``prob_threshold``.
 

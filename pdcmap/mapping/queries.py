@@ -462,3 +462,41 @@ def segments_free(T, a, b, origin, voxel_size, threshold, out):
                                (a[i, 2] - origin[2]) / voxel_size, (b[i, 0] - origin[0]) / voxel_size,
                                (b[i, 1] - origin[1]) / voxel_size, (b[i, 2] - origin[2]) / voxel_size,
                                threshold)
+
+
+@njit(parallel=True, cache=True)
+def first_occupied_depth(T, rows, cols, z_max, R_WC, c_W, fx, fy, cx, cy, origin, voxel_size, z_min,
+                         threshold, out):
+    """Camera depth z (m) of the first voxel with o > ``threshold`` along pixel rays.
+
+    Ray i goes through pixel (rows[i], cols[i]) from depth ``z_min`` to ``z_max[i]``,
+    sampled once per voxel edge of path length; ``out[i]`` is the depth of the first
+    observed voxel above the threshold, or inf where there is none. Unobserved space and
+    space outside the cube do not stop a ray.
+    """
+    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    n_side = meta[M_N]
+    for i in prange(rows.shape[0]):
+        # World direction of the ray per metre of camera depth.
+        xc = (cols[i] - cx) / fx
+        yc = (rows[i] - cy) / fy
+        dx = R_WC[0, 0] * xc + R_WC[0, 1] * yc + R_WC[0, 2]
+        dy = R_WC[1, 0] * xc + R_WC[1, 1] * yc + R_WC[1, 2]
+        dz = R_WC[2, 0] * xc + R_WC[2, 1] * yc + R_WC[2, 2]
+        step = voxel_size / np.sqrt(dx * dx + dy * dy + dz * dz)
+        z = z_min
+        hit = np.inf
+        last = (-1, -1, -1)
+        while z <= z_max[i]:
+            vx = int(np.floor((c_W[0] + z * dx - origin[0]) / voxel_size))
+            vy = int(np.floor((c_W[1] + z * dy - origin[1]) / voxel_size))
+            vz = int(np.floor((c_W[2] + z * dz - origin[2]) / voxel_size))
+            if (vx, vy, vz) != last and 0 <= vx < n_side and 0 <= vy < n_side and 0 <= vz < n_side:
+                o, w = ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals,
+                                      meta, vx, vy, vz)
+                if w > 0 and o > threshold:
+                    hit = z
+                    break
+            last = (vx, vy, vz)
+            z += step
+        out[i] = hit

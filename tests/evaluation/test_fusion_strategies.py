@@ -201,3 +201,62 @@ def test_default_margin_stops_a_repeated_overshoot_carving_through_a_wall():
     assert paper.log_odds(behind_wall)[0] < free  # false free space behind the wall
     assert not default.log_odds(behind_wall)[0] < free
     assert default.log_odds(in_front)[0] < free  # free space in front is still found
+
+
+def test_stop_at_surfaces_pulls_free_only_pixels_in_front_of_known_surfaces():
+    from pdcmap.evaluation.fusion import FusedFrame, stop_at_surfaces
+
+    depth = np.array([[5.0, 5.0, 1.5, 5.0]], np.float32)
+    sigma = np.array([[1.0, 1.0, 1.0, 0.01]], np.float32)
+    free_only = np.array([[True, True, True, False]])
+    surface = np.array([[2.0, np.inf, 2.0, 2.0]], np.float32)
+    out = stop_at_surfaces(FusedFrame(depth, sigma, free_only), surface, SENSOR, voxel_size=0.05)
+    limit = 2.0 - 0.05 - 3 * quad(np.float32(2.0))
+    np.testing.assert_allclose(out.depth[0, 0], limit, rtol=1e-6)
+    np.testing.assert_allclose(out.sigma[0, 0], quad(np.float32(limit)), rtol=1e-5)
+    # No surface on the ray, a ray ending before the surface, a pixel that is not
+    # free-space-only: unchanged.
+    np.testing.assert_array_equal(out.depth[0, 1:], depth[0, 1:])
+    np.testing.assert_array_equal(out.sigma[0, 1:], sigma[0, 1:])
+    np.testing.assert_array_equal(out.free_only, free_only)
+    # A surface right at the camera leaves nothing to integrate.
+    out = stop_at_surfaces(FusedFrame(depth, sigma, free_only), np.full((1, 4), 0.01, np.float32),
+                           SENSOR, voxel_size=0.05)
+    assert out.depth[0, 0] == 0 and not out.free_only[0, 0]
+
+
+def test_free_only_rays_stop_at_walls_the_map_already_holds():
+    """A wall seen by raw depth, then a completion that guesses it 4 m too far (a wall
+    closer than the sensor's minimum range is a hole): with the default fusion nothing
+    behind the wall turns free; with the surface check off the rays carve through it."""
+    from pdcmap.data.frame import Intrinsics
+    from pdcmap.evaluation.runner import integrate_fused
+    from pdcmap.mapping import OccupancyMap
+    from pdcmap.mapping.config import MapConfig
+
+    intr = Intrinsics(fx=20.0, fy=20.0, cx=7.5, cy=5.5, width=16, height=12)
+    wall = np.full((12, 16), 2.0, np.float32)
+    no_raw = np.zeros((12, 16), np.float32)
+    completed = np.full((12, 16), 6.0, np.float32)
+    sigma = np.full((12, 16), 0.8, np.float32)
+    behind_wall = np.array([[0.0, 0.0, 2.6], [0.0, 0.0, 3.5]])
+    free = np.log(0.0004 / 0.9996)
+
+    def map_with(config):
+        m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=12.8, origin=(-6.4, -6.4, -1.0),
+                                   sensor=SENSOR))
+        for _ in range(3):
+            integrate_fused(m, fuse("R", wall, sensor=SENSOR, config=config), np.eye(4), intr, config)
+        for _ in range(20):
+            f = fuse("RC", no_raw, completed, sigma, sensor=SENSOR, config=config)
+            integrate_fused(m, f, np.eye(4), intr, config)
+        return m
+
+    stopped = map_with(FusionConfig())
+    carved = map_with(FusionConfig(stop_at_known_surfaces=False))
+    assert (carved.log_odds(behind_wall) < free).all()
+    assert not (stopped.log_odds(behind_wall) < free).any()
+    assert stopped.log_odds(np.array([[0.0, 0.0, 1.0]]))[0] < free  # in front: still free
+    assert stopped.log_odds(np.array([[0.0, 0.0, 2.0]]))[0] > 0  # the wall stays occupied
+    with pytest.raises(ConfigError):
+        FusionConfig(known_surface_stride=0)

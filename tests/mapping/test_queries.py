@@ -215,3 +215,33 @@ def test_merged_leaves_describe_the_same_field(room_map):
     np.testing.assert_array_equal(g_plain, g_merged)
     np.testing.assert_array_equal(np.isfinite(g_merged), obs)
     assert n_merged < n_plain
+
+
+def test_first_occupied_depth_finds_a_mapped_wall():
+    from pdcmap.mapping.config import interiornet
+
+    intr = (40.0, 40.0, 15.5, 11.5)  # 32 x 24 image
+    m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=6.4, origin=(-3.2, -3.2, -1.0),
+                               sensor=interiornet()))
+    everywhere = np.ones((24, 32), bool)
+    far = np.full((24, 32), 5.0)
+    assert np.isinf(m.first_occupied_depth(np.eye(4), intr, everywhere, far)).all()  # empty map
+    wall = np.full((24, 32), 2.0, np.float32)
+    for _ in range(3):
+        m.integrate(wall, np.eye(4), intr)
+    z = m.first_occupied_depth(np.eye(4), intr, everywhere, far)
+    assert np.isfinite(z).mean() > 0.95
+    assert np.nanmax(np.abs(z[np.isfinite(z)] - 2.0)) <= 0.1  # within two voxels of the wall
+    # Rays that end before the wall, and pixels outside the mask, find nothing.
+    assert np.isinf(m.first_occupied_depth(np.eye(4), intr, everywhere, np.full((24, 32), 1.7))).all()
+    mask = np.zeros((24, 32), bool)
+    mask[5, 7] = True
+    z = m.first_occupied_depth(np.eye(4), intr, mask, far)
+    assert np.isfinite(z[5, 7]) and np.isinf(z[~mask]).all()
+    # The same wall seen from a camera 1 m further back (pose translated along -z).
+    T = np.eye(4)
+    T[2, 3] = -1.0
+    z = m.first_occupied_depth(T, intr, everywhere, far)
+    assert abs(np.nanmedian(z[np.isfinite(z)]) - 3.0) <= 0.1
+    with pytest.raises(ValueError):
+        m.first_occupied_depth(np.eye(4), intr, everywhere, far[:3])
