@@ -38,6 +38,9 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--free-only-margin", type=float, default=1.0, metavar="K",
                    help="integrate free-space-only pixels only up to K sigma in front of the "
                         "completed depth (default 1; 0 = the paper's rule)")
+    g.add_argument("--no-stop-at-surfaces", dest="stop_at_surfaces", action="store_false",
+                   help="let free-space-only rays carve through surfaces the map already holds "
+                        "(the paper's behaviour; by default they stop in front of them)")
 
 
 def add_mapping_options(parser: argparse.ArgumentParser, default_preset: str = "interiornet") -> None:
@@ -75,7 +78,8 @@ def fusion_config_from_args(args: argparse.Namespace):
 
     factor = args.free_only_factor
     return FusionConfig(free_only_factor=float("inf") if factor <= 0 else factor,
-                        free_only_margin_sigmas=args.free_only_margin)
+                        free_only_margin_sigmas=args.free_only_margin,
+                        stop_at_known_surfaces=getattr(args, "stop_at_surfaces", True))
 
 
 def completion_from_args(args: argparse.Namespace, strategies: list[str]):

@@ -41,3 +41,15 @@ def test_commands_share_the_options_with_their_defaults():
     assert parser.parse_args(["discover", "seq", "--out", "o"]).preset == "tum"
     with pytest.raises(SystemExit):
         parser.parse_args(["make-dataset", "out", "--size", "8x8"])
+
+
+def test_fusion_options_build_the_fusion_config():
+    from pdcmap.cli._mapping_args import fusion_config_from_args
+
+    parser = cli.build_parser()
+    default = fusion_config_from_args(parser.parse_args(["map", "seq", "--out", "o"]))
+    assert (default.free_only_factor, default.free_only_margin_sigmas, default.stop_at_known_surfaces) == (2.0, 1.0, True)
+    paper = fusion_config_from_args(parser.parse_args(
+        ["evaluate", "seq", "--out", "o", "--free-only-margin", "0", "--no-stop-at-surfaces", "--free-only-factor", "0"]))
+    assert paper.free_only_margin_sigmas == 0.0 and paper.stop_at_known_surfaces is False
+    assert not paper.free_only_enabled
