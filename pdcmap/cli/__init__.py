@@ -24,6 +24,7 @@ COMMANDS = [
     "export-onnx",
     "complete",
     "eval-completion",
+    "ablation",
     "map",
     "evaluate",
     "discover",

@@ -1,16 +1,18 @@
 # Ablation variant (iv): as two_decoders c = 48, with the encoder and depth decoder loaded
 # from the depth-only model and frozen; only the uncertainty decoder is trained.
+# All five plus the side-by-side table: `pdcmap ablation --out out/ablation` (README,
+# "Ablation"); one alone:
 #   pdcmap train --config pdcmap/configs/ablation_depth_only_c48.yaml
 #   pdcmap train --config pdcmap/configs/ablation_frozen_c48.yaml
 out_dir: runs/ablation_frozen_c48
 seed: 0
 init_from: runs/ablation_depth_only_c48/model.pt
-aux_from: runs/default/model.pt
+aux_from: pdcmap/models/default.pt   # the shipped model's normal and boundary nets, frozen
 data:
   root: data/synth
   size: [240, 320]
-  max_train_frames: 400   # CPU scale: a fixed 400-frame subset (0 = all frames)
-  max_val_frames: 60
+  max_train_frames: 800   # a fixed 800-frame subset spread over all 40 scenes
+  max_val_frames: 16
 model:
   variant: frozen
   width: 48
@@ -18,10 +20,10 @@ model:
   boundary_width: 8
   bc_width: 8
 completion:
-  epochs: 3               # CPU scale; the paper trains to convergence
+  epochs: 1               # 200 steps of batch 4 (CPU scale; the paper trains to convergence)
   lr: 0.0005
   warmup_steps: 50
   size: [96, 128]
 batch_size: 4
 checkpoint_every: 200
-select_metric: hole_rmse
+select_metric: loss     # hole_rmse cannot rank epochs of (iv), whose depth is frozen

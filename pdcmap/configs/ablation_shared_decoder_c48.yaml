@@ -1,14 +1,16 @@
 # Ablation (paper Table I): variant 'shared_decoder', c = 48. All ablation configs share the
-# data, schedule and auxiliary networks (aux_from: the default model's run; train that first).
+# data, schedule and auxiliary networks (aux_from: the shipped model's normal and boundary nets).
+# All five plus the side-by-side table: `pdcmap ablation --out out/ablation` (README,
+# "Ablation"); one alone:
 #   pdcmap train --config pdcmap/configs/ablation_shared_decoder_c48.yaml
 out_dir: runs/ablation_shared_decoder_c48
 seed: 0
-aux_from: runs/default/model.pt
+aux_from: pdcmap/models/default.pt   # the shipped model's normal and boundary nets, frozen
 data:
   root: data/synth
   size: [240, 320]
-  max_train_frames: 400   # CPU scale: a fixed 400-frame subset (0 = all frames)
-  max_val_frames: 60
+  max_train_frames: 800   # a fixed 800-frame subset spread over all 40 scenes
+  max_val_frames: 16
 model:
   variant: shared_decoder
   width: 48
@@ -16,10 +18,10 @@ model:
   boundary_width: 8
   bc_width: 8
 completion:
-  epochs: 3               # CPU scale; the paper trains to convergence
+  epochs: 1               # 200 steps of batch 4 (CPU scale; the paper trains to convergence)
   lr: 0.0005
   warmup_steps: 50
   size: [96, 128]
 batch_size: 4
 checkpoint_every: 200
-select_metric: hole_rmse
+select_metric: loss     # hole_rmse cannot rank epochs of (iv), whose depth is frozen
