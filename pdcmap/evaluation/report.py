@@ -273,7 +273,9 @@ def write_report(out_dir: str | Path, results: dict | None = None, title: str | 
     if fusion.get("free_only_factor") is not None:
         info.append(f"free-space-only rule: network sigma > {fusion['free_only_factor']:g} x quadratic "
                     f"sigma, carving up to {fusion.get('free_only_margin_sigmas', 0.0):g} sigma in front "
-                    "of the completed depth")
+                    "of the completed depth"
+                    + (" and stopping in front of surfaces already in the map"
+                       if fusion.get("stop_at_known_surfaces") else ""))
     if results.get("elapsed_s") is not None:
         info.append(f"mapping time: {results['elapsed_s']:.0f} s")
     intro = ("Free space: p < 0.04 % in a strategy's map, p < 3 % in the reference map built from "

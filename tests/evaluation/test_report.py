@@ -29,6 +29,7 @@ def test_evaluate_report_files(tmp_path):
     assert f"{rc:.2f}" in md
     assert "PASS: RC correct free space >= 1.3 x R" in md
     assert "network sigma > 2 x quadratic sigma, carving up to 1 sigma" in md  # the fusion settings
+    assert "stopping in front of surfaces already in the map" in md
     assert html.startswith("<!DOCTYPE html>") and "<table>" in html
     curves = np.asarray(Image.open(written["curves"]))
     sections = np.asarray(Image.open(written["sections"]))
