@@ -251,20 +251,25 @@ def _free_only_rule(
     return candidates & (network_sigma > np.float32(config.free_only_factor) * quad)
 
 
+def _pull_free_only(fused: FusedFrame, mask: np.ndarray, depth_new: np.ndarray, sensor: Any) -> FusedFrame:
+    """Free-space-only pixels ``mask`` moved to ``depth_new`` (m; <= 0 drops the pixel)
+    with the sensor model's sigma there: free space up to the new depth, no band behind."""
+    depth_new = np.maximum(np.asarray(depth_new, np.float32), np.float32(0.0))
+    depth = fused.depth.copy()
+    sigma = fused.sigma.copy() if fused.sigma is not None else model_sigma(fused.depth, sensor)
+    depth[mask] = depth_new
+    sigma[mask] = np.where(depth_new > 0, np.asarray(sigma_from_depth(np.maximum(depth_new, 1e-3), sensor),
+                                                     np.float32), np.float32(0.0))
+    return FusedFrame(depth=depth, sigma=sigma, free_only=fused.free_only & (depth > 0))
+
+
 def _apply_free_only_margin(fused: FusedFrame, sensor: Any, config: FusionConfig) -> FusedFrame:
     """Pull free-space-only pixels ``k`` sigma towards the camera (see FusionConfig)."""
     k = float(config.free_only_margin_sigmas)
     if k <= 0 or fused.free_only is None or fused.sigma is None or not fused.free_only.any():
         return fused
     m = fused.free_only
-    depth = fused.depth.copy()
-    sigma = fused.sigma.copy()
-    pulled = depth[m] - np.float32(k) * sigma[m]
-    pulled = np.where(pulled > 0, pulled, np.float32(0.0)).astype(np.float32)
-    depth[m] = pulled
-    sigma[m] = np.where(pulled > 0, np.asarray(sigma_from_depth(np.maximum(pulled, 1e-3), sensor),
-                                                  dtype=np.float32), np.float32(0.0))
-    return FusedFrame(depth=depth, sigma=sigma, free_only=m & (depth > 0))
+    return _pull_free_only(fused, m, fused.depth[m] - np.float32(k) * fused.sigma[m], sensor)
 
 
 def stop_at_surfaces(fused: FusedFrame, surface_depth: np.ndarray, sensor: Any,
@@ -303,13 +308,7 @@ def stop_at_surfaces(fused: FusedFrame, surface_depth: np.ndarray, sensor: Any,
     m[hit] = fused.depth[hit] > limit
     if not m.any():
         return fused
-    depth = fused.depth.copy()
-    sigma = fused.sigma.copy() if fused.sigma is not None else model_sigma(fused.depth, sensor)
-    new = np.maximum(limit[m[hit]], np.float32(0.0)).astype(np.float32)
-    depth[m] = new
-    sigma[m] = np.where(new > 0, np.asarray(sigma_from_depth(np.maximum(new, 1e-3), sensor), np.float32),
-                        np.float32(0.0))
-    return FusedFrame(depth=depth, sigma=sigma, free_only=fused.free_only & (depth > 0))
+    return _pull_free_only(fused, m, limit[m[hit]], sensor)
 
 
 def fuse_raw(raw_depth: np.ndarray, sensor: Any = None, config: FusionConfig | None = None,
