@@ -260,3 +260,27 @@ def test_free_only_rays_stop_at_walls_the_map_already_holds():
     assert stopped.log_odds(np.array([[0.0, 0.0, 2.0]]))[0] > 0  # the wall stays occupied
     with pytest.raises(ConfigError):
         FusionConfig(known_surface_stride=0)
+
+
+def test_surface_stop_checks_every_free_only_pixel_with_a_strided_cast():
+    """With one ray per 2 x 2 block, free-space-only pixels off the ray grid (odd rows and
+    columns here) are still stopped by the wall."""
+    from pdcmap.data.frame import Intrinsics
+    from pdcmap.evaluation.fusion import FusedFrame
+    from pdcmap.evaluation.runner import integrate_fused
+    from pdcmap.mapping import OccupancyMap
+    from pdcmap.mapping.config import MapConfig
+
+    intr = Intrinsics(fx=20.0, fy=20.0, cx=7.5, cy=5.5, width=16, height=12)
+    m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=12.8, origin=(-6.4, -6.4, -1.0), sensor=SENSOR))
+    config = FusionConfig(known_surface_stride=2)
+    for _ in range(3):
+        integrate_fused(m, fuse("R", np.full((12, 16), 2.0, np.float32), sensor=SENSOR), np.eye(4), intr, config)
+    free_only = np.zeros((12, 16), bool)
+    free_only[1::2, 1::2] = True
+    depth = np.where(free_only, np.float32(5.0), np.float32(0.0)).astype(np.float32)
+    sigma = np.where(free_only, quad(np.float32(5.0)), np.float32(0.0)).astype(np.float32)
+    for _ in range(20):
+        integrate_fused(m, FusedFrame(depth, sigma, free_only), np.eye(4), intr, config)
+    free = np.log(0.0004 / 0.9996)
+    assert not (m.log_odds(np.array([[0.0, 0.0, 2.6], [0.0, 0.0, 3.5]])) < free).any()
