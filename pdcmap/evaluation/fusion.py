@@ -258,8 +258,7 @@ def _pull_free_only(fused: FusedFrame, mask: np.ndarray, depth_new: np.ndarray, 
     depth = fused.depth.copy()
     sigma = fused.sigma.copy() if fused.sigma is not None else model_sigma(fused.depth, sensor)
     depth[mask] = depth_new
-    sigma[mask] = np.where(depth_new > 0, np.asarray(sigma_from_depth(np.maximum(depth_new, 1e-3), sensor),
-                                                     np.float32), np.float32(0.0))
+    sigma[mask] = model_sigma(depth_new, sensor)  # 0 where the pixel is dropped
     return FusedFrame(depth=depth, sigma=sigma, free_only=fused.free_only & (depth > 0))
 
 

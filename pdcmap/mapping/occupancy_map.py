@@ -16,7 +16,7 @@ import numpy as np
 
 from pdcmap.mapping import queries as q
 from pdcmap.mapping.config import MapConfig
-from pdcmap.mapping.integrator import integrate_frame
+from pdcmap.mapping.integrator import integrate_frame, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.octree import Octree
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
@@ -255,8 +255,6 @@ class OccupancyMap:
             Camera depth z (m) of the first blocking voxel; inf where the ray is clear or
             the pixel is not in ``mask``.
         """
-        from pdcmap.mapping.integrator import intrinsics_tuple, pose_world_to_camera
-
         mask = np.asarray(mask, dtype=bool)
         z_max = np.asarray(z_max, dtype=np.float64)
         if mask.ndim != 2 or z_max.shape != mask.shape:
