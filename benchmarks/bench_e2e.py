@@ -21,7 +21,8 @@ are kept, so an interrupted run continues where it stopped. At 3 cm one sequence
 about 3-8 minutes on the 2-core development machine. Usage::
 
     python benchmarks/bench_e2e.py --json out/bench/e2e.json            # the README's 15
-    python benchmarks/bench_e2e.py --sequences hall:3000001,office:3000008 --checkpoint runs/x/model.pt
+    python benchmarks/bench_e2e.py --sequences hall:3000001,office:3000008 --checkpoint runs/x/model.pt \
+        --out out/e2e_x
 """
 
 from __future__ import annotations
@@ -107,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--size", default="320x240")
     parser.add_argument("--voxel-size", default="0.03")
-    parser.add_argument("--checkpoint", default="", help="completion checkpoint (default: the shipped model)")
+    parser.add_argument("--checkpoint", default="", help="completion checkpoint (default: the shipped model); give it its own --out, since "
+                             "finished completions and evaluations in --out are reused")
     parser.add_argument("--json", default="", help="write every sequence's bars here")
     args = parser.parse_args(argv)
     pdcmap = [sys.executable, "-m", "pdcmap"]
