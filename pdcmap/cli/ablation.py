@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import argparse
 
+from pdcmap.cli._common_args import split_size
+
 
 def _crop(text: str) -> list[int]:
+    """``"HxW"`` -> ``[H, W]`` (the order of the training configs' crop sizes)."""
     try:
-        h, w = (int(v) for v in text.lower().split("x"))
+        h, w = split_size(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH, got {text!r}") from None
     return [h, w]
