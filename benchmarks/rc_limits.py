@@ -14,8 +14,9 @@ The oracle rows bound what a better depth estimate could give under the same sig
 material, grazing, shadow, edge): the completion kept only in the holes of that cause, so
 that each row's gain over R and its incorrect free space show where RC's free space and
 its errors come from (on office 3000008 the range holes give most of both; on the demo
-hall the material holes -- mirrors and glass, whose colour shows what lies behind or in
-front of them -- give more incorrect than correct free space per m³). ``--margins 0.75,1.5``
+hall the material holes -- mirrors and glass, whose colour shows a reflection or the room
+behind -- give 1.7 m³ of incorrect free space for 10 m³ of correct, the range holes 1.3
+for 29). ``--margins 0.75,1.5``
 adds rows with other free-only margins. About half a minute per row at 3 cm. Usage::
 
     python benchmarks/rc_limits.py out/e2e/office_3000008/seq out/e2e/office_3000008/completion \\
