@@ -27,7 +27,7 @@ in every view), so the map's accumulation treats one systematic overshoot as man
 independent observations, and the paper's ramp (free updates right up to the estimate)
 then carves free space through walls. On the demo hall (240 frames, 3 cm) the paper's
 rule gives 87.3 m^3 correct / 23.0 m^3 incorrect free space, a 1 sigma margin
-80.4 / 2.85, 2 sigma 61.5 / 0.08 (R alone: 49.5 / 0.03). ``free_only_margin_sigmas=0``
+80.3 / 2.52, 2 sigma 61.4 / 0.04 (R alone: 49.4 / 0.04). ``free_only_margin_sigmas=0``
 restores the paper's rule.
 
 A second safeguard, also on by default (``stop_at_known_surfaces``): a free-space-only
