@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import numpy as np
+from skimage.measure import block_reduce
 
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.fusion import (
@@ -251,23 +252,13 @@ def integrate_fused(occupancy_map: Any, fused: FusedFrame, T_WC: np.ndarray, int
         h, w = fused.depth.shape
         # One ray per s x s block, cast if any pixel of the block is free-space-only and
         # as far as the block's deepest such pixel, so that no pixel goes unchecked.
-        reach = _block_max(np.where(fused.free_only, fused.depth, np.float32(0.0)), s)
+        reach = block_reduce(np.where(fused.free_only, fused.depth, np.float32(0.0)), (s, s), np.max, cval=0)
         hits = occupancy_map.first_occupied_depth(T_WC, _strided_intrinsics(intrinsics, s), reach > 0,
                                                   reach, fusion.known_surface_log_odds)
         if s > 1:
             hits = np.repeat(np.repeat(hits, s, axis=0), s, axis=1)[:h, :w]
         fused = stop_at_surfaces(fused, hits, occupancy_map.config.sensor, occupancy_map.voxel_size)
     return occupancy_map.integrate(fused.depth, T_WC, intrinsics, sigma=fused.sigma, free_only=fused.free_only)
-
-
-def _block_max(image: np.ndarray, s: int) -> np.ndarray:
-    """Maximum of each s x s block of ``image`` (edge blocks padded with 0), shape
-    (ceil(H / s), ceil(W / s))."""
-    h, w = image.shape
-    hp, wp = -(-h // s) * s, -(-w // s) * s
-    padded = np.zeros((hp, wp), image.dtype)
-    padded[:h, :w] = image
-    return padded.reshape(hp // s, s, wp // s, s).max(axis=(1, 3))
 
 
 def _strided_intrinsics(intrinsics: Any, s: int) -> tuple[float, float, float, float]:
