@@ -34,6 +34,11 @@ import sys
 import time
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pdcmap.evaluation.report import check_claims  # noqa: E402
+
 #: The sequences of the README table (scene seeds outside every training split).
 README_SEQUENCES = (
     "hall:3000001", "hall:3000018", "apartment:3000002", "apartment:3000017",
@@ -55,21 +60,24 @@ def parse_sequences(text: str) -> list[tuple[str, int]]:
 
 
 def check_bars(results: dict) -> dict:
-    """The issue's bars on one ``pdcmap evaluate`` results.json (as a dict)."""
+    """The issue's bars on one ``pdcmap evaluate`` results.json (as a dict), judged by
+    :func:`pdcmap.evaluation.report.check_claims` (what ``evaluate`` and the demo print),
+    plus the ratios of the README table."""
     s = results["strategies"]
     r, rc = s["R"], s["RC"]
     reference = results["reference"]["free_m3"]
     missed = max(reference - r["correct_free_m3"], 1e-12)
+    passed = {c["claim"]: c["passed"] for c in check_claims(results)}
     return {
         "rc_over_r": rc["correct_free_m3"] / r["correct_free_m3"],
         "headroom": reference / r["correct_free_m3"],
         "found_share": (rc["correct_free_m3"] - r["correct_free_m3"]) / missed,
         "rc_incorrect_share": rc["incorrect_free_m3"] / rc["correct_free_m3"],
-        "bar_more_free": rc["correct_free_m3"] >= 1.3 * r["correct_free_m3"],
-        "bar_incorrect_share": rc["incorrect_free_m3"] <= 0.05 * rc["correct_free_m3"],
-        "bar_incorrect_below_baselines": rc["incorrect_free_m3"] < min(
-            s["RC-quadratic"]["incorrect_free_m3"], s["RC-maxdepth"]["incorrect_free_m3"]),
-        "bar_mesh": rc["mesh_accuracy_m"] <= 3.0 * r["mesh_accuracy_m"],
+        "bar_more_free": passed.get("RC correct free space >= 1.3 x R", False),
+        "bar_incorrect_share": passed.get("RC incorrect free space <= 5 % of its correct free space", False),
+        "bar_incorrect_below_baselines": (passed.get("RC incorrect free space < RC-quadratic", False)
+                                          and passed.get("RC incorrect free space < RC-maxdepth", False)),
+        "bar_mesh": passed.get("RC mesh accuracy within 3 x R", False),
     }
 
 
