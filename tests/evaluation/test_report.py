@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 from PIL import Image
@@ -67,3 +68,34 @@ def test_check_claims_flags_failures():
         "RC mesh accuracy within 3 x R": False,
     }
     assert check_claims({"strategies": {"R": {"correct_free_m3": 1.0}}}) == []
+
+
+def test_figure_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    """A plot that fails while saving leaves the previous figure as it was."""
+    import matplotlib.figure
+    import pytest
+
+    from pdcmap.evaluation.report import plot_free_space_curves
+
+    results = {"strategies": {"R": {}, "RC": {}}, "curves": {
+        "frames": [1, 2, 3],
+        "R": {"free_m3": [1.0, 2.0, 3.0]},
+        "RC": {"free_m3": [1.5, 3.0, 4.5]},
+    }}
+    path = plot_free_space_curves(results, tmp_path / "figures" / "curves.png")
+    before = path.read_bytes()
+    assert Image.open(path).size[0] > 100
+
+    def broken_savefig(self, fname, **kwargs):
+        half = b"\x89PNG half an image"
+        if hasattr(fname, "write"):
+            fname.write(half)
+        else:
+            Path(fname).write_bytes(half)
+        raise OSError("disk full")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", broken_savefig)
+    with pytest.raises(OSError, match="disk full"):
+        plot_free_space_curves(results, path)
+    assert path.read_bytes() == before
+    assert [p.name for p in path.parent.iterdir()] == ["curves.png"]  # no temporary left
