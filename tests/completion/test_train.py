@@ -188,3 +188,15 @@ def test_non_finite_steps_are_skipped_then_fatal(tmp_path, monkeypatch):
     monkeypatch.setattr(T, "MAX_BAD_STEPS", 3)
     with pytest.raises(FloatingPointError, match="3 consecutive"):
         Trainer(tiny_train_config(tmp_path / "b"), train_data=train, val_data=val).run()
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "pdcmap" / "configs").glob("*.yaml")),
+                         ids=lambda p: p.name)
+def test_bundled_training_configs_load(path):
+    """Every configuration the project ships parses, and one that starts from a checkpoint
+    names a file that is there (the shipped model)."""
+    cfg = load_train_config(path)
+    root = Path(__file__).resolve().parents[2]
+    for ref in (cfg.init_from, cfg.aux_from):
+        if ref.startswith("pdcmap/"):
+            assert (root / ref).is_file(), f"{path.name}: {ref} is missing"
