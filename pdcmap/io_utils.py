@@ -6,6 +6,7 @@ kill mid-write never leaves a half-written file where a good one was.
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 from contextlib import contextmanager
@@ -49,6 +50,15 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_open(path, "wb") as handle:
         handle.write(data)
+
+
+def write_figure_png(path: str | Path, fig, **savefig_kwargs) -> Path:
+    """Save a matplotlib figure as PNG at ``path`` atomically (a killed or failed save
+    leaves any earlier file as it was); ``savefig_kwargs`` go to ``Figure.savefig``."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", **savefig_kwargs)
+    atomic_write_bytes(path, buffer.getvalue())
+    return Path(path)
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

@@ -38,7 +38,7 @@ from pdcmap.completion.metrics import (
 )
 from pdcmap.data.frame import Sequence
 from pdcmap.errors import DataError
-from pdcmap.io_utils import atomic_write_bytes, atomic_write_text
+from pdcmap.io_utils import atomic_write_text, write_figure_png
 
 REGIONS: tuple[str, ...] = ("all", "holes", "valid")
 REGION_TITLES = {
@@ -318,8 +318,6 @@ class CompletionEvaluation:
         dict
             Name -> path of every file written.
         """
-        import io
-
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         written = {}
@@ -333,10 +331,7 @@ class CompletionEvaluation:
             for name in self.methods:
                 for region in TABLE_REGIONS:
                     fig = self.plot_sparsification(name, region)
-                    buf = io.BytesIO()
-                    fig.savefig(buf, format="png")
-                    path = out_dir / f"sparsification_{_safe_name(name)}_{region}.png"
-                    atomic_write_bytes(path, buf.getvalue())
+                    path = write_figure_png(out_dir / f"sparsification_{_safe_name(name)}_{region}.png", fig)
                     written[path.name] = path
         return written
 

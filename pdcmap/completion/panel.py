@@ -8,13 +8,12 @@ ground truth (real data) the error tiles say so.
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
 
 from pdcmap.completion.metrics import valid_depth
-from pdcmap.io_utils import atomic_write_bytes
+from pdcmap.io_utils import write_figure_png
 
 
 def _masked(image: np.ndarray, valid: np.ndarray) -> np.ma.MaskedArray:
@@ -138,15 +137,8 @@ def completion_panel(
         fig.suptitle((title or "") + suffix, fontsize=10)
     fig.tight_layout()
     if path is not None:
-        atomic_write_bytes(path, figure_png(fig))
+        write_figure_png(path, fig)
     return fig
-
-
-def figure_png(fig) -> bytes:
-    """PNG bytes of a matplotlib figure."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
 
 
 def figure_rgb(fig) -> np.ndarray:

@@ -9,14 +9,13 @@ the same call with more tiles (:func:`depth_tile`, :func:`scalar_tile`).
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from pdcmap.data.frame import BOUNDARY_CREASE, BOUNDARY_OCCLUSION, HOLE_CAUSES, Frame
-from pdcmap.io_utils import atomic_write_bytes
+from pdcmap.io_utils import write_figure_png
 
 # Colours of the hole causes (RGB 0..1), keyed by HOLE_* code.
 HOLE_COLOURS = {
@@ -224,7 +223,5 @@ def draw_panel(tiles: list[Tile], path: str | Path | None = None, title: str | N
     if title:
         fig.suptitle(title, fontsize=10)
     if path is not None:
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
-        atomic_write_bytes(path, buf.getvalue())
+        write_figure_png(path, fig, dpi=dpi)
     return fig

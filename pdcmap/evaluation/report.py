@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from pdcmap.evaluation.fusion import LABELS
-from pdcmap.io_utils import atomic_open, atomic_write_text
+from pdcmap.io_utils import atomic_write_text, write_figure_png
 
 FIGURES_DIR = "figures"
 
@@ -48,18 +48,6 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _save_figure(plt, fig, path: str | Path) -> Path:
-    """Save ``fig`` as PNG through a temporary file (a killed run leaves no half image),
-    then close it."""
-    path = Path(path)
-    try:
-        with atomic_open(path, "wb") as handle:
-            fig.savefig(handle, format="png", dpi=110)
-    finally:
-        plt.close(fig)
-    return path
 
 
 def _strategies(results: dict) -> list[str]:
@@ -109,7 +97,10 @@ def plot_free_space_curves(results: dict, path: str | Path) -> Path:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    return _save_figure(plt, fig, path)
+    try:
+        return write_figure_png(path, fig, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def plot_cross_sections(results: dict, out_dir: str | Path, path: str | Path) -> Path | None:
@@ -141,7 +132,10 @@ def plot_cross_sections(results: dict, out_dir: str | Path, path: str | Path) ->
     fig.suptitle(f"Cross-sections at {sections['axis']} = {sections['value']:.2f} m after frame "
                  f"{sections['frame'] + 1} (blue free, red occupied, cream unknown)", fontsize=10)
     fig.tight_layout()
-    return _save_figure(plt, fig, path)
+    try:
+        return write_figure_png(path, fig, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def check_claims(results: dict) -> list[dict[str, Any]]:

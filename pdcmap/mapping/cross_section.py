@@ -14,14 +14,13 @@ its default ``origin='upper'``.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
-from pdcmap.io_utils import atomic_write_bytes
+from pdcmap.io_utils import write_figure_png
 
 FREE_RGB = (38, 84, 204)  # p = 0
 OCCUPIED_RGB = (214, 39, 40)  # p = 1
@@ -210,11 +209,7 @@ def save_cross_section_png(
         handlelength=1.0, borderaxespad=0.0)
     ax.set_xlim(section.extent[0], section.extent[1])
     ax.set_ylim(section.extent[2], section.extent[3])
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", bbox_inches="tight")
-    path = Path(path)
-    atomic_write_bytes(path, buffer.getvalue())
-    return path
+    return write_figure_png(path, figure, bbox_inches="tight")
 
 
 # --------------------------------------------------------------------------- helpers
