@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,8 @@ from pdcmap.data.scenes import (
     material_texture,
     texture_tile_m,
 )
+from pdcmap.data.scenes.furniture import chairs_around_table
+from pdcmap.data.scenes.mesh import MeshBuilder, _Piece
 from pdcmap.data.trajectory import free_space_grid
 
 
@@ -118,3 +122,29 @@ def test_material_textures_are_tileable_and_in_range(pattern):
 def test_unknown_family_is_an_error():
     with pytest.raises(ValueError, match="unknown scene family"):
         make_scene("castle", 0)
+
+
+def test_chairs_around_table_face_the_table_from_both_sides():
+    frame = Material("frame", (0.2, 0.2, 0.2))
+    seats = []
+
+    def new_seat():
+        seats.append(Material(f"seat_{len(seats)}", (0.5, 0.3, 0.2)))
+        return seats[-1]
+
+    b = MeshBuilder()
+    table_xy = np.array([2.0, 1.0])
+    chairs_around_table(_Piece(b, *table_xy, math.pi / 2), 1.2, 0.6, new_seat, frame, per_side=2)
+    assert len(seats) == 4  # a callable material is called once per chair
+    boxes = np.array([o.polygon.mean(axis=0) for o in b.obstacles]).reshape(4, 6, 2)  # 6 boxes per chair
+    seat_xy, back_xy = boxes[:, 0], boxes[:, 5]
+    # Table turned by 90 degrees: its sides are at x = 2 -+ 0.6, chairs at y = 1 -+ 0.3 along each.
+    assert np.allclose(np.sort(seat_xy[:, 0]), [1.4, 1.4, 2.6, 2.6])
+    assert np.allclose(np.sort(seat_xy[:, 1]), [0.7, 0.7, 1.3, 1.3])
+    # Each chair faces the table: its back is on the far side of the seat.
+    assert np.all(np.abs(back_xy[:, 0] - table_xy[0]) > np.abs(seat_xy[:, 0] - table_xy[0]))
+
+    rng = np.random.default_rng(0)
+    b = MeshBuilder()
+    chairs_around_table(_Piece(b, 0.0, 0.0, 0.0), 1.2, 0.6, frame, frame, per_side=2, rng=rng, keep=0.0)
+    assert not b.obstacles

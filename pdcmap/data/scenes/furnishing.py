@@ -15,6 +15,7 @@ from pdcmap.data.scenes.furniture import (
     bed,
     cabinet,
     chair,
+    chairs_around_table,
     floor_lamp,
     kitchen_run,
     monitor,
@@ -143,12 +144,7 @@ def _furnish_living(sb: _Builder, plan: _RoomPlan, placer: _Placer) -> None:
             x, y, yaw = spot
             table(_Piece(b, x, y, yaw), tw, td, 0.75, wood, wood)
             seat = pal.fabric() if sb.chance(0.5) else wood
-            n_side = max(1, int(tw // 0.6))
-            for side in (-1, 1):
-                for i in range(n_side):
-                    lx = -tw / 2 + (i + 0.5) * tw / n_side
-                    pos = _Piece(b, x, y, yaw)._world(lx, side * (td / 2 + 0.15))
-                    chair(_Piece(b, pos[0], pos[1], yaw + (0 if side < 0 else math.pi)), seat, wood)
+            chairs_around_table(_Piece(b, x, y, yaw), tw, td / 2 + 0.15, seat, wood, per_side=max(1, int(tw // 0.6)))
     if sb.chance(0.7):
         spot = placer.against_wall(0.45, 0.45)
         if spot:
@@ -244,9 +240,7 @@ def _furnish_kitchen(sb: _Builder, plan: _RoomPlan, placer: _Placer) -> None:
             legs = pal.metal() if glass else wood
             table(_Piece(b, x, y, yaw), tw, td, 0.75, wood, legs, glass_top=glass, round_legs=True)
             seat = pal.plastic() if sb.chance(0.5) else wood
-            for side in (-1, 1):
-                pos = _Piece(b, x, y, yaw)._world(sb.uniform(-0.2, 0.2), side * (td / 2 + 0.12))
-                chair(_Piece(b, pos[0], pos[1], yaw + (0 if side < 0 else math.pi)), seat, pal.metal())
+            chairs_around_table(_Piece(b, x, y, yaw), tw, td / 2 + 0.12, seat, pal.metal, rng=sb.rng, shift=0.2)
     sb.plants(placer, sb.n(sb.rng.integers(0, 2)))
     sb.wall_art(plan, placer, sb.n(sb.rng.integers(0, 2)))
 
@@ -296,13 +290,8 @@ def _furnish_hall(sb: _Builder, plan: _RoomPlan, placer: _Placer) -> None:
                 continue
             x, y, yaw = spot
             table(_Piece(b, x, y, yaw), tw, td, 0.75, top, legs, round_legs=True)
-            n_side = max(1, int(tw // 0.6))
-            for side in (-1, 1):
-                for i in range(n_side):
-                    if sb.chance(0.8):
-                        pos = _Piece(b, x, y, yaw)._world(-tw / 2 + (i + 0.5) * tw / n_side, side * (td / 2 + 0.2))
-                        chair(_Piece(b, pos[0], pos[1], yaw + (0 if side < 0 else math.pi) + sb.uniform(-0.3, 0.3)),
-                              seat, legs)
+            chairs_around_table(_Piece(b, x, y, yaw), tw, td / 2 + 0.2, seat, legs, per_side=max(1, int(tw // 0.6)),
+                                rng=sb.rng, keep=0.8, turn=0.3)
         spot = placer.against_wall(min(4.0, w * 0.4), 0.7, gap=0.0)
         if spot:
             p = _Piece(b, *spot[:3])
@@ -347,9 +336,7 @@ def _furnish_hall(sb: _Builder, plan: _RoomPlan, placer: _Placer) -> None:
                 if spot:
                     x, y, yaw = spot
                     table(_Piece(b, x, y, yaw), 1.8, 0.9, 0.75, body, body)
-                    for side in (-1, 1):
-                        pos = _Piece(b, x, y, yaw)._world(0, side * 0.65)
-                        chair(_Piece(b, pos[0], pos[1], yaw + (0 if side < 0 else math.pi)), pal.fabric(), body)
+                    chairs_around_table(_Piece(b, x, y, yaw), 1.8, 0.65, pal.fabric, body)
     else:  # lobby
         cover = pal.leather()
         for _ in range(sb.n(sb.rng.integers(2, 6))):

@@ -7,8 +7,14 @@ which way its front (+y local) faces.
 
 from __future__ import annotations
 
+import math
+from typing import Callable
+
+import numpy as np
+
 from pdcmap.data.scenes.mesh import _Piece
 from pdcmap.data.scenes.types import Material
+
 
 def table(p: _Piece, w, d, h, top, legs, glass_top: Material | None = None, round_legs=False) -> None:
     t = 0.03 if glass_top is None else 0.012
@@ -33,6 +39,51 @@ def chair(p: _Piece, seat, frame, w=0.45, seat_h=0.46, back_h=0.88) -> None:
         for sy in (-1, 1):
             p.box(sx * (w / 2 - 0.03), sy * (d / 2 - 0.03), 0, 0.03, 0.03, seat_h - 0.04, frame)
     p.box(0, -d / 2 + 0.02, seat_h, w, 0.03, back_h - seat_h, seat)
+
+
+def chairs_around_table(p: _Piece, table_w: float, offset: float, seat: Material | Callable[[], Material],
+                        frame: Material | Callable[[], Material], per_side: int = 1,
+                        rng: np.random.Generator | None = None, keep: float = 1.0, shift: float = 0.0,
+                        turn: float = 0.0) -> None:
+    """Chairs on both long sides of a table, facing it.
+
+    Parameters
+    ----------
+    p : _Piece
+        The table's piece: chairs stand on its local -y and +y sides.
+    table_w : float
+        Table width in metres (local x); the ``per_side`` chairs of a side are spaced
+        evenly along it.
+    offset : float
+        Distance in metres from the table's centre line to each chair's centre (local y).
+    seat, frame : Material, or callable returning one
+        Chair materials; a callable (such as ``Palette.fabric``) is called once per chair,
+        so every chair gets its own material.
+    per_side : int
+        Chairs on each side.
+    rng : numpy.random.Generator, optional
+        Draws, per chair in this order, whether it is there (``keep``), its shift along
+        the table (``shift``) and its turn (``turn``); needed when any of them is used.
+    keep : float
+        Probability that each chair is there (1: every chair, no draw).
+    shift : float
+        Chairs move along the table by a uniform amount in ``[-shift, shift]`` metres.
+    turn : float
+        Chairs turn about z by a uniform angle in ``[-turn, turn]`` radians.
+    """
+    for side in (-1, 1):
+        for i in range(per_side):
+            if keep < 1.0 and not rng.random() < keep:
+                continue
+            lx = -table_w / 2 + (i + 0.5) * table_w / per_side
+            if shift:
+                lx = lx + float(rng.uniform(-shift, shift))
+            pos = p._world(lx, side * offset)
+            yaw = p.yaw + (0 if side < 0 else math.pi)
+            if turn:
+                yaw = yaw + float(rng.uniform(-turn, turn))
+            chair(_Piece(p.b, pos[0], pos[1], yaw), seat() if callable(seat) else seat,
+                  frame() if callable(frame) else frame)
 
 
 def office_chair(p: _Piece, seat, frame) -> None:
