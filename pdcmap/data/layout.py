@@ -201,7 +201,7 @@ class LayoutWriter:
 
     def write_scene_mesh(self, vertices: np.ndarray, faces: np.ndarray) -> Path:
         """Write the true scene mesh (world frame) as binary ``scene.ply``, atomically."""
-        import trimesh
+        import trimesh  # here, not at the top: slow to import, and only scene meshes need it
 
         vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
         faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
@@ -329,7 +329,7 @@ class LayoutSequence(FileSequence):
 
     def scene_mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """The true scene mesh: vertices ``(V, 3)`` float64 and faces ``(F, 3)`` int64."""
-        import trimesh
+        import trimesh  # here, not at the top: slow to import, and only scene meshes need it
 
         p = self.scene_mesh_path
         if p is None:

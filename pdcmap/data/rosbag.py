@@ -193,6 +193,7 @@ class RosbagSequence(Sequence):
 
     # ------------------------------------------------------------------ bag access
     def _open(self):
+        # Imported when a bag is first opened: rosbags is slow to import and only bags need it.
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 

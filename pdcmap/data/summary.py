@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from tqdm import tqdm
 
 from pdcmap.data.frame import HOLE_CAUSES, HOLE_NONE, Sequence
 from pdcmap.data.poses import trajectory_length
@@ -132,8 +133,6 @@ def summarize(seq: Sequence, stride: int = 1, max_frames: int | None = None, pro
     cause_counts: dict[int, int] | None = None
     iterator = indices
     if progress:
-        from tqdm import tqdm
-
         iterator = tqdm(indices, desc=f"reading {seq.name}", unit="frame")
     for i in iterator:
         frame = seq[i]

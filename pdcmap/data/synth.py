@@ -20,10 +20,13 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+from tqdm import tqdm
 
+from pdcmap import __version__
 from pdcmap.config import to_dict
 from pdcmap.data.degrade import DegradationConfig, degrade_depth, degrade_rgb
 from pdcmap.data.frame import Frame, Intrinsics
+from pdcmap.data.layout import LayoutWriter
 from pdcmap.data.render import RenderConfig, Renderer
 from pdcmap.data.scenes import SCENE_FAMILIES, Scene, SceneConfig, make_scene
 from pdcmap.data.trajectory import Trajectory, TrajectoryConfig, plan_trajectory
@@ -189,8 +192,6 @@ def _frames(scene: Scene, traj: Trajectory, family: str, seed: int, cfg: SynthCo
 def sequence_meta(scene: Scene, family: str, seed: int, n_frames: int, config: SynthConfig,
                   trajectory: Trajectory | None = None) -> dict:
     """The ``meta.yaml`` content of a synthetic sequence."""
-    from pdcmap import __version__
-
     meta = {
         "generator": "pdcmap.synth",
         "pdcmap_version": __version__,
@@ -230,8 +231,6 @@ def write_synthetic_sequence(out_dir: str | Path, family: str, seed: int, n_fram
     Path
         ``out_dir``.
     """
-    from pdcmap.data.layout import LayoutWriter
-
     cfg = config or SynthConfig()
     scene, traj = _prepare(family, seed, n_frames, cfg)
     frames = _frames(scene, traj, family, seed, cfg)
@@ -241,8 +240,6 @@ def write_synthetic_sequence(out_dir: str | Path, family: str, seed: int, n_fram
     writer.write_meta(sequence_meta(scene, family, seed, n_frames, cfg, traj))
     iterator = frames
     if progress:
-        from tqdm import tqdm
-
         iterator = tqdm(frames, total=n_frames, desc=f"synth {family}/{seed}", unit="frame")
     for frame in iterator:
         writer.write(frame)

@@ -23,6 +23,7 @@ from scipy import ndimage
 from scipy.interpolate import make_interp_spline
 from skimage.graph import MCP_Geometric
 
+from pdcmap._open3d import open3d
 from pdcmap.data.scenes import Scene
 
 # Camera axes in the world for yaw = pitch = roll = 0: looking along +x, x_c = -y, y_c = -z.
@@ -338,8 +339,6 @@ def sight_distances(scene: Scene, positions: np.ndarray, yaws: np.ndarray, max_r
     ndarray, (N, K)
         Distance in metres to the first surface.
     """
-    from pdcmap._open3d import open3d
-
     o3d = open3d()
     rs = o3d.t.geometry.RaycastingScene()
     rs.add_triangles(o3d.core.Tensor(scene.vertices.astype(np.float32)), o3d.core.Tensor(scene.faces.astype(np.uint32)))

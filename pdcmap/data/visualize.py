@@ -177,6 +177,7 @@ def draw_panel(tiles: list[Tile], path: str | Path | None = None, title: str | N
     -------
     matplotlib.figure.Figure
     """
+    # Imported here, not at the top: matplotlib is slow to import and only panels need it.
     import matplotlib
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
