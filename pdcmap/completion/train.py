@@ -28,6 +28,7 @@ import math
 import os
 import random
 import signal
+import threading
 import time
 import warnings
 from contextlib import contextmanager, nullcontext
@@ -52,6 +53,7 @@ from pdcmap.completion.config import StageConfig, TrainConfig
 from pdcmap.completion.dataset import CompletionDataset, EpochBatches, split_folders
 from pdcmap.completion.inputs import aux_input, boundary_probabilities, completion_input
 from pdcmap.completion.loss import CompletionLoss, boundary_loss, normals_loss
+from pdcmap.completion.metrics import CompletionMetrics
 from pdcmap.completion.networks import build_networks
 from pdcmap.config import save_yaml, to_dict
 from pdcmap.errors import CheckpointError, ConfigError, DataError
@@ -181,6 +183,7 @@ class RunLog:
         elif resume_step is None:
             atomic_write_text(self.path, ",".join(LOG_FIELDS) + "\n")
         if tensorboard:
+            # Optional extra (pdcmap[train]): imported only when a run asks for TensorBoard.
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(str(out_dir / "tb"), purge_step=resume_step)
@@ -266,6 +269,45 @@ def _stage_kind(name: str) -> str:
     return "aux" if name == "aux" else "completion"
 
 
+@dataclass
+class StageRun:
+    """A stage being trained: what it trains, with which optimiser and schedule."""
+
+    index: int  # position in ``Trainer.stages``
+    name: str
+    config: StageConfig
+    model: nn.Module  # AuxModel or CompletionModel
+    train_model: nn.Module  # ``model``, or its DistributedDataParallel wrapper
+    params: list[nn.Parameter]  # what the optimiser updates (and the gradient clip sees)
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    steps_per_epoch: int
+
+    @property
+    def kind(self) -> str:
+        """``aux`` or ``completion``."""
+        return _stage_kind(self.name)
+
+
+class RunningMeans:
+    """Training values summed between two log rows (skipped steps left out)."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, float] = {}
+        self.count = 0
+
+    def add(self, values: dict[str, float]) -> None:
+        for k, v in values.items():
+            self.sums[k] = self.sums.get(k, 0.0) + v
+        self.count += 1
+
+    def pop(self) -> dict[str, float]:
+        """The means since the last call; starts over."""
+        means = {k: v / self.count for k, v in self.sums.items()}
+        self.sums, self.count = {}, 0
+        return means
+
+
 class Trainer:
     """Runs a :class:`TrainConfig`.
 
@@ -311,6 +353,9 @@ class Trainer:
                 net.to(memory_format=torch.channels_last)
         self.loss = CompletionLoss(cfg.loss, self.nets["bc"], cfg.model.depth_norm_m).to(self.device)
         self.aux_best_state: dict[str, dict] | None = None
+        # States read from the checkpoint resumed from, applied when the first stage starts.
+        self._resume_optim: tuple[dict | None, dict | None] | None = None
+        self._resume_rng: dict[str, Any] | None = None
 
         self.train_data = train_data if train_data is not None else self._dataset("train")
         self.val_data = val_data if val_data is not None else self._dataset("val", required=False)
@@ -468,6 +513,19 @@ class Trainer:
         self._resume_optim = (state.get("optimizer"), state.get("scheduler"))
         self._resume_rng = state["rng"]
 
+    def _apply_resumed_state(self, optimizer: torch.optim.Optimizer,
+                             scheduler: torch.optim.lr_scheduler.LambdaLR) -> None:
+        """Load the optimiser, scheduler and RNG states :meth:`_restore` read (once, into the
+        first stage this invocation runs; a checkpoint from a stage boundary has no
+        optimiser state)."""
+        if self._resume_optim is not None and self._resume_optim[0] is not None:
+            optimizer.load_state_dict(self._resume_optim[0])
+            scheduler.load_state_dict(self._resume_optim[1])
+        self._resume_optim = None
+        if self._resume_rng is not None:
+            set_rng_state(self._resume_rng)
+            self._resume_rng = None
+
     # -- the loop
 
     def _trainable(self, kind: str) -> tuple[nn.Module, list[nn.Parameter]]:
@@ -586,141 +644,139 @@ class Trainer:
                     dist.destroy_process_group()
 
     def _run(self) -> Path:
-        cfg = self.config
         p = self.progress
-        resume_rng = getattr(self, "_resume_rng", None)
         for si in range(p.stage, len(self.stages)):
-            name, stage = self.stages[si]
-            kind = _stage_kind(name)
-            model, params = self._trainable(kind)
-            train_model: nn.Module = model
-            if self.dist.world > 1:
-                train_model = nn.parallel.DistributedDataParallel(
-                    model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
-            optimizer = torch.optim.Adam(params, lr=stage.lr, weight_decay=stage.weight_decay)
-            steps_per_epoch = EpochBatches.steps(len(self.train_data), cfg.batch_size, self.dist.world)
-            scheduler = torch.optim.lr_scheduler.LambdaLR(
-                optimizer, self._lr_lambda(stage, steps_per_epoch * stage.epochs))
-            resume_optim = getattr(self, "_resume_optim", None)
-            if resume_optim is not None and resume_optim[0] is not None:
-                optimizer.load_state_dict(resume_optim[0])
-                scheduler.load_state_dict(resume_optim[1])
-            self._resume_optim = None
-            if resume_rng is not None:
-                set_rng_state(resume_rng)
-                resume_rng = None
-            self._train_mode(model)
-            for epoch in range(p.epoch, stage.epochs):
-                batches = EpochBatches(len(self.train_data), cfg.batch_size, cfg.seed, si, epoch,
-                                       tuple(stage.size or cfg.data.size), self.dist.rank, self.dist.world,
-                                       p.step_in_epoch)
-                bar = tqdm(total=steps_per_epoch, initial=p.step_in_epoch, disable=not (cfg.progress and self.dist.main),
-                           desc=f"{name} {epoch + 1}/{stage.epochs}", unit="step", dynamic_ncols=True)
-                running: dict[str, float] = {}
-                n_running = 0
-                t_last = time.perf_counter()
-                for batch in self._loader(batches):
-                    batch = self._to_device(batch)
-                    optimizer.zero_grad(set_to_none=True)
-                    with self._autocast():
-                        if kind == "aux":
-                            loss, parts = train_model(batch)
-                        else:
-                            loss, parts = train_model(self._aux_predictions(batch), batch["depth_gt"])
-                    if self._all_finite(loss):
-                        loss.backward()
-                        norm = torch.nn.utils.clip_grad_norm_(params, stage.grad_clip if stage.grad_clip > 0
-                                                              else float("inf"))
-                        finite = self._all_finite(norm)
-                    else:
-                        finite = False
-                    if finite:
-                        optimizer.step()
-                        self._bad_steps = 0
-                    else:
-                        # Skip the update (every process alike); give up if it keeps happening.
-                        optimizer.zero_grad(set_to_none=True)
-                        self._bad_steps += 1
-                        if self.dist.main:
-                            tqdm.write(f"{name}: non-finite loss or gradient at step {p.global_step + 1}, "
-                                       "update skipped")
-                        if self._bad_steps >= MAX_BAD_STEPS:
-                            raise FloatingPointError(
-                                f"{MAX_BAD_STEPS} consecutive non-finite training steps ({name}, epoch {epoch}, "
-                                f"step {p.global_step + 1}); lower the learning rate")
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")  # "scheduler stepped before optimizer": a skipped step
-                        scheduler.step()
-                    p.step_in_epoch += 1
-                    p.global_step += 1
-                    now = time.perf_counter()
-                    p.train_seconds += now - t_last
-                    t_last = now
-                    self._steps_this_run += 1
-                    if finite:
-                        running["loss"] = running.get("loss", 0.0) + float(loss.detach())
-                        for k, v in parts.items():
-                            running[k] = running.get(k, 0.0) + float(v)
-                        n_running += 1
-                    bar.update(1)
-                    if p.global_step % cfg.log_every == 0 and n_running:
-                        means = {k: v / n_running for k, v in running.items()}
-                        means["lr"] = optimizer.param_groups[0]["lr"]
-                        bar.set_postfix(loss=f"{means['loss']:.4g}")
-                        self.log.log(name, epoch, p.global_step, "train", means)
-                        running, n_running = {}, 0
-                    if p.global_step % cfg.checkpoint_every == 0:
-                        self._save_last(optimizer, scheduler)
-                    if self.stop_after_steps is not None and self._steps_this_run >= self.stop_after_steps:
-                        bar.close()  # as if killed here: no further checkpoint
-                        raise TrainingInterrupted(f"stopped after {self._steps_this_run} steps")
-                    if self._interrupted():
-                        self._save_last(optimizer, scheduler)
-                        bar.close()
-                        raise TrainingInterrupted(f"interrupted at step {p.global_step}; checkpoint saved, "
-                                                  "continue with --resume")
-                bar.close()
-                # Epoch end: validate, pick the best, checkpoint.
-                p.epoch, p.step_in_epoch = epoch + 1, 0
-                self._end_of_epoch(si, name, kind, epoch)
-                t_last = time.perf_counter()
-                self._save_last(optimizer, scheduler)
-                self._train_mode(model)
-            # Stage end.
-            if kind == "aux" and self.aux_best_state is not None:
-                for net in ("normals", "boundaries"):
-                    self.nets[net].load_state_dict(self.aux_best_state[net])
-            p.stage, p.epoch, p.step_in_epoch = si + 1, 0, 0
-            self._save_last(None, None)
+            run = self._start_stage(si)
+            for epoch in range(p.epoch, run.config.epochs):
+                self._train_epoch(run, epoch)
+                self._end_epoch(run, epoch)
+            self._end_stage(run)
         return self._finish()
 
-    def _end_of_epoch(self, si: int, name: str, kind: str, epoch: int) -> None:
-        p = self.progress
-        metrics: dict[str, float] = {}
-        if self.dist.main and self.val_data is not None and len(self.val_data):
-            metrics = self.validate(kind)
-            self.log.log(name, epoch, p.global_step, "val", metrics)
-            if kind == "aux":
-                if metrics["loss"] < p.best_aux:
-                    p.best_aux, p.best_aux_epoch = metrics["loss"], epoch
-                    self.aux_best_state = {n: {k: v.detach().cpu().clone() for k, v in self.nets[n].state_dict().items()}
-                                           for n in ("normals", "boundaries")}
-            else:
-                value = metrics.get(self.config.select_metric, math.nan)
-                if not math.isfinite(value):
-                    raise ConfigError(f"select_metric {self.config.select_metric!r} is not a finite validation "
-                                      f"metric; available: {sorted(metrics)}")
-                if value < p.best_completion:
-                    p.best_completion, p.best_completion_stage, p.best_completion_epoch = value, si, epoch
-                    p.best_metrics = {k: float(v) for k, v in metrics.items()}
-                    self._save_model(BEST)
-            if self.config.progress:
-                shown = ", ".join(f"{k} {v:.4g}" for k, v in metrics.items() if k in SHOWN_METRICS)
-                tqdm.write(f"{name} epoch {epoch + 1}: {shown}")
+    def _start_stage(self, si: int) -> StageRun:
+        """What stage ``si`` trains and its optimiser and schedule (with the states of the
+        checkpoint resumed from, on the first stage after a resume)."""
+        cfg = self.config
+        name, stage = self.stages[si]
+        model, params = self._trainable(_stage_kind(name))
+        train_model: nn.Module = model
         if self.dist.world > 1:
-            dist.barrier()
-        if kind == "completion" and (self.val_data is None or not len(self.val_data)) and self.dist.main:
-            self._save_model(BEST)  # no validation data: the latest epoch is the best we know
+            train_model = nn.parallel.DistributedDataParallel(
+                model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        optimizer = torch.optim.Adam(params, lr=stage.lr, weight_decay=stage.weight_decay)
+        steps_per_epoch = EpochBatches.steps(len(self.train_data), cfg.batch_size, self.dist.world)
+        scheduler = torch.optim.lr_scheduler.LambdaLR(
+            optimizer, self._lr_lambda(stage, steps_per_epoch * stage.epochs))
+        self._apply_resumed_state(optimizer, scheduler)
+        self._train_mode(model)
+        return StageRun(si, name, stage, model, train_model, params, optimizer, scheduler, steps_per_epoch)
+
+    def _train_epoch(self, run: StageRun, epoch: int) -> None:
+        """The remaining steps of ``epoch``: train, log, checkpoint, stop where asked."""
+        cfg = self.config
+        p = self.progress
+        batches = EpochBatches(len(self.train_data), cfg.batch_size, cfg.seed, run.index, epoch,
+                               tuple(run.config.size or cfg.data.size), self.dist.rank, self.dist.world,
+                               p.step_in_epoch)
+        bar = tqdm(total=run.steps_per_epoch, initial=p.step_in_epoch, disable=not (cfg.progress and self.dist.main),
+                   desc=f"{run.name} {epoch + 1}/{run.config.epochs}", unit="step", dynamic_ncols=True)
+        running = RunningMeans()
+        t_last = time.perf_counter()
+        for batch in self._loader(batches):
+            values = self._train_step(run, batch, epoch)
+            p.step_in_epoch += 1
+            p.global_step += 1
+            now = time.perf_counter()
+            p.train_seconds += now - t_last
+            t_last = now
+            self._steps_this_run += 1
+            if values is not None:
+                running.add(values)
+            bar.update(1)
+            if p.global_step % cfg.log_every == 0 and running.count:
+                means = running.pop()
+                means["lr"] = run.optimizer.param_groups[0]["lr"]
+                bar.set_postfix(loss=f"{means['loss']:.4g}")
+                self.log.log(run.name, epoch, p.global_step, "train", means)
+            if p.global_step % cfg.checkpoint_every == 0:
+                self._save_last(run.optimizer, run.scheduler)
+            self._stop_if_asked(run, bar)
+        bar.close()
+
+    def _train_step(self, run: StageRun, batch: dict[str, torch.Tensor], epoch: int) -> dict[str, float] | None:
+        """One step on ``batch``: forward, loss, backward, clipped optimiser step, scheduler step.
+
+        Returns
+        -------
+        dict or None
+            The loss and its parts (what the log averages), or None where a non-finite
+            loss or gradient in any process made the step skip its update.
+        """
+        batch = self._to_device(batch)
+        run.optimizer.zero_grad(set_to_none=True)
+        with self._autocast():
+            if run.kind == "aux":
+                loss, parts = run.train_model(batch)
+            else:
+                loss, parts = run.train_model(self._aux_predictions(batch), batch["depth_gt"])
+        finite = self._all_finite(loss)
+        if finite:
+            loss.backward()
+            max_norm = run.config.grad_clip if run.config.grad_clip > 0 else float("inf")
+            finite = self._all_finite(torch.nn.utils.clip_grad_norm_(run.params, max_norm))
+        if finite:
+            run.optimizer.step()
+            self._bad_steps = 0
+        else:
+            self._skip_update(run, epoch)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "scheduler stepped before optimizer": a skipped step
+            run.scheduler.step()
+        if not finite:
+            return None
+        return {"loss": float(loss.detach()), **{k: float(v) for k, v in parts.items()}}
+
+    def _skip_update(self, run: StageRun, epoch: int) -> None:
+        """Drop a non-finite step's gradients (every process alike); give up after
+        ``MAX_BAD_STEPS`` such steps in a row."""
+        p = self.progress
+        run.optimizer.zero_grad(set_to_none=True)
+        self._bad_steps += 1
+        if self.dist.main:
+            tqdm.write(f"{run.name}: non-finite loss or gradient at step {p.global_step + 1}, update skipped")
+        if self._bad_steps >= MAX_BAD_STEPS:
+            raise FloatingPointError(
+                f"{MAX_BAD_STEPS} consecutive non-finite training steps ({run.name}, epoch {epoch}, "
+                f"step {p.global_step + 1}); lower the learning rate")
+
+    def _stop_if_asked(self, run: StageRun, bar: tqdm) -> None:
+        """Raise :class:`TrainingInterrupted` after ``stop_after_steps`` (as if killed: no
+        checkpoint) or on SIGINT / SIGTERM (after a checkpoint)."""
+        if self.stop_after_steps is not None and self._steps_this_run >= self.stop_after_steps:
+            bar.close()
+            raise TrainingInterrupted(f"stopped after {self._steps_this_run} steps")
+        if self._interrupted():
+            self._save_last(run.optimizer, run.scheduler)
+            bar.close()
+            raise TrainingInterrupted(f"interrupted at step {self.progress.global_step}; checkpoint saved, "
+                                      "continue with --resume")
+
+    def _end_epoch(self, run: StageRun, epoch: int) -> None:
+        """Validate, keep the best epoch, checkpoint; back to train mode."""
+        p = self.progress
+        p.epoch, p.step_in_epoch = epoch + 1, 0
+        self._validate_epoch(run, epoch)
+        self._save_last(run.optimizer, run.scheduler)
+        self._train_mode(run.model)
+
+    def _end_stage(self, run: StageRun) -> None:
+        """Back to the best epoch's auxiliary networks (aux stage); checkpoint the stage boundary."""
+        p = self.progress
+        if run.kind == "aux" and self.aux_best_state is not None:
+            for net in ("normals", "boundaries"):
+                self.nets[net].load_state_dict(self.aux_best_state[net])
+        p.stage, p.epoch, p.step_in_epoch = run.index + 1, 0, 0
+        self._save_last(None, None)
 
     def _finish(self) -> Path:
         self._tick()
@@ -738,31 +794,78 @@ class Trainer:
 
     # -- validation
 
+    def _validate_epoch(self, run: StageRun, epoch: int) -> None:
+        """Validate at an epoch end (rank 0), log the metrics and keep the best epoch."""
+        p = self.progress
+        has_val = self.val_data is not None and len(self.val_data) > 0
+        if self.dist.main and has_val:
+            metrics = self.validate(run.kind)
+            self.log.log(run.name, epoch, p.global_step, "val", metrics)
+            if run.kind == "aux":
+                self._keep_best_aux(metrics, epoch)
+            else:
+                self._keep_best_completion(metrics, run.index, epoch)
+            if self.config.progress:
+                shown = ", ".join(f"{k} {v:.4g}" for k, v in metrics.items() if k in SHOWN_METRICS)
+                tqdm.write(f"{run.name} epoch {epoch + 1}: {shown}")
+        if self.dist.world > 1:
+            dist.barrier()
+        if run.kind == "completion" and not has_val and self.dist.main:
+            self._save_model(BEST)  # no validation data: the latest epoch is the best we know
+
+    def _keep_best_aux(self, metrics: dict[str, float], epoch: int) -> None:
+        """Remember the auxiliary networks of the epoch with the lowest validation loss."""
+        p = self.progress
+        if metrics["loss"] < p.best_aux:
+            p.best_aux, p.best_aux_epoch = metrics["loss"], epoch
+            self.aux_best_state = {n: {k: v.detach().cpu().clone() for k, v in self.nets[n].state_dict().items()}
+                                   for n in ("normals", "boundaries")}
+
+    def _keep_best_completion(self, metrics: dict[str, float], si: int, epoch: int) -> None:
+        """Write ``best.pt`` when this epoch beats the best by ``select_metric``."""
+        p = self.progress
+        value = metrics.get(self.config.select_metric, math.nan)
+        if not math.isfinite(value):
+            raise ConfigError(f"select_metric {self.config.select_metric!r} is not a finite validation "
+                              f"metric; available: {sorted(metrics)}")
+        if value < p.best_completion:
+            p.best_completion, p.best_completion_stage, p.best_completion_epoch = value, si, epoch
+            p.best_metrics = {k: float(v) for k, v in metrics.items()}
+            self._save_model(BEST)
+
     @torch.no_grad()
     def validate(self, kind: str) -> dict[str, float]:
         """Validation metrics of the current networks (rank 0, whole validation set)."""
-        from pdcmap.completion.metrics import CompletionMetrics
-
-        cfg = self.config
         for net in self.nets.values():
             net.eval()
-        loader = torch.utils.data.DataLoader(self.val_data, batch_size=1, num_workers=cfg.data.workers)
-        if kind == "aux":
-            sums = {"normals": 0.0, "boundaries": 0.0}
-            aux = AuxModel(self.nets["normals"], self.nets["boundaries"], cfg.model.depth_norm_m,
-                           cfg.loss.boundary_class_weights).to(self.device)
-            n = 0
-            for batch in loader:
-                batch = self._to_device(batch)
-                with self._autocast():
-                    _, parts = aux(batch)
-                for k in sums:
-                    sums[k] += float(parts[k])
-                n += 1
-            out = {k: v / max(n, 1) for k, v in sums.items()}
-            out["loss"] = out["normals"] + out["boundaries"]
-            out["normals_deg"] = float(np.degrees(np.arccos(np.clip(1 - out["normals"], -1, 1))))
-            return out
+        loader = torch.utils.data.DataLoader(self.val_data, batch_size=1, num_workers=self.config.data.workers)
+        return self._validate_aux(loader) if kind == "aux" else self._validate_completion(loader)
+
+    @torch.no_grad()
+    def _validate_aux(self, loader: torch.utils.data.DataLoader) -> dict[str, float]:
+        """Mean normal and boundary losses; the normals' mean angular error in degrees."""
+        cfg = self.config
+        sums = {"normals": 0.0, "boundaries": 0.0}
+        aux = AuxModel(self.nets["normals"], self.nets["boundaries"], cfg.model.depth_norm_m,
+                       cfg.loss.boundary_class_weights).to(self.device)
+        n = 0
+        for batch in loader:
+            batch = self._to_device(batch)
+            with self._autocast():
+                _, parts = aux(batch)
+            for k in sums:
+                sums[k] += float(parts[k])
+            n += 1
+        out = {k: v / max(n, 1) for k, v in sums.items()}
+        out["loss"] = out["normals"] + out["boundaries"]
+        out["normals_deg"] = float(np.degrees(np.arccos(np.clip(1 - out["normals"], -1, 1))))
+        return out
+
+    @torch.no_grad()
+    def _validate_completion(self, loader: torch.utils.data.DataLoader) -> dict[str, float]:
+        """Mean loss; RMSE, MAE, AUSE and calibration on all and on hole pixels; mean sigma
+        on hole over measured pixels."""
+        cfg = self.config
         every = CompletionMetrics(seed=cfg.seed, max_pixels=2_000_000)
         holes = CompletionMetrics(seed=cfg.seed, max_pixels=2_000_000)
         loss_sum, n = 0.0, 0
@@ -803,10 +906,7 @@ SHOWN_METRICS = ("loss", "normals_deg", "rmse", "hole_rmse", "ause_rmse", "calib
 
 def threading_main() -> bool:
     """Whether we run in the main thread (signal handlers can only be set there)."""
-    import threading
-
     return threading.current_thread() is threading.main_thread()
-
 
 def train(config: TrainConfig, resume: bool = False, **kwargs) -> Path:
     """Run a training configuration; returns the path of the final ``model.pt``."""
