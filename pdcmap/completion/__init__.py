@@ -3,7 +3,8 @@
 Modules: :mod:`~pdcmap.completion.networks` (normal, boundary and completion networks),
 :mod:`~pdcmap.completion.loss`, :mod:`~pdcmap.completion.train` (``pdcmap train``),
 :mod:`~pdcmap.completion.pipeline` (inference), :mod:`~pdcmap.completion.export`
-(ONNX), :mod:`~pdcmap.completion.metrics` and :mod:`~pdcmap.completion.baselines`.
+(ONNX files), :mod:`~pdcmap.completion.onnx_backend` (the pipeline run by ONNX Runtime),
+:mod:`~pdcmap.completion.metrics` and :mod:`~pdcmap.completion.baselines`.
 """
 
 import os as _os

@@ -18,15 +18,18 @@ from __future__ import annotations
 
 import copy
 import json
-import warnings
 from pathlib import Path
 
 import torch
 
 from pdcmap.completion.inputs import COMPLETION_CHANNELS
+from pdcmap.completion.onnx_backend import OnnxRuntimeModule, trace_onnx
 from pdcmap.completion.pipeline import CompletionPipeline
 from pdcmap.config import to_dict
 from pdcmap.errors import ConfigError
+from pdcmap.io_utils import atomic_write_bytes
+
+__all__ = ["WHAT", "OnnxRuntimeModule", "export_onnx"]  # OnnxRuntimeModule lives in onnx_backend
 
 WHAT = ("pipeline", "completion")
 
@@ -54,9 +57,8 @@ def export_onnx(out_path: str | Path, checkpoint: str | Path | None = None, what
     -------
     Path
     """
+    # Optional extra (pdcmap[export]): needed only to write the file.
     import onnx
-
-    from pdcmap.io_utils import atomic_write_bytes
 
     if what not in WHAT:
         raise ConfigError(f"what must be one of {WHAT}, got {what!r}")
@@ -70,13 +72,9 @@ def export_onnx(out_path: str | Path, checkpoint: str | Path | None = None, what
     else:
         args = (torch.rand(1, COMPLETION_CHANNELS, *padded),)
         names, net = ["x"], module.completion
-    outputs = ["depth_completed", "sigma"]
     out_path = Path(out_path)
     tmp = out_path.with_name(f".{out_path.name}.export.tmp")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # tracer and deprecation chatter
-        torch.onnx.export(net, args, str(tmp), dynamo=False, opset_version=opset, input_names=names,
-                          output_names=outputs, dynamic_axes={n: {0: "batch"} for n in names + outputs})
+    trace_onnx(net, args, tmp, names, opset)
     model = onnx.load(str(tmp))
     tmp.unlink()
     meta = {
@@ -92,55 +90,3 @@ def export_onnx(out_path: str | Path, checkpoint: str | Path | None = None, what
         entry.key, entry.value = key, value
     atomic_write_bytes(out_path, model.SerializeToString())
     return out_path
-
-
-class OnnxRuntimeModule(torch.nn.Module):
-    """A :class:`~pdcmap.completion.pipeline.PipelineModule` run by ONNX Runtime.
-
-    Drop-in for the torch module inside a pipeline (``CompletionPipeline(...,
-    backend="onnxruntime")``): the graph is exported once per network input size (and
-    kept in memory); inputs and outputs are torch tensors on the CPU.
-
-    Parameters
-    ----------
-    module : PipelineModule
-    threads : int
-        ONNX Runtime intra-op threads (0 = its default).
-    """
-
-    def __init__(self, module: torch.nn.Module, threads: int = 0):
-        super().__init__()
-        self.module = copy.deepcopy(module).float().eval().to(memory_format=torch.contiguous_format)
-        self.threads = threads
-        self._sessions: dict[tuple[int, int], object] = {}
-
-    def session(self, height: int, width: int):
-        """The ONNX Runtime session for ``(height, width)`` inputs (exported on first use)."""
-        import tempfile
-
-        import onnxruntime as ort
-
-        key = (int(height), int(width))
-        if key not in self._sessions:
-            with tempfile.TemporaryDirectory() as tmp:
-                path = Path(tmp) / "pipeline.onnx"
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    torch.onnx.export(self.module, (torch.rand(1, 3, *key), torch.rand(1, 1, *key)), str(path),
-                                      dynamo=False, opset_version=17, input_names=["rgb", "depth"],
-                                      output_names=["depth_completed", "sigma"],
-                                      dynamic_axes={n: {0: "batch"} for n in ("rgb", "depth", "depth_completed",
-                                                                               "sigma")})
-                options = ort.SessionOptions()
-                # Spinning worker threads slow everything down on a shared machine.
-                options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-                if self.threads > 0:
-                    options.intra_op_num_threads = self.threads
-                self._sessions[key] = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-        return self._sessions[key]
-
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        sess = self.session(*rgb.shape[-2:])
-        d, s = sess.run(None, {"rgb": rgb.detach().float().contiguous().cpu().numpy(),
-                               "depth": depth.detach().float().contiguous().cpu().numpy()})
-        return torch.from_numpy(d), torch.from_numpy(s)

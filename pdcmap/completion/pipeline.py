@@ -35,6 +35,7 @@ from pdcmap.completion.inputs import (
 )
 from pdcmap.completion.layers import remove_spectral_norm
 from pdcmap.completion.networks import BoundaryNet, CompletionNet, NormalNet, build_networks
+from pdcmap.completion.onnx_backend import OnnxRuntimeModule
 from pdcmap.errors import CheckpointError
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.pt"
@@ -169,8 +170,6 @@ class CompletionPipeline:
         load_network(completion, ckpt, "completion")
         module = remove_spectral_norm(PipelineModule(normals, boundaries, completion).eval())
         if backend == "onnxruntime":
-            from pdcmap.completion.export import OnnxRuntimeModule
-
             module = OnnxRuntimeModule(module)
         return cls(module, config, device=device, metadata=ckpt.get("metadata", {}), **kwargs)
 
