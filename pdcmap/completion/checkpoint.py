@@ -27,7 +27,9 @@ from typing import Any
 import torch
 from torch import nn
 
+from pdcmap import __version__
 from pdcmap.completion.config import ModelConfig, model_config_from_dict
+from pdcmap.config import to_dict
 from pdcmap.errors import CheckpointError, ConfigError
 from pdcmap.io_utils import atomic_open
 
@@ -39,8 +41,6 @@ NETWORK_NAMES = ("normals", "boundaries", "completion", "bc")
 
 def base_metadata() -> dict[str, Any]:
     """Creation time and library versions."""
-    from pdcmap import __version__
-
     return {
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "pdcmap_version": __version__,
@@ -66,8 +66,6 @@ def make_checkpoint(kind: str, model_config: ModelConfig, networks: dict[str, nn
                     metadata: dict | None = None, train_config: dict | None = None,
                     state: dict | None = None) -> dict[str, Any]:
     """Assemble a checkpoint dictionary (state dicts are copied to CPU)."""
-    from pdcmap.config import to_dict
-
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     nets = {}

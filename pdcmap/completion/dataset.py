@@ -23,13 +23,18 @@ depend on worker processes or on where a run was resumed.
 
 from __future__ import annotations
 
+import dataclasses
+import shutil
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Iterator, Sequence as TypingSequence
 
 import numpy as np
 import torch
 import yaml
+from tqdm.auto import tqdm
 
 from pdcmap.completion.inputs import (
     depth_to_tensor,
@@ -42,8 +47,11 @@ from pdcmap.completion.inputs import (
 )
 from pdcmap.completion.loss import IGNORE_LABEL
 from pdcmap.data.frame import Frame, Sequence
+from pdcmap.data.open import open_sequence
+from pdcmap.data.scenes import SCENE_FAMILIES
+from pdcmap.data.synth import SynthConfig, write_synthetic_sequence
 from pdcmap.errors import DataError
-from pdcmap.io_utils import read_optional_yaml_dict
+from pdcmap.io_utils import atomic_write_text, read_optional_yaml_dict
 
 SPLITS = ("train", "val", "test")
 DATASET_INDEX = "dataset.yaml"
@@ -52,10 +60,6 @@ DONE_MARKER = ".complete"  # written into a sequence folder once it is fully gen
 
 def open_folder(path: str | Path) -> Sequence:
     """Open one sequence folder (any format :func:`pdcmap.data.open.open_sequence` reads)."""
-    try:
-        from pdcmap.data.open import open_sequence
-    except ImportError:  # the readers' autodetection is optional here
-        from pdcmap.data.layout import read_layout as open_sequence
     return open_sequence(path)
 
 
@@ -287,8 +291,6 @@ def split_plan(n_train_scenes: int, n_val: int, n_test: int, seed: int = 0,
     test; families cycle through ``families`` (default: all scene families).
     """
     if families is None:
-        from pdcmap.data.scenes import SCENE_FAMILIES
-
         families = SCENE_FAMILIES
     families = list(families)
     if not families:
@@ -305,10 +307,6 @@ def split_plan(n_train_scenes: int, n_val: int, n_test: int, seed: int = 0,
 
 def _write_one(out_dir: str, split: str, family: str, scene_seed: int, n_frames: int, cfg) -> str:
     """Generate one sequence into a temporary folder, then rename it into place."""
-    import shutil
-
-    from pdcmap.data.synth import write_synthetic_sequence
-
     final = Path(out_dir) / split / f"{family}_{scene_seed:07d}"
     tmp = final.with_name(f".{final.name}.partial")
     if tmp.exists():
@@ -356,15 +354,6 @@ def make_dataset(out_dir: str | Path, n_train_scenes: int, n_val: int, n_test: i
     Path
         ``out_dir``.
     """
-    import dataclasses
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    from tqdm.auto import tqdm
-
-    from pdcmap.data.synth import SynthConfig
-    from pdcmap.io_utils import atomic_write_text
-
     if frames_per_scene < 1:
         raise ValueError(f"frames_per_scene must be >= 1, got {frames_per_scene}")
     width, height = int(size[0]), int(size[1])

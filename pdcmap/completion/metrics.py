@@ -33,7 +33,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import kornia
 import numpy as np
+import torch
 
 DELTA_THRESHOLDS: tuple[float, ...] = (1.05, 1.10, 1.25, 1.25**2, 1.25**3)
 DELTA_NAMES: tuple[str, ...] = ("delta_1.05", "delta_1.10", "delta_1.25", "delta_1.25^2", "delta_1.25^3")
@@ -144,9 +146,6 @@ def ssim_map(
     -------
     ndarray, (H, W) float32
     """
-    import kornia
-    import torch
-
     pred = np.asarray(pred, dtype=np.float32)
     gt = np.asarray(gt, dtype=np.float32)
     _check_same_shape(pred=pred, gt=gt)

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from pdcmap.completion.metrics import valid_depth
 from pdcmap.io_utils import write_figure_png
@@ -60,8 +63,6 @@ def completion_panel(
     -------
     matplotlib.figure.Figure
     """
-    from matplotlib.figure import Figure
-
     raw = np.asarray(raw, dtype=np.float32)
     completed = np.asarray(completed, dtype=np.float32)
     sigma = np.asarray(sigma, dtype=np.float32)
@@ -84,8 +85,6 @@ def completion_panel(
         ax.set_yticks([])
 
     def show(ax, image, label, cmap, vmin=None, vmax=None, bar=True):
-        import matplotlib
-
         cm = matplotlib.colormaps[cmap].with_extremes(bad="black")
         im = ax.imshow(image, cmap=cm, vmin=vmin, vmax=vmax, interpolation="nearest")
         ax.set_title(label, fontsize=9)
@@ -143,8 +142,6 @@ def completion_panel(
 
 def figure_rgb(fig) -> np.ndarray:
     """The figure rendered as an ``(H, W, 3) uint8`` image (for composing views)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     canvas = FigureCanvasAgg(fig)
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
