@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pdcmap.completion.ablation import AblationScale, ablation_configs, run_ablation
     from pdcmap.completion.dataset import split_folders
-    from pdcmap.completion.evaluate import EvaluationConfig
+    from pdcmap.completion.evaluate import CompletionEvalConfig as EvaluationConfig
     from pdcmap.data.open import open_sequence
     from pdcmap.errors import ConfigError, DataError
 

@@ -52,7 +52,7 @@ def _checkpoint_methods(specs: list[str] | None) -> dict[str, str | None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pdcmap.completion.evaluate import EvaluationConfig, evaluate_completion
+    from pdcmap.completion.evaluate import CompletionEvalConfig as EvaluationConfig, evaluate_completion
     from pdcmap.completion.methods import load_method
     from pdcmap.data.open import open_sequence
     from pdcmap.errors import ConfigError

@@ -32,7 +32,16 @@ import torch
 
 from pdcmap.completion.checkpoint import load_checkpoint
 from pdcmap.completion.config import TrainConfig, load_train_config
-from pdcmap.completion.evaluate import CompletionEvaluation, EvaluationConfig, evaluate_completion
+from pdcmap.completion.evaluate import (
+    CONVENTION,
+    CompletionEvalConfig,
+    CompletionEvaluation,
+    evaluate_completion,
+    json_safe,
+)
+from pdcmap.completion.networks import CompletionNet
+from pdcmap.completion.pipeline import CompletionPipeline
+from pdcmap.completion.train import LAST, MODEL, train
 from pdcmap.config import to_dict
 from pdcmap.data.frame import Sequence
 from pdcmap.errors import ConfigError
@@ -201,8 +210,6 @@ def train_run(cfg: TrainConfig, train_data=None, val_data=None, log=print) -> tu
     ConfigError
         The run folder holds a run of another configuration.
     """
-    from pdcmap.completion.train import LAST, MODEL, train
-
     out = Path(cfg.out_dir)
     want = _comparable(to_dict(cfg))
     for name in (MODEL, LAST):
@@ -228,8 +235,6 @@ def _count(params) -> int:
 
 def model_facts(path: str | Path) -> dict[str, Any]:
     """Size and training facts of a model checkpoint (completion network only)."""
-    from pdcmap.completion.networks import CompletionNet
-
     ckpt = load_checkpoint(path, kind="model")
     mc = ckpt["model_config_obj"]
     net = CompletionNet(mc)
@@ -271,9 +276,7 @@ class AblationResult:
     depth_only: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        from pdcmap.completion.evaluate import CONVENTION, _json_safe
-
-        return _json_safe({"convention": CONVENTION, "scale": self.scale, "n_frames": self.evaluation.n_frames,
+        return json_safe({"convention": CONVENTION, "scale": self.scale, "n_frames": self.evaluation.n_frames,
                            "sequences": self.evaluation.sequences,
                            "frozen_encoder_and_depth_decoder_unchanged": self.frozen_check,
                            "variants": self.rows, "depth_only_model": self.depth_only})
@@ -325,7 +328,7 @@ def _f(value: Any, scale: float = 1.0, digits: int = 3) -> str:
 
 
 def run_ablation(configs: dict[str, TrainConfig], sequences: list[Sequence],
-                 eval_config: EvaluationConfig | None = None, progress: bool = True,
+                 eval_config: CompletionEvalConfig | None = None, progress: bool = True,
                  train_data=None, val_data=None, scale_note: dict[str, Any] | None = None,
                  log=print) -> AblationResult:
     """Train (or reuse) the five runs one after another, then evaluate the four variants.
@@ -336,7 +339,7 @@ def run_ablation(configs: dict[str, TrainConfig], sequences: list[Sequence],
         From :func:`ablation_configs`.
     sequences : list of Sequence
         Test sequences with ground-truth depth.
-    eval_config : EvaluationConfig, optional
+    eval_config : CompletionEvalConfig, optional
     progress : bool
         Progress bar of the evaluation.
     train_data, val_data : CompletionDataset, optional
@@ -344,8 +347,6 @@ def run_ablation(configs: dict[str, TrainConfig], sequences: list[Sequence],
     scale_note : dict, optional
         Recorded in the table's header and JSON.
     """
-    from pdcmap.completion.pipeline import CompletionPipeline
-
     missing = [k for k in TRAIN_ORDER if k not in configs]
     if missing:
         raise ConfigError(f"ablation configurations missing: {missing}")
@@ -356,7 +357,7 @@ def run_ablation(configs: dict[str, TrainConfig], sequences: list[Sequence],
         models[key], _ = train_run(configs[key], train_data, val_data, log=log)
     labels = {v.key: v.label.format(c=configs[v.key].model.width) for v in VARIANTS}
     methods = {labels[v.key]: CompletionPipeline.from_checkpoint(models[v.key]) for v in VARIANTS}
-    evaluation = evaluate_completion(sequences, methods, eval_config or EvaluationConfig(), progress=progress)
+    evaluation = evaluate_completion(sequences, methods, eval_config or CompletionEvalConfig(), progress=progress)
     rows: dict[str, dict[str, Any]] = {}
     for v in VARIANTS:
         label = labels[v.key]

@@ -25,8 +25,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+import matplotlib
 import numpy as np
+from matplotlib.figure import Figure
+from tqdm import tqdm
 
+from pdcmap.completion.methods import complete_many
 from pdcmap.completion.metrics import (
     CALIBRATION_KS,
     DELTA_NAMES,
@@ -37,7 +41,7 @@ from pdcmap.completion.metrics import (
     valid_depth,
 )
 from pdcmap.data.frame import Sequence
-from pdcmap.errors import DataError
+from pdcmap.errors import ConfigError, DataError
 from pdcmap.io_utils import atomic_write_text, write_figure_png
 
 REGIONS: tuple[str, ...] = ("all", "holes", "valid")
@@ -58,8 +62,11 @@ CONVENTION = (
 
 
 @dataclass
-class EvaluationConfig:
-    """Settings of a completion evaluation.
+class CompletionEvalConfig:
+    """Settings of a completion evaluation (``pdcmap eval-completion``).
+
+    Raises :class:`~pdcmap.errors.ConfigError` (a ``ValueError``) for a stride, frame
+    limit or batch size below 1.
 
     Attributes
     ----------
@@ -84,11 +91,11 @@ class EvaluationConfig:
 
     def __post_init__(self) -> None:
         if self.stride < 1:
-            raise ValueError(f"stride must be at least 1, got {self.stride}")
+            raise ConfigError(f"stride must be at least 1, got {self.stride}")
         if self.max_frames is not None and self.max_frames < 1:
-            raise ValueError(f"max_frames must be at least 1, got {self.max_frames}")
+            raise ConfigError(f"max_frames must be at least 1, got {self.max_frames}")
         if self.batch_size < 1:
-            raise ValueError(f"batch_size must be at least 1, got {self.batch_size}")
+            raise ConfigError(f"batch_size must be at least 1, got {self.batch_size}")
 
 
 @dataclass
@@ -109,7 +116,7 @@ class MethodResult:
         return self.regions[region].result()
 
 
-def _frame_indices(n: int, config: EvaluationConfig) -> list[int]:
+def _frame_indices(n: int, config: CompletionEvalConfig) -> list[int]:
     idx = list(range(0, n, config.stride))
     return idx[: config.max_frames] if config.max_frames is not None else idx
 
@@ -117,7 +124,7 @@ def _frame_indices(n: int, config: EvaluationConfig) -> list[int]:
 def evaluate_completion(
     sequences: list[Sequence],
     methods: Mapping[str, Any],
-    config: EvaluationConfig | None = None,
+    config: CompletionEvalConfig | None = None,
     progress: bool = True,
 ) -> "CompletionEvaluation":
     """Run every method on every (selected) frame and pool the metrics.
@@ -129,7 +136,7 @@ def evaluate_completion(
     methods : mapping name -> method
         Objects with ``complete(rgb, depth) -> (depth, sigma)`` (and optionally
         ``complete_batch``).
-    config : EvaluationConfig, optional
+    config : CompletionEvalConfig, optional
     progress : bool
         Show a progress bar over frames.
 
@@ -138,11 +145,7 @@ def evaluate_completion(
     DataError
         A sequence without ground-truth depth, or a frame missing it.
     """
-    from tqdm import tqdm
-
-    from pdcmap.completion.methods import complete_many
-
-    config = config or EvaluationConfig()
+    config = config or CompletionEvalConfig()
     if not sequences:
         raise ValueError("no sequence to evaluate")
     if not methods:
@@ -204,11 +207,11 @@ class CompletionEvaluation:
     sequences : list of str
     n_frames : int
         Frames evaluated (over all sequences).
-    config : EvaluationConfig
+    config : CompletionEvalConfig
     """
 
     def __init__(self, methods: dict[str, MethodResult], sequences: list[str], n_frames: int,
-                 config: EvaluationConfig):
+                 config: CompletionEvalConfig):
         self.methods = methods
         self.sequences = sequences
         self.n_frames = n_frames
@@ -282,11 +285,7 @@ class CompletionEvaluation:
 
     def plot_sparsification(self, method: str, region: str):
         """Figure with the RMSE and MAE sparsification curves (method, oracle, random)."""
-        import matplotlib
-
         matplotlib.use("Agg", force=False)
-        from matplotlib.figure import Figure
-
         sp = self.methods[method].sparsification(region)
         fig = Figure(figsize=(9, 3.6), dpi=100)
         axes = fig.subplots(1, 2)
@@ -322,7 +321,7 @@ class CompletionEvaluation:
         out_dir.mkdir(parents=True, exist_ok=True)
         written = {}
         path = out_dir / "results.json"
-        atomic_write_text(path, json.dumps(_json_safe(self.to_dict()), indent=2) + "\n")
+        atomic_write_text(path, json.dumps(json_safe(self.to_dict()), indent=2) + "\n")
         written["results.json"] = path
         path = out_dir / "results.md"
         atomic_write_text(path, self.markdown())
@@ -340,12 +339,12 @@ def _safe_name(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
-def _json_safe(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     """NaN/inf become null (strict JSON), numpy scalars plain numbers."""
     if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):

@@ -22,7 +22,7 @@ from pdcmap.completion.ablation import (
     train_run,
 )
 from pdcmap.completion.checkpoint import load_checkpoint
-from pdcmap.completion.evaluate import EvaluationConfig
+from pdcmap.completion.evaluate import CompletionEvalConfig as EvaluationConfig
 from pdcmap.errors import ConfigError
 
 pytestmark = pytest.mark.usefixtures("one_thread")

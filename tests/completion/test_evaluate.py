@@ -9,9 +9,9 @@ import pytest
 
 from pdcmap.completion import metrics as M
 from pdcmap.completion.baselines import get_baseline
-from pdcmap.completion.evaluate import EvaluationConfig, evaluate_completion
+from pdcmap.completion.evaluate import CompletionEvalConfig as EvaluationConfig, evaluate_completion
 from pdcmap.data.frame import InMemorySequence
-from pdcmap.errors import DataError
+from pdcmap.errors import ConfigError, DataError
 
 
 class GroundTruthPlusNoise:
@@ -79,3 +79,11 @@ def test_evaluate_needs_ground_truth(holey_sequence):
         evaluate_completion([InMemorySequence(frames)], {"t": get_baseline("telea")}, progress=False)
     with pytest.raises(ValueError):
         EvaluationConfig(stride=0)
+
+
+@pytest.mark.parametrize("bad", [dict(stride=0), dict(max_frames=0), dict(batch_size=0)])
+def test_completion_eval_config_refuses_values_below_one(bad):
+    """A ConfigError, which is also a ValueError (what callers have caught so far)."""
+    with pytest.raises(ConfigError, match="at least 1") as info:
+        EvaluationConfig(**bad)
+    assert isinstance(info.value, ValueError)
