@@ -644,6 +644,7 @@ class Trainer:
                     dist.destroy_process_group()
 
     def _run(self) -> Path:
+        """Stage by stage, epoch by epoch, from where ``progress`` stands."""
         p = self.progress
         for si in range(p.stage, len(self.stages)):
             run = self._start_stage(si)
