@@ -3,6 +3,7 @@
 ``OccupancyMap(MapConfig(...))`` integrates depth frames with MultiresOFusion
 semantics and answers point, region and volume queries. The parts are kept apart as in
 supereight: :mod:`~pdcmap.mapping.sensor_model` (sigma, tau, inverse sensor model),
+:mod:`~pdcmap.mapping.camera` (intrinsics and pose as the kernels take them),
 :mod:`~pdcmap.mapping.pyramid` (min/max depth pooling), :mod:`~pdcmap.mapping.octree`
 (storage, scales, propagation), :mod:`~pdcmap.mapping.integrator` (classification and
 updates), :mod:`~pdcmap.mapping.queries`; :mod:`~pdcmap.mapping.reference` is a dense

@@ -37,11 +37,13 @@ import numpy as np
 from numba import njit, prange
 
 from pdcmap.mapping import octree as ot
+from pdcmap.mapping.camera import Camera, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.octree import (BK_MAX, BK_MIN, BK_NODE, BK_SCALE, BK_UNOBS, BK_X, BK_Y, BK_Z,
                                    BLOCK_LEVEL, ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_MIN, ND_O,
                                    ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
-from pdcmap.mapping.pyramid import FULLY_VALID, NO_DATA, query_rect_nb
-from pdcmap.mapping.sensor_model import fuse_o_nb, inverse_sensor_model_inv_nb, sigma_nb, tau_nb
+from pdcmap.mapping.pyramid import FULLY_VALID, NO_DATA, build_pyramid_packed, query_rect_nb
+from pdcmap.mapping.sensor_model import (SensorParams, fuse_o_nb, inverse_sensor_model_inv_nb, sensor_params,
+                                         sigma_nb, tau_nb)
 
 SKIP, FREE, SPLIT = 0, 1, 2
 # SPLIT, refined: entirely in front of the surface, inside the image, but over a partly
@@ -60,7 +62,9 @@ _CHILD_OFFSETS = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)
 # ------------------------------------------------------------------ inputs
 
 @njit(cache=True)
-def _prepare(depth, sigma_in, has_sigma, free_in, has_free, model, k_sigma, s_min, s_max, near, far, out):
+def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
+    model, k_sigma, s_min, s_max = sensor.sigma_model_id, sensor.k_sigma, sensor.sigma_min, sensor.sigma_max
+    near, far = sensor.near_plane, sensor.far_plane
     h, w = depth.shape
     n_valid = 0
     for v in range(h):
@@ -84,21 +88,20 @@ def _prepare(depth, sigma_in, has_sigma, free_in, has_free, model, k_sigma, s_mi
 
 
 def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.ndarray | None,
-                  sensor, near: float, far: float):
+                  sensor: SensorParams):
     """Validate and clean one frame's inputs into a packed image.
 
     Parameters
     ----------
     depth : (H, W) array
-        Depth (m); 0, NaN, inf and values outside [near, far] are invalid.
+        Depth (m); 0, NaN, inf and values outside the sensor's [near, far] planes are
+        invalid.
     sigma : (H, W) array or None
         Per-pixel uncertainty (m); None uses sigma(z) of ``sensor``. Pixels with a
         non-finite or non-positive sigma are invalid.
     free_only : (H, W) bool array or None
         Pixels integrated as free space only.
-    sensor : SensorConfig
-    near, far : float
-        Valid depth range (m).
+    sensor : SensorParams
 
     Returns
     -------
@@ -139,9 +142,7 @@ def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.nda
     else:
         free_only = np.zeros((1, 1), bool)
     out = np.empty((h, w, 2), np.float32)
-    n_valid = _prepare(depth, sigma, has_sigma, free_only, has_free, sensor.sigma_model_id,
-                       float(sensor.k_sigma), float(sensor.sigma_min), float(sensor.sigma_max),
-                       float(near), float(far), out)
+    n_valid = _prepare(depth, sigma, has_sigma, free_only, has_free, sensor, out)
     return out, int(n_valid)
 
 
@@ -269,23 +270,28 @@ def classify_aabb_nb(cx_, cy_, cz_, hx, hy, hz, fx, fy, cx, cy, width, height, p
                                near, k_tau, tau_min, tau_max, can_free)
 
 
-def _classify_octants(coords, level, R, t, fx, fy, cx, cy, width, height, pcells, pinfo,
-                      origin, voxel_size, near, k_tau, tau_min, tau_max, can_free, codes):
+def _classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, codes):
     """Label octants at ``level`` SKIP / FREE / SPLIT (DESIGN §3.4 step 2).
 
     Parameters
     ----------
     coords : (n, 3) int32
         Octant coordinates in units of 2^level voxels.
-    R, t : (3, 3), (3,) float64
-        World-to-camera rotation and translation.
-    pcells, pinfo
-        The frame's :class:`~pdcmap.mapping.pyramid.DepthPyramid` fields.
+    camera : Camera
+    pyramid : DepthPyramid
+        The frame's pooled depth.
+    origin : (3,) float64 ; voxel_size : float
+        The map's minimum corner (m, world) and finest voxel edge (m).
+    sensor : SensorParams
     can_free : bool
         Whether octants of this level may be integrated as free in bulk.
     codes : (n,) int8
         Output labels SKIP / FREE / SPLIT / FRONT (see :func:`classify_box_nb`).
     """
+    R, t = camera.R_CW, camera.t_CW
+    fx, fy, cx, cy, width, height = camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height
+    pcells, pinfo = pyramid
+    near, k_tau, tau_min, tau_max = sensor.near_plane, sensor.k_tau, sensor.tau_min, sensor.tau_max
     size = voxel_size * (1 << level)
     ex0, ex1, ex2 = R[0, 0] * size, R[1, 0] * size, R[2, 0] * size
     ey0, ey1, ey2 = R[0, 1] * size, R[1, 1] * size, R[2, 1] * size
@@ -309,25 +315,29 @@ _classify_parallel = njit(cache=True, fastmath=FASTMATH, parallel=True)(_classif
 PARALLEL_MIN_OCTANTS = 4096
 
 
-def classify_octants(coords, *args):
+def classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, codes):
     """Label octants SKIP / FREE / SPLIT; see :func:`_classify_octants` for arguments."""
     fn = _classify_parallel if coords.shape[0] >= PARALLEL_MIN_OCTANTS else _classify_serial
-    fn(coords, *args)
+    fn(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, codes)
 
 
 # ------------------------------------------------------------------ bulk free space
 
 @njit(cache=True)
-def apply_free(T, levels, coords, l_min, w_max, saturated, order, stack):
+def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
     """Integrate octants as free in bulk: their value and everything already below.
 
     Parameters
     ----------
+    tree : OctreeArrays
     levels : (n,) int64 ; coords : (n, 3) int32
         The FREE octants.
     order, stack : int32 scratch of node capacity.
     """
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
     for i in range(levels.shape[0]):
         nid = ot.find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta,
                                    levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
@@ -358,10 +368,11 @@ def apply_free(T, levels, coords, l_min, w_max, saturated, order, stack):
                 for c in range(8):
                     if mask & (1 << c):
                         cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
-                        order[cnt] = ot.ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
+                        order[cnt] = ot.find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
                         cnt += 1
         for j in range(cnt - 1, -1, -1):
-            ot.refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta, order[j], saturated, w_max, stack)
+            ot.refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
+                       meta, order[j], saturated, w_max, stack)
 
 
 # ------------------------------------------------------------------ blocks
@@ -385,12 +396,16 @@ def _block_centre_depth(bx, by, bz, R, t, origin, voxel_size):
 
 
 @njit(cache=True)
-def allocate_blocks(T, coords, R, t, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
+def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
     """Find or create the blocks at ``coords`` (block units); new ones get s(z) directly."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
+    R, t = camera.R_CW, camera.t_CW
     missing = 0
     for i in range(coords.shape[0]):  # fast path: existing blocks
-        nid = ot.ix_get(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, coords[i, 0], coords[i, 1], coords[i, 2])
+        nid = ot.find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, coords[i, 0], coords[i, 1], coords[i, 2])
         bid = nd_i[nid, ND_BLOCK] if nid >= 0 else -1
         bids[i] = bid
         nids[i] = nid
@@ -404,7 +419,8 @@ def allocate_blocks(T, coords, R, t, origin, voxel_size, z_thresholds, max_scale
         bx, by, bz = coords[i, 0], coords[i, 1], coords[i, 2]
         z = _block_centre_depth(bx, by, bz, R, t, origin, voxel_size)
         s = scale_for_depth(z, z_thresholds, max_scale)
-        bid, new = ot.make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta, bx, by, bz, s)
+        bid, new = ot.find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo,
+                                         hkeys, hvals, meta, bx, by, bz, s)
         bids[i] = bid
         nids[i] = bk_i[bid, BK_NODE]
 
@@ -548,9 +564,7 @@ def _free_pairs(bk_o, bk_w, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy,
 
 
 @njit(parallel=True, cache=True, fastmath=FASTMATH)
-def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, front, R, t, fx, fy, cx, cy, image,
-                     pcells, pinfo,
-                     origin, voxel_size, near, k_tau, tau_min, tau_max, l_min, l_max, w_max,
+def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, voxel_size, sensor,
                      z_thresholds, hysteresis, max_scale, coarse_free, n_updates):
     """Voxel-by-voxel integration of blocks (DESIGN §3.2-3.4), parallel over blocks.
 
@@ -560,9 +574,34 @@ def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, front, R,
     l_min, exactly what the per-cell model gives there), or updated cell by cell from
     each cell centre's nearest pixel. With ``coarse_free``, blocks (``front[i]``) and
     sub-cubes in front of the surface over a partly valid footprint are integrated in
-    2^3-cell groups (:func:`_free_pairs`). ``n_updates[i]`` receives the number of cells
-    updated in block ``bids[i]``.
+    2^3-cell groups (:func:`_free_pairs`).
+
+    Parameters
+    ----------
+    tree : OctreeArrays
+    bids : (m,) int64
+        The blocks; ``is_new[i]``: block ``bids[i]`` was created this frame (it already
+        has its scale), ``front[i]``: it lies wholly in front of the surface.
+    camera : Camera
+    image : (H, W, 2) float32
+        The frame from :func:`prepare_frame`; ``pyramid`` its :class:`DepthPyramid`.
+    origin : (3,) float64 ; voxel_size : float
+        The map's minimum corner (m, world) and finest voxel edge (m).
+    sensor : SensorParams
+    z_thresholds : (3,) float64 ; hysteresis : float ; max_scale : int
+        Block scale thresholds on depth (m), their margin (m) and the coarsest scale.
+    coarse_free : bool
+        Coarse free-space integration on.
+    n_updates : (m,) int32
+        Output: number of cells updated in block ``bids[i]``.
     """
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    R, t = camera.R_CW, camera.t_CW
+    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
+    pcells, pinfo = pyramid
+    near, k_tau, tau_min, tau_max = sensor.near_plane, sensor.k_tau, sensor.tau_min, sensor.tau_max
+    l_min, l_max, w_max = sensor.log_odds_min, sensor.log_odds_max, sensor.weight_max
     height, width = image.shape[0], image.shape[1]
     # Camera-frame half sizes of a box per unit of world edge (its bounding box).
     ax = 0.5 * (abs(R[0, 0]) + abs(R[0, 1]) + abs(R[0, 2]))
@@ -635,23 +674,26 @@ def integrate_blocks(bk_o, bk_w, bk_f, bk_i, nd_f, nd_u, bids, is_new, front, R,
 
 
 @njit(cache=True)
-def finish_frame(T, bids, nids, is_new, n_updates, split_levels, split_coords, saturated, w_max, stack):
+def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords, saturated, w_max, stack):
     """Release untouched new blocks; refresh summaries bottom-up along the traversal.
 
     The blocks' level-3 nodes already hold their block's summary
     (:func:`integrate_blocks` writes it); here they are only checked for pruning.
     """
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
     for i in range(bids.shape[0]):
         nid = nids[i]
         if is_new[i] and n_updates[i] == 0:
-            ot.bk_release(bk_i, bk_free, nd_i, meta, bids[i])  # the node's value stands for it
+            ot.release_block(bk_i, bk_free, nd_i, meta, bids[i])  # the node's value stands for it
         elif nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= saturated:
             ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
                           hvals, meta, nid, w_max, stack)
     for i in range(split_levels.shape[0]):
-        nid = ot.ix_get(dense, linfo, hkeys, hvals, meta, split_levels[i], split_coords[i, 0], split_coords[i, 1],
-                        split_coords[i, 2])
+        nid = ot.find_node(dense, linfo, hkeys, hvals, meta, split_levels[i], split_coords[i, 0],
+                           split_coords[i, 1], split_coords[i, 2])
         if nid >= 0 and ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid,
                                      saturated):
             ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
@@ -660,41 +702,21 @@ def finish_frame(T, bids, nids, is_new, n_updates, split_levels, split_coords, s
 
 # ------------------------------------------------------------------ driver
 
-def pose_world_to_camera(T_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R_CW, t_CW) of a camera-to-world pose, validated."""
-    T_WC = np.asarray(T_WC, dtype=np.float64)
-    if T_WC.shape != (4, 4) or not np.isfinite(T_WC).all():
-        raise ValueError(f"T_WC must be a finite 4x4 matrix, got shape {T_WC.shape}")
-    if not np.allclose(T_WC[3], [0, 0, 0, 1], atol=1e-9):
-        raise ValueError(f"T_WC's last row must be [0, 0, 0, 1], got {T_WC[3]}")
-    R = T_WC[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
-        raise ValueError("T_WC's rotation is not orthonormal with determinant +1")
-    R_CW = np.ascontiguousarray(R.T)
-    return R_CW, np.ascontiguousarray(-R_CW @ T_WC[:3, 3])
-
-
-def intrinsics_tuple(intrinsics) -> tuple[float, float, float, float]:
-    """(fx, fy, cx, cy) from a tuple or an object with those attributes."""
-    if all(hasattr(intrinsics, a) for a in ("fx", "fy", "cx", "cy")):
-        vals = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
-    else:
-        vals = tuple(intrinsics)[:4]
-        if len(vals) != 4:
-            raise ValueError("intrinsics must be (fx, fy, cx, cy) or have those attributes")
-    fx, fy, cx, cy = (float(v) for v in vals)
-    if not all(np.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
-        raise ValueError(f"invalid intrinsics fx={fx}, fy={fy}, cx={cx}, cy={cy}")
-    return fx, fy, cx, cy
-
-
 def children_of(coords: np.ndarray) -> np.ndarray:
     """(8n, 3) int32 child octant coordinates of (n, 3) octants."""
     return (coords[:, None, :] * 2 + _CHILD_OFFSETS[None, :, :]).reshape(-1, 3)
 
 
-def traverse(tree: ot.Octree, config, R, t, intr, width, height, pyr):
+def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr):
     """Top-down classification of the map's octants for one frame.
+
+    Parameters
+    ----------
+    tree : Octree
+    config : MapConfig
+    camera : Camera
+    sensor : SensorParams
+    pyr : DepthPyramid
 
     Returns
     -------
@@ -703,8 +725,6 @@ def traverse(tree: ot.Octree, config, R, t, intr, width, height, pyr):
     voxel_front : (m,) bool (those blocks lie wholly in front of the surface)
     split_levels : (p,) int64 ; split_coords : (p, 3) int32 (ascending level)
     """
-    fx, fy, cx, cy = intr
-    sensor = config.sensor
     origin = config.origin_m
     bulk_min = config.bulk_free_min_level
     work = np.zeros((1, 3), np.int32)
@@ -715,9 +735,7 @@ def traverse(tree: ot.Octree, config, R, t, intr, width, height, pyr):
         if work.shape[0] == 0:
             break
         codes = np.empty(work.shape[0], np.int8)
-        classify_octants(work, level, R, t, fx, fy, cx, cy, width, height, pyr.cells, pyr.info,
-                         origin, config.voxel_size, config.near_plane,
-                         sensor.k_tau, sensor.tau_min, sensor.tau_max, level >= bulk_min, codes)
+        classify_octants(work, level, camera, pyr, origin, config.voxel_size, sensor, level >= bulk_min, codes)
         f = work[codes == FREE]
         if f.shape[0]:
             free_l.append(np.full(f.shape[0], level, np.int64))
@@ -769,51 +787,47 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
     dict
         Counts for diagnostics: valid pixels, FREE octants, voxel blocks, ...
     """
-    from pdcmap.mapping.pyramid import build_pyramid_packed
-
     clock = _Stopwatch(timings)
-    sensor = config.sensor
-    R, t = pose_world_to_camera(T_WC)
+    sensor = sensor_params(config.sensor, config.near_plane, config.far_plane)
+    R_CW, t_CW = pose_world_to_camera(T_WC)
     intr = intrinsics_tuple(intrinsics)
-    image, n_valid = prepare_frame(depth, sigma, free_only, sensor, config.near_plane, config.far_plane)
+    image, n_valid = prepare_frame(depth, sigma, free_only, sensor)
     stats = {"valid_pixels": n_valid, "free_octants": 0, "voxel_blocks": 0, "new_blocks": 0, "voxel_updates": 0}
     if n_valid == 0:
         return stats
     height, width = image.shape[:2]
+    camera = Camera.from_pose(R_CW, t_CW, intr, width, height)
     pyr = build_pyramid_packed(image)
     clock.lap("prepare")
-    free_l, free_c, voxel_c, voxel_front, split_l, split_c = traverse(tree, config, R, t, intr, width, height, pyr)
+    free_l, free_c, voxel_c, voxel_front, split_l, split_c = traverse(tree, config, camera, sensor, pyr)
     clock.lap("traverse")
     n_voxel = voxel_c.shape[0]
     tree.reserve(free_l.shape[0] + n_voxel + split_l.shape[0], n_voxel)
+    arrays = tree.arrays()  # after reserve, which may replace the pools
     scratch_a = np.empty(tree.nd_f.shape[0], np.int32)
     scratch_b = np.empty(tree.nd_f.shape[0], np.int32)
-    l_min, l_max = float(sensor.log_odds_min), float(sensor.log_odds_max)
-    w_max = int(sensor.weight_max)
+    w_max = sensor.weight_max
     sat = float(config.saturated_free_log_odds)
     origin = config.origin_m
     if free_l.shape[0]:
-        apply_free(tree.arrays(), free_l, free_c, l_min, w_max, sat, scratch_a, scratch_b)
+        apply_free(arrays, free_l, free_c, sensor.log_odds_min, w_max, sat, scratch_a, scratch_b)
     clock.lap("bulk_free")
     bids = np.empty(n_voxel, np.int64)
     nids = np.empty(n_voxel, np.int64)
     is_new = np.empty(n_voxel, np.bool_)
-    z_thr = np.asarray(config.scale_ratios, np.float64) * intr[0] * config.voxel_size
-    allocate_blocks(tree.arrays(), voxel_c, R, t, origin, config.voxel_size, z_thr,
-                    int(config.max_scale), bids, nids, is_new)
+    z_thr = np.asarray(config.scale_ratios, np.float64) * camera.fx * config.voxel_size
+    allocate_blocks(arrays, voxel_c, camera, origin, config.voxel_size, z_thr, int(config.max_scale),
+                    bids, nids, is_new)
     clock.lap("allocate")
     n_upd = np.zeros(n_voxel, np.int32)
-    fx, fy, cx, cy = intr
     if n_voxel:
         # Dynamic chunks: blocks differ a lot in cost (surface, holes, free space).
         with numba.parallel_chunksize(32):
-            integrate_blocks(tree.bk_o, tree.bk_w, tree.bk_f, tree.bk_i, tree.nd_f, tree.nd_u, bids, is_new,
-                             voxel_front, R, t, fx, fy, cx, cy, image, pyr.cells, pyr.info, origin,
-                             config.voxel_size, config.near_plane, sensor.k_tau, sensor.tau_min, sensor.tau_max,
-                             l_min, l_max, w_max, z_thr, float(config.scale_hysteresis), int(config.max_scale),
+            integrate_blocks(arrays, bids, is_new, voxel_front, camera, image, pyr, origin, config.voxel_size,
+                             sensor, z_thr, float(config.scale_hysteresis), int(config.max_scale),
                              config.free_space_integration_level > 0, n_upd)
     clock.lap("voxels")
-    finish_frame(tree.arrays(), bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a)
+    finish_frame(arrays, bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a)
     clock.lap("propagate")
     stats.update(free_octants=int(free_l.shape[0]), voxel_blocks=int(n_voxel),
                  new_blocks=int(is_new.sum()), voxel_updates=int(n_upd.sum()))

@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from pdcmap.mapping import queries as q
+from pdcmap.mapping.camera import Camera, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.config import MapConfig
-from pdcmap.mapping.integrator import integrate_frame, intrinsics_tuple, pose_world_to_camera
+from pdcmap.mapping.integrator import integrate_frame
 from pdcmap.mapping.octree import Octree
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
@@ -260,18 +261,16 @@ class OccupancyMap:
         if mask.ndim != 2 or z_max.shape != mask.shape:
             raise ValueError(f"mask {mask.shape} and z_max {z_max.shape} must be the same 2-D shape")
         R_CW, t_CW = pose_world_to_camera(T_WC)
-        fx, fy, cx, cy = intrinsics_tuple(intrinsics)
+        intr = intrinsics_tuple(intrinsics)
         rows, cols = np.nonzero(mask & np.isfinite(z_max))
         out = np.full(mask.shape, np.inf, np.float32)
         if rows.size == 0:
             return out
         hits = np.empty(rows.size, np.float64)
-        R_WC = np.ascontiguousarray(R_CW.T)
-        c_W = np.ascontiguousarray(-R_WC @ t_CW)
-        q.first_occupied_depth(self._tree.arrays(), rows.astype(np.float64), cols.astype(np.float64),
-                               np.ascontiguousarray(z_max[rows, cols]), R_WC, c_W, fx, fy, cx, cy,
-                               np.asarray(self.origin, np.float64), float(self.voxel_size),
-                               float(self.config.near_plane if z_min is None else z_min),
+        camera = Camera.from_pose(R_CW, t_CW, intr, mask.shape[1], mask.shape[0])
+        q.first_occupied_depth(self._tree.arrays(), camera, rows.astype(np.float64), cols.astype(np.float64),
+                               np.ascontiguousarray(z_max[rows, cols]), np.asarray(self.origin, np.float64),
+                               float(self.voxel_size), float(self.config.near_plane if z_min is None else z_min),
                                float(threshold), hits)
         out[rows, cols] = hits.astype(np.float32)
         return out

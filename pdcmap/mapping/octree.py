@@ -17,14 +17,18 @@ A newly created node or block inherits the value of the finest node above it, so
 creating structure never changes the map. Cells store o = L w and the count w (uint8);
 w = 0 means unobserved, and then o = 0.
 
-Everything lives in flat NumPy arrays handed to numba kernels as one tuple (see
-:meth:`Octree.arrays`); nodes are found through a per-level index, dense for levels of
-at most 128^3 cells (8 MB for the block level of a 1024^3 map), an open-addressing hash
-of (level, x, y, z) above that. Pools grow by doubling (``np.zeros`` pages are only
-committed when first written); freed nodes and blocks are reused.
+Everything lives in flat NumPy arrays, handed to the numba kernels as one
+:class:`OctreeArrays` (the :class:`Nodes`, the :class:`Blocks`, the :class:`Index` and
+the counters ``meta``; see :meth:`Octree.arrays`). Nodes are found through a per-level
+index, dense for levels of at most 128^3 cells (8 MB for the block level of a 1024^3
+map), an open-addressing hash of (level, x, y, z) above that. Pools grow by doubling
+(``np.zeros`` pages are only committed when first written); freed nodes and blocks are
+reused.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -44,25 +48,106 @@ M_N, M_K, M_NODES_HW, M_NODES_FREE, M_BLOCKS_HW, M_BLOCKS_FREE, M_HASH_LIVE, M_H
 M_NODES_LIVE, M_BLOCKS_LIVE = 8, 9
 META_SIZE = 16
 
-# Positions in the tuple returned by Octree.arrays().
-T_ND_F, T_ND_U, T_ND_I, T_ND_FREE, T_BK_O, T_BK_W, T_BK_F, T_BK_I, T_BK_FREE = range(9)
-T_DENSE, T_LINFO, T_HKEYS, T_HVALS, T_META = 9, 10, 11, 12, 13
-
 DENSE_MAX_CELLS = 128 ** 3
 HASH_EMPTY = -1
 HASH_TOMB = -2
 
 
+# ------------------------------------------------------------------ the arrays
+
+class Nodes(NamedTuple):
+    """The node pool: row ``nid`` is one node.
+
+    Attributes
+    ----------
+    f : (n, 3) float32
+        Columns ``ND_O`` (the own region's o), ``ND_MAX``, ``ND_MIN`` (max and min o
+        over the node's whole cube).
+    u : (n, 3) uint8
+        Columns ``ND_W`` (the own region's w), ``ND_UNOBS`` (any part of the cube
+        unobserved), ``ND_MASK`` (bit c: child octant c exists).
+    i : (n, 5) int32
+        Columns ``ND_LEVEL`` (-1: free slot), ``ND_X``, ``ND_Y``, ``ND_Z`` (in cells of
+        the node's level), ``ND_BLOCK`` (block id, -1: none).
+    free : (n,) int32
+        Released slots; the first ``meta[M_NODES_FREE]`` entries are valid.
+    """
+
+    f: np.ndarray
+    u: np.ndarray
+    i: np.ndarray
+    free: np.ndarray
+
+
+class Blocks(NamedTuple):
+    """The block pool: row ``bid`` is one block of 8^3 voxels.
+
+    Attributes
+    ----------
+    o, w : (b, 512) float32, uint8
+        o = L w and the count w of the block's cells (first (8 >> scale)^3 entries).
+    f : (b, 2) float32
+        Columns ``BK_MAX``, ``BK_MIN``: max and min o over the block.
+    i : (b, 6) int32
+        Columns ``BK_X``, ``BK_Y``, ``BK_Z`` (block coordinates), ``BK_SCALE`` (0..3),
+        ``BK_NODE`` (its level-3 node, -1: free slot), ``BK_UNOBS`` (any cell unobserved).
+    free : (b,) int32
+        Released slots; the first ``meta[M_BLOCKS_FREE]`` entries are valid.
+    """
+
+    o: np.ndarray
+    w: np.ndarray
+    f: np.ndarray
+    i: np.ndarray
+    free: np.ndarray
+
+
+class Index(NamedTuple):
+    """Node ids by (level, x, y, z).
+
+    Attributes
+    ----------
+    dense : (d,) int32
+        Node ids of the densely indexed levels (-1: none).
+    linfo : (K + 1, 2) int64
+        Per level: offset into ``dense`` (-1: the level is hashed) and side in cells.
+    hkeys, hvals : (h,) int64, int32
+        Open-addressing hash of the other levels: keys (``HASH_EMPTY``, ``HASH_TOMB``)
+        and node ids; h is a power of two.
+    """
+
+    dense: np.ndarray
+    linfo: np.ndarray
+    hkeys: np.ndarray
+    hvals: np.ndarray
+
+
+class OctreeArrays(NamedTuple):
+    """All arrays of one octree, as the compiled kernels take them.
+
+    ``meta`` (``META_SIZE`` int64) holds the cube (``M_N`` voxels, ``M_K`` levels) and
+    the pools' and hash's counters (the other ``M_*`` entries).
+    """
+
+    nodes: Nodes
+    blocks: Blocks
+    index: Index
+    meta: np.ndarray
+
+
 # ------------------------------------------------------------------ the index
 #
-# The compiled helpers take the arrays they use explicitly, never the tuple T: taking
-# an array out of a tuple inside a loop costs numba a reference-count round trip per
-# iteration (hundreds of ns). Kernels unpack T once, at their top:
+# Kernels (the compiled functions called from Python) take an OctreeArrays and unpack
+# the parts they use once, at their top:
 #
-#   nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+#   nd_f, nd_u, nd_i, nd_free = tree.nodes
+#   bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+#   dense, linfo, hkeys, hvals = tree.index
+#   meta = tree.meta
 #
-# and pass the arrays on in that order. T-taking wrappers (idx_get, ensure_node, ...)
-# exist for Python callers and tests.
+# The compiled helpers below take those arrays explicitly, in that order, never a
+# tuple: taking an array out of a tuple inside a loop costs numba a reference-count
+# round trip per iteration (hundreds of ns).
 
 @njit(cache=True, inline="always")
 def _hash_slot(key, mask):
@@ -91,7 +176,7 @@ def _hash_find(hkeys, key):
 
 
 @njit(cache=True, inline="always")
-def ix_get(dense, linfo, hkeys, hvals, meta, level, x, y, z):
+def find_node(dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Node id at (level, x, y, z) in level-cell coordinates, or -1."""
     off = linfo[level, 0]
     side = linfo[level, 1]
@@ -104,7 +189,7 @@ def ix_get(dense, linfo, hkeys, hvals, meta, level, x, y, z):
 
 
 @njit(cache=True, inline="always")
-def ix_put(dense, linfo, hkeys, hvals, meta, level, x, y, z, value):
+def index_insert(dense, linfo, hkeys, hvals, meta, level, x, y, z, value):
     """Set the node id at (level, x, y, z) (the hash must have room: see reserve)."""
     off = linfo[level, 0]
     side = linfo[level, 1]
@@ -134,7 +219,7 @@ def ix_put(dense, linfo, hkeys, hvals, meta, level, x, y, z, value):
 
 
 @njit(cache=True, inline="always")
-def ix_del(dense, linfo, hkeys, hvals, meta, level, x, y, z):
+def index_remove(dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Remove (level, x, y, z) from the index."""
     off = linfo[level, 0]
     side = linfo[level, 1]
@@ -205,7 +290,7 @@ def _pool_put(free_list, meta, m_free, m_live, slot):
 
 
 @njit(cache=True, inline="always")
-def nd_new(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
+def new_node(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
     """A new node (not yet indexed) with value (o, w) and a uniform summary."""
     nid = _pool_take(nd_free, meta, M_NODES_FREE, M_NODES_HW, M_NODES_LIVE)
     nd_f[nid, ND_O] = o
@@ -223,7 +308,7 @@ def nd_new(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
 
 
 @njit(cache=True, inline="always")
-def nd_release(nd_i, nd_free, meta, nid):
+def release_node(nd_i, nd_free, meta, nid):
     """Return a node slot to the free list (the caller removes it from the index)."""
     nd_i[nid, ND_LEVEL] = -1
     nd_i[nid, ND_BLOCK] = -1
@@ -231,7 +316,7 @@ def nd_release(nd_i, nd_free, meta, nid):
 
 
 @njit(cache=True, inline="always")
-def bk_new(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
+def new_block(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
     """A new block for level-3 node ``nid``, every cell set to (o, w)."""
     bid = _pool_take(bk_free, meta, M_BLOCKS_FREE, M_BLOCKS_HW, M_BLOCKS_LIVE)
     n = 8 >> scale
@@ -255,7 +340,7 @@ def bk_new(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
 
 
 @njit(cache=True, inline="always")
-def bk_release(bk_i, bk_free, nd_i, meta, bid):
+def release_block(bk_i, bk_free, nd_i, meta, bid):
     """Detach block ``bid`` from its node and return it to the free list."""
     nid = bk_i[bid, BK_NODE]
     if nid >= 0:
@@ -278,7 +363,7 @@ def make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level
     pid = np.int32(-1)
     while a <= top:
         sh = a - level
-        pid = ix_get(dense, linfo, hkeys, hvals, meta, a, x >> sh, y >> sh, z >> sh)
+        pid = find_node(dense, linfo, hkeys, hvals, meta, a, x >> sh, y >> sh, z >> sh)
         if pid >= 0:
             break
         a += 1
@@ -287,8 +372,8 @@ def make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level
     for lv in range(a - 1, level - 1, -1):
         sh = lv - level
         cx, cy, cz = x >> sh, y >> sh, z >> sh
-        cid = nd_new(nd_f, nd_u, nd_i, nd_free, meta, lv, cx, cy, cz, o, w)
-        ix_put(dense, linfo, hkeys, hvals, meta, lv, cx, cy, cz, cid)
+        cid = new_node(nd_f, nd_u, nd_i, nd_free, meta, lv, cx, cy, cz, o, w)
+        index_insert(dense, linfo, hkeys, hvals, meta, lv, cx, cy, cz, cid)
         nd_u[pid, ND_MASK] |= np.uint8(1 << child_index(cx, cy, cz))
         pid = cid
     return pid
@@ -297,15 +382,15 @@ def make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level
 @njit(cache=True, inline="always")
 def find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Id of the node at (level, x, y, z), created (with missing ancestors) if needed."""
-    nid = ix_get(dense, linfo, hkeys, hvals, meta, level, x, y, z)
+    nid = find_node(dense, linfo, hkeys, hvals, meta, level, x, y, z)
     if nid >= 0:
         return np.int64(nid)
     return np.int64(make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z))
 
 
 @njit(cache=True)
-def make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
-               meta, bx, by, bz, scale):
+def find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
+                       hvals, meta, bx, by, bz, scale):
     """Block id at block coordinates (bx, by, bz), creating node and block if needed.
 
     Returns (block id, created).
@@ -315,7 +400,7 @@ def make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense
     bid = nd_i[nid, ND_BLOCK]
     if bid >= 0:
         return np.int64(bid), False
-    bid = bk_new(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, nd_f[nid, ND_O], nd_u[nid, ND_W])
+    bid = new_block(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, nd_f[nid, ND_O], nd_u[nid, ND_W])
     return np.int64(bid), True
 
 
@@ -359,18 +444,18 @@ def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, d
         x, y, z = nd_i[n, ND_X], nd_i[n, ND_Y], nd_i[n, ND_Z]
         if lv == BLOCK_LEVEL:
             if nd_i[n, ND_BLOCK] >= 0:
-                bk_release(bk_i, bk_free, nd_i, meta, nd_i[n, ND_BLOCK])
+                release_block(bk_i, bk_free, nd_i, meta, nd_i[n, ND_BLOCK])
         else:
             mask = nd_u[n, ND_MASK]
             for c in range(8):
                 if mask & (1 << c):
                     cx, cy, cz = child_coords(x, y, z, c)
-                    cid = ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
+                    cid = find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
                     if cid >= 0:
                         stack[top] = cid
                         top += 1
-        ix_del(dense, linfo, hkeys, hvals, meta, lv, x, y, z)
-        nd_release(nd_i, nd_free, meta, n)
+        index_remove(dense, linfo, hkeys, hvals, meta, lv, x, y, z)
+        release_node(nd_i, nd_free, meta, n)
 
 
 @njit(cache=True)
@@ -385,14 +470,14 @@ def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense
     lv = nd_i[nid, ND_LEVEL]
     if lv == BLOCK_LEVEL:
         if nd_i[nid, ND_BLOCK] >= 0:
-            bk_release(bk_i, bk_free, nd_i, meta, nd_i[nid, ND_BLOCK])
+            release_block(bk_i, bk_free, nd_i, meta, nd_i[nid, ND_BLOCK])
     else:
         mask = nd_u[nid, ND_MASK]
         x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
         for c in range(8):
             if mask & (1 << c):
                 cx, cy, cz = child_coords(x, y, z, c)
-                cid = ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
+                cid = find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
                 remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo,
                                hkeys, hvals, meta, cid, stack)
         nd_u[nid, ND_MASK] = 0
@@ -438,7 +523,7 @@ def summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, ni
             for c in range(8):
                 if mask & (1 << c):
                     cx, cy, cz = child_coords(x, y, z, c)
-                    cid = ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
+                    cid = find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
                     if nd_u[cid, ND_UNOBS]:
                         unobs = 1
                     mx = max(mx, nd_f[cid, ND_MAX])
@@ -466,7 +551,7 @@ def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, l
 @njit(cache=True, inline="always")
 def voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
     """(o, w) at finest voxel (vx, vy, vz) inside the cube (finest level holding data)."""
-    nid = ix_get(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, vx >> 3, vy >> 3, vz >> 3)
+    nid = find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, vx >> 3, vy >> 3, vz >> 3)
     if nid >= 0:
         bid = nd_i[nid, ND_BLOCK]
         if bid >= 0:
@@ -477,82 +562,33 @@ def voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, 
         return nd_f[nid, ND_O], nd_u[nid, ND_W]
     top = meta[M_K]
     for lv in range(BLOCK_LEVEL + 1, top + 1):
-        nid = ix_get(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
+        nid = find_node(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
         if nid >= 0:
             return nd_f[nid, ND_O], nd_u[nid, ND_W]
     return np.float32(0.0), np.uint8(0)
 
 
 @njit(cache=True)
-def _rebuild_index(T):
+def _add_root(tree):
+    """Create and index the root (level K, unobserved) of an empty octree."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
+    k = meta[M_K]
+    root = new_node(nd_f, nd_u, nd_i, nd_free, meta, k, 0, 0, 0, np.float32(0.0), np.uint8(0))
+    index_insert(dense, linfo, hkeys, hvals, meta, k, 0, 0, 0, root)
+
+
+@njit(cache=True)
+def _rebuild_index(tree):
     """Re-insert every live node into a cleared index (after loading or growing)."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_i = tree.nodes.i
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
     for nid in range(meta[M_NODES_HW]):
         lv = nd_i[nid, ND_LEVEL]
         if lv >= 0:
-            ix_put(dense, linfo, hkeys, hvals, meta, lv, nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z], nid)
-
-
-# ------------------------------------------------------------------ T-taking wrappers
-
-@njit(cache=True)
-def idx_get(T, level, x, y, z):
-    """Node id at (level, x, y, z), or -1 (for Python callers)."""
-    return ix_get(T[T_DENSE], T[T_LINFO], T[T_HKEYS], T[T_HVALS], T[T_META], level, x, y, z)
-
-
-@njit(cache=True)
-def idx_put(T, level, x, y, z, value):
-    """Index (level, x, y, z) -> value (for Python callers; reserve room first)."""
-    ix_put(T[T_DENSE], T[T_LINFO], T[T_HKEYS], T[T_HVALS], T[T_META], level, x, y, z, value)
-
-
-@njit(cache=True)
-def idx_del(T, level, x, y, z):
-    """Remove (level, x, y, z) from the index (for Python callers)."""
-    ix_del(T[T_DENSE], T[T_LINFO], T[T_HKEYS], T[T_HVALS], T[T_META], level, x, y, z)
-
-
-@njit(cache=True)
-def node_new(T, level, x, y, z, o, w):
-    """A new, unindexed node with value (o, w) (for Python callers)."""
-    return nd_new(T[T_ND_F], T[T_ND_U], T[T_ND_I], T[T_ND_FREE], T[T_META], level, x, y, z, o, w)
-
-
-@njit(cache=True)
-def ensure_node(T, level, x, y, z):
-    """Id of the node at (level, x, y, z), created with missing ancestors if needed."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
-    return find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z)
-
-
-@njit(cache=True)
-def ensure_block(T, bx, by, bz, scale):
-    """(block id, created) at block coordinates (bx, by, bz)."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
-    return make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
-                      meta, bx, by, bz, scale)
-
-
-@njit(cache=True)
-def block_release(T, bid):
-    """Detach block ``bid`` from its node and free it."""
-    bk_release(T[T_BK_I], T[T_BK_FREE], T[T_ND_I], T[T_META], bid)
-
-
-@njit(cache=True)
-def refresh_node(T, nid, saturated, w_max, stack):
-    """:func:`refresh` for Python callers."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
-    refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
-            nid, saturated, w_max, stack)
-
-
-@njit(cache=True)
-def lookup_voxel(T, vx, vy, vz):
-    """(o, w) at finest voxel (vx, vy, vz) (for Python callers)."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
-    return voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz)
+            index_insert(dense, linfo, hkeys, hvals, meta, lv, nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z], nid)
 
 
 # ------------------------------------------------------------------ the container
@@ -598,8 +634,7 @@ class Octree:
         self.meta[M_K] = k
         self._alloc_nodes(max(16, node_capacity))
         self._alloc_blocks(max(16, block_capacity))
-        root = node_new(self.arrays(), k, 0, 0, 0, np.float32(0.0), np.uint8(0))
-        idx_put(self.arrays(), k, 0, 0, 0, root)
+        _add_root(self.arrays())
 
     # -- pools ---------------------------------------------------------------
     def _alloc_nodes(self, cap: int, old: "tuple | None" = None) -> None:
@@ -649,10 +684,14 @@ class Octree:
                 meta[M_HASH_TOMB] = 0
                 self.hkeys, self.hvals = keys, vals
 
-    def arrays(self) -> tuple:
-        """The tuple of arrays the compiled functions take (see the T_* constants)."""
-        return (self.nd_f, self.nd_u, self.nd_i, self.nd_free, self.bk_o, self.bk_w, self.bk_f,
-                self.bk_i, self.bk_free, self.dense, self.linfo, self.hkeys, self.hvals, self.meta)
+    def arrays(self) -> OctreeArrays:
+        """The arrays as the compiled functions take them.
+
+        Valid until the next :meth:`reserve` (which may replace the pools).
+        """
+        return OctreeArrays(Nodes(self.nd_f, self.nd_u, self.nd_i, self.nd_free),
+                            Blocks(self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free),
+                            Index(self.dense, self.linfo, self.hkeys, self.hvals), self.meta)
 
     # -- inspection ------------------------------------------------------------
     @property
@@ -678,7 +717,8 @@ class Octree:
     def nbytes(self, live: bool = False) -> int:
         """Bytes held by the pools and index (``live``: only live nodes and blocks)."""
         if not live:
-            return sum(a.nbytes for a in self.arrays())
+            nodes, blocks, index, meta = self.arrays()
+            return sum(a.nbytes for a in (*nodes, *blocks, *index, meta))
         per_node = sum(a.itemsize * (a.size // a.shape[0]) for a in (self.nd_f, self.nd_u, self.nd_i, self.nd_free))
         per_block = sum(a.itemsize * (a.size // a.shape[0])
                         for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free))

@@ -5,8 +5,9 @@ A point's occupancy is o = L w of the finest level holding data there (0 and
 blocks' max/min summaries to skip whole subtrees; unobserved space counts as o = 0 in
 :func:`max_log_odds_in_box`, so the answer is conservative for planners.
 
-All functions take the octree's array tuple ``T`` (:meth:`Octree.arrays`), the map's
-origin (m, world coordinates of the cube's minimum corner) and voxel size (m).
+All functions take the octree's arrays (an :class:`~pdcmap.mapping.octree.OctreeArrays`,
+:meth:`Octree.arrays`), the map's origin (m, world coordinates of the cube's minimum
+corner) and voxel size (m).
 """
 
 from __future__ import annotations
@@ -20,9 +21,12 @@ from pdcmap.mapping.octree import (BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, 
 
 
 @njit(parallel=True, cache=True)
-def lookup_points(T, points, origin, voxel_size, out_o, out_w):
+def lookup_points(tree, points, origin, voxel_size, out_o, out_w):
     """(o, w) at each world point (N, 3); 0 / 0 outside the cube or where unobserved."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
     n_side = meta[M_N]
     for i in prange(points.shape[0]):
         fx = (points[i, 0] - origin[0]) / voxel_size
@@ -48,12 +52,14 @@ def _popcount8(m):
 
 
 @njit(cache=True)
-def volume_voxels(T, threshold, mode):
+def volume_voxels(tree, threshold, mode):
     """Observed volume, in finest voxels, with o < threshold (mode 0) or o > threshold (1).
 
     Coarse cells count at their true size.
     """
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    meta = tree.meta
     total = 0.0
     for nid in range(meta[M_NODES_HW]):
         lv = nd_i[nid, ND_LEVEL]
@@ -186,9 +192,11 @@ def _node_misses_box(nd_i, nid, lo, hi):
 
 
 @njit(cache=True)
-def _leaf_pass(T, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed):
+def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed):
     """Count (fill=False) or write the leaves intersecting voxel box [lo, hi)."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    meta = tree.meta
     val = np.empty(585, np.float32)
     obs = np.empty(585, np.bool_)
     uni = np.empty(585, np.bool_)
@@ -223,18 +231,18 @@ def _leaf_pass(T, observed_only, merge, lo, hi, fill, coords, size, log_odds, ob
     return k
 
 
-def leaves_arrays(T, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge: bool = True):
+def leaves_arrays(tree, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge: bool = True):
     """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32, observed (N,) bool)."""
     lo = np.asarray(lo, np.int64)
     hi = np.asarray(hi, np.int64)
     e3 = np.zeros((0, 3), np.int64)
     e1 = np.zeros(0, np.int64)
-    n = _leaf_pass(T, observed_only, merge, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_))
+    n = _leaf_pass(tree, observed_only, merge, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_))
     coords = np.empty((n, 3), np.int64)
     size = np.empty(n, np.int64)
     log_odds = np.empty(n, np.float32)
     observed = np.empty(n, np.bool_)
-    _leaf_pass(T, observed_only, merge, lo, hi, True, coords, size, log_odds, observed)
+    _leaf_pass(tree, observed_only, merge, lo, hi, True, coords, size, log_odds, observed)
     return coords, size, log_odds, observed
 
 
@@ -293,9 +301,11 @@ def _node_observed_leaves(nd_u, nd_i, bk_w, bk_i, nid, out):
 
 
 @njit(cache=True)
-def observed_bounds(T):
+def observed_bounds(tree):
     """(lo (3,), hi (3,)) int64 voxel box of all observed data; lo > hi when none."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    meta = tree.meta
     n_side = meta[M_N]
     lo = np.full(3, n_side, np.int64)
     hi = np.zeros(3, np.int64)
@@ -327,9 +337,11 @@ def _paint(o_grid, w_grid, lo, c0x, c0y, c0z, e, o, w):
 
 
 @njit(cache=True)
-def fill_dense(T, lo, o_grid, obs_grid):
+def fill_dense(tree, lo, o_grid, obs_grid):
     """Paint every observed leaf into grids whose [0, 0, 0] is voxel ``lo``."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    meta = tree.meta
     gx, gy, gz = o_grid.shape
     hi = (lo[0] + gx, lo[1] + gy, lo[2] + gz)
     leaves = np.empty((MAX_NODE_LEAVES, 5), np.int64)
@@ -344,13 +356,16 @@ def fill_dense(T, lo, o_grid, obs_grid):
 
 
 @njit(cache=True)
-def max_in_box(T, lo, hi):
+def max_in_box(tree, lo, hi):
     """Max o over finest voxels in [lo, hi) (voxel units, inside the cube); unobserved = 0."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
     k_top = meta[M_K]
     stack = np.empty(8 * (k_top + 1) + 8, np.int64)
     top = 0
-    stack[top] = ot.ix_get(dense, linfo, hkeys, hvals, meta, k_top, 0, 0, 0)
+    stack[top] = ot.find_node(dense, linfo, hkeys, hvals, meta, k_top, 0, 0, 0)
     top += 1
     best = -np.inf
     while top > 0:
@@ -401,7 +416,7 @@ def max_in_box(T, lo, hi):
                     or (cy_ + 1) * h <= lo[1] or (cz_ + 1) * h <= lo[2]):
                 continue
             if mask & (1 << c):
-                stack[top] = ot.ix_get(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
+                stack[top] = ot.find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
                 top += 1
             else:
                 best = max(best, own)
@@ -409,9 +424,9 @@ def max_in_box(T, lo, hi):
 
 
 @njit(cache=True)
-def _segment_free(T, ax, ay, az, bx, by, bz, threshold):
+def _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, ax, ay, az, bx, by, bz,
+                  threshold):
     """Whether every finest voxel the segment a-b (voxel units) crosses has o < threshold."""
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
     n_side = meta[M_N]
     for v in (ax, ay, az, bx, by, bz):
         if not (v >= 0.0 and v < n_side):
@@ -455,26 +470,36 @@ def _segment_free(T, ax, ay, az, bx, by, bz, threshold):
 
 
 @njit(parallel=True, cache=True)
-def segments_free(T, a, b, origin, voxel_size, threshold, out):
+def segments_free(tree, a, b, origin, voxel_size, threshold, out):
     """:func:`_segment_free` for many world-space segments a[i] -> b[i] (m)."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
     for i in prange(a.shape[0]):
-        out[i] = _segment_free(T, (a[i, 0] - origin[0]) / voxel_size, (a[i, 1] - origin[1]) / voxel_size,
+        out[i] = _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta,
+                               (a[i, 0] - origin[0]) / voxel_size, (a[i, 1] - origin[1]) / voxel_size,
                                (a[i, 2] - origin[2]) / voxel_size, (b[i, 0] - origin[0]) / voxel_size,
                                (b[i, 1] - origin[1]) / voxel_size, (b[i, 2] - origin[2]) / voxel_size,
                                threshold)
 
 
 @njit(parallel=True, cache=True)
-def first_occupied_depth(T, rows, cols, z_max, R_WC, c_W, fx, fy, cx, cy, origin, voxel_size, z_min,
-                         threshold, out):
+def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_min, threshold, out):
     """Camera depth z (m) of the first voxel with o > ``threshold`` along pixel rays.
 
-    Ray i goes through pixel (rows[i], cols[i]) from depth ``z_min`` to ``z_max[i]``,
+    Ray i goes through pixel (rows[i], cols[i]) of ``camera`` (a
+    :class:`~pdcmap.mapping.camera.Camera`) from depth ``z_min`` to ``z_max[i]``,
     sampled once per voxel edge of path length; ``out[i]`` is the depth of the first
     observed voxel above the threshold, or inf where there is none. Unobserved space and
     space outside the cube do not stop a ray.
     """
-    nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta = T
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
+    R_WC, c_W = camera.R_WC, camera.c_W
+    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     n_side = meta[M_N]
     for i in prange(rows.shape[0]):
         # World direction of the ray per metre of camera depth.

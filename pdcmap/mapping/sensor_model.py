@@ -16,6 +16,8 @@ o <- o (w' - 1) / w + l, i.e. o + l below the cap and o (w_max - 1) / w_max + l 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -106,6 +108,35 @@ def log_odds_to_probability(o):
 
 
 # ---------------------------------------------------------------- compiled twins
+
+class SensorParams(NamedTuple):
+    """The sensor model and valid depth range as the compiled kernels take them.
+
+    The fields of :class:`~pdcmap.mapping.config.SensorConfig` (``sigma_model`` as its
+    id: 0 quadratic, 1 linear), and the map's near and far planes (m).
+    """
+
+    sigma_model_id: int
+    k_sigma: float
+    sigma_min: float
+    sigma_max: float
+    k_tau: float
+    tau_min: float
+    tau_max: float
+    log_odds_min: float
+    log_odds_max: float
+    weight_max: int
+    near_plane: float
+    far_plane: float
+
+
+def sensor_params(sensor: SensorConfig, near_plane: float, far_plane: float) -> SensorParams:
+    """:class:`SensorParams` of ``sensor`` and a valid depth range [near, far] (m)."""
+    return SensorParams(sensor.sigma_model_id, float(sensor.k_sigma), float(sensor.sigma_min),
+                        float(sensor.sigma_max), float(sensor.k_tau), float(sensor.tau_min),
+                        float(sensor.tau_max), float(sensor.log_odds_min), float(sensor.log_odds_max),
+                        int(sensor.weight_max), float(near_plane), float(far_plane))
+
 
 @njit(cache=True, inline="always")
 def _clamp(x: float, lo: float, hi: float) -> float:

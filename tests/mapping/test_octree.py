@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import octree_helpers as oh
 from pdcmap.mapping import MapConfig, OccupancyMap
 from pdcmap.mapping import octree as ot
 from pdcmap.mapping.octree import (BK_SCALE, M_HASH_LIVE, ND_BLOCK, ND_MASK, ND_MAX, ND_MIN, ND_O,
@@ -28,58 +29,58 @@ def test_hash_index_matches_a_dict_through_inserts_deletes_and_growth():
         t.reserve(len(keys), 0)
         T = t.arrays()
         for i, key in enumerate(keys):
-            ot.idx_put(T, *key, 1000 * step + i)
+            oh.index_insert(T, *key, 1000 * step + i)
             ref[key] = 1000 * step + i
         doomed = list(ref)[:: 3]
         for key in doomed:
-            ot.idx_del(T, *key)
+            oh.index_remove(T, *key)
             del ref[key]
         assert t.meta[M_HASH_LIVE] == len(ref)
         for key, val in list(ref.items())[:500]:
-            assert ot.idx_get(T, *key) == val
+            assert oh.find_node(T, *key) == val
         for key in doomed[:200]:
-            assert ot.idx_get(T, *key) == -1
+            assert oh.find_node(T, *key) == -1
     assert t.hkeys.shape[0] >= 2 * len(ref)
 
 
 def test_ensure_node_builds_the_chain_with_inherited_values():
     t = Octree(256)  # levels 3..8
     T = t.arrays()
-    root = ot.idx_get(T, 8, 0, 0, 0)
+    root = oh.find_node(T, 8, 0, 0, 0)
     t.nd_f[root, ND_O] = -3.0
     t.nd_u[root, ND_W] = 2
     t.reserve(16, 4)
     T = t.arrays()
-    nid = ot.ensure_node(T, 3, 5, 17, 30)
+    nid = oh.find_or_make_node(T, 3, 5, 17, 30)
     assert t.n_nodes == 6  # levels 7, 6, 5, 4, 3 created
     for lv in range(3, 8):
         s = lv - 3
-        n = ot.idx_get(T, lv, 5 >> s, 17 >> s, 30 >> s)
+        n = oh.find_node(T, lv, 5 >> s, 17 >> s, 30 >> s)
         assert n >= 0 and t.nd_f[n, ND_O] == -3.0 and t.nd_u[n, ND_W] == 2
-        parent = ot.idx_get(T, lv + 1, 5 >> (s + 1), 17 >> (s + 1), 30 >> (s + 1))
+        parent = oh.find_node(T, lv + 1, 5 >> (s + 1), 17 >> (s + 1), 30 >> (s + 1))
         bit = ot.child_index(5 >> s, 17 >> s, 30 >> s)
         assert t.nd_u[parent, ND_MASK] == 1 << bit
-    assert ot.ensure_node(T, 3, 5, 17, 30) == nid  # idempotent
-    bid, new = ot.ensure_block(T, 5, 17, 30, 1)
+    assert oh.find_or_make_node(T, 3, 5, 17, 30) == nid  # idempotent
+    bid, new = oh.find_or_make_block(T, 5, 17, 30, 1)
     assert new and t.nd_i[nid, ND_BLOCK] == bid and t.bk_i[bid, BK_SCALE] == 1
     assert (t.bk_o[bid, :64] == -3.0).all() and (t.bk_w[bid, :64] == 2).all()
-    assert ot.ensure_block(T, 5, 17, 30, 0) == (bid, False)
+    assert oh.find_or_make_block(T, 5, 17, 30, 0) == (bid, False)
     # A voxel inside the block reads the block; one elsewhere reads the finest node.
     t.bk_o[bid, 0] = 4.0
-    assert ot.lookup_voxel(T, 40, 136, 240) == (np.float32(4.0), 2)
-    assert ot.lookup_voxel(T, 0, 0, 0) == (np.float32(-3.0), 2)
+    assert oh.voxel_value(T, 40, 136, 240) == (np.float32(4.0), 2)
+    assert oh.voxel_value(T, 0, 0, 0) == (np.float32(-3.0), 2)
 
 
 def test_pools_reuse_released_slots():
     t = Octree(256)
     t.reserve(64, 16)
     T = t.arrays()
-    bids = [ot.ensure_block(T, i, 0, 0, 0)[0] for i in range(8)]
+    bids = [oh.find_or_make_block(T, i, 0, 0, 0)[0] for i in range(8)]
     hw = int(t.meta[ot.M_BLOCKS_HW])
     for b in bids[:4]:
-        ot.block_release(T, b)
+        oh.release_block(T, b)
     assert t.n_blocks == 4
-    again = [ot.ensure_block(T, i, 0, 0, 0)[0] for i in range(4)]
+    again = [oh.find_or_make_block(T, i, 0, 0, 0)[0] for i in range(4)]
     assert sorted(again) == sorted(bids[:4]) and int(t.meta[ot.M_BLOCKS_HW]) == hw
 
 
@@ -91,28 +92,28 @@ def test_refresh_summarises_children_and_prunes_saturated_free_space():
     kids = []
     for c in range(8):
         x, y, z = ot.child_coords(0, 0, 0, c)
-        n = ot.ensure_node(T, 3, x, y, z)
+        n = oh.find_or_make_node(T, 3, x, y, z)
         t.nd_f[n, ND_O] = -96.0 - c
         t.nd_u[n, ND_W] = 20
-        ot.refresh_node(T, n, -95.0, 20, stack)
+        oh.refresh(T, n, -95.0, 20, stack)
         kids.append(n)
-    parent = ot.idx_get(T, 4, 0, 0, 0)
+    parent = oh.find_node(T, 4, 0, 0, 0)
     # One child still partly occupied: summary only, no pruning.
     t.nd_f[kids[3], ND_O] = 2.5
-    ot.refresh_node(T, kids[3], -95.0, 20, stack)
-    ot.refresh_node(T, parent, -95.0, 20, stack)
+    oh.refresh(T, kids[3], -95.0, 20, stack)
+    oh.refresh(T, parent, -95.0, 20, stack)
     assert t.nd_u[parent, ND_MASK] == 255
     assert t.nd_f[parent, ND_MAX] == 2.5 and t.nd_f[parent, ND_MIN] == -103.0
     assert t.nd_u[parent, ND_UNOBS] == 0
     # All saturated: the children go, the parent keeps the least free value.
     t.nd_f[kids[3], ND_O] = -99.0
-    ot.refresh_node(T, kids[3], -95.0, 20, stack)
+    oh.refresh(T, kids[3], -95.0, 20, stack)
     nodes_before = t.n_nodes
-    ot.refresh_node(T, parent, -95.0, 20, stack)
+    oh.refresh(T, parent, -95.0, 20, stack)
     assert t.nd_u[parent, ND_MASK] == 0 and t.n_nodes == nodes_before - 8
     assert t.nd_f[parent, ND_O] == -96.0 and t.nd_u[parent, ND_W] == 20
-    assert ot.idx_get(T, 3, 1, 1, 1) == -1
-    assert ot.lookup_voxel(T, 9, 9, 9) == (np.float32(-96.0), 20)
+    assert oh.find_node(T, 3, 1, 1, 1) == -1
+    assert oh.voxel_value(T, 9, 9, 9) == (np.float32(-96.0), 20)
 
 
 def test_hashed_map_equals_dense_map():
