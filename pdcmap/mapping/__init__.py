@@ -6,9 +6,9 @@ supereight: :mod:`~pdcmap.mapping.sensor_model` (sigma, tau, inverse sensor mode
 :mod:`~pdcmap.mapping.camera` (intrinsics and pose as the kernels take them),
 :mod:`~pdcmap.mapping.pyramid` (min/max depth pooling), :mod:`~pdcmap.mapping.octree`
 (storage, scales, propagation), :mod:`~pdcmap.mapping.integrator` (classification and
-updates), :mod:`~pdcmap.mapping.queries`; :mod:`~pdcmap.mapping.reference` is a dense
-reference integrator for tests. This package takes plain arrays and does not import
-:mod:`pdcmap.data`.
+updates), :mod:`~pdcmap.mapping.queries`, :mod:`~pdcmap.mapping.io` (the map file
+format); :mod:`~pdcmap.mapping.reference` is a dense reference integrator for tests.
+This package takes plain arrays and does not import :mod:`pdcmap.data`.
 """
 
 from pdcmap.mapping.config import PRESETS, MapConfig, SensorConfig, interiornet, sensor_preset, tum

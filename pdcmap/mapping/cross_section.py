@@ -179,6 +179,8 @@ def save_cross_section_png(
     Path
         The written path.
     """
+    # matplotlib is imported here, not at module top: only this writer needs it, and it
+    # would make every ``import pdcmap.mapping`` several hundred ms slower.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import LinearSegmentedColormap, Normalize

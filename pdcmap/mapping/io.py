@@ -1,4 +1,4 @@
-"""Saving and loading occupancy maps: a versioned, checksummed binary format.
+"""The map file format: a map's state in a versioned, checksummed binary file.
 
 File layout (all integers little-endian)::
 
@@ -14,11 +14,14 @@ File layout (all integers little-endian)::
                   boundary relative to the payload start
     20+H+P  32    SHA-256 of every byte before it
 
-The map's state comes from ``map.state_dict()`` and goes back through
-``OccupancyMap.from_state_dict``; arrays keep their dtype, shape and bytes, NumPy
-scalars their dtype, Python scalars (and JSON-able containers) their value, so a round
-trip is exact. Writes are atomic (:func:`pdcmap.io_utils.atomic_open`): a failure midway
-leaves any previous file at the path untouched.
+:func:`save_state` writes a state dict (arrays and scalars), :func:`load_state` reads
+it back; arrays keep their dtype, shape and bytes, NumPy scalars their dtype, Python
+scalars (and JSON-able containers) their value, so a round trip is exact. Writes are
+atomic (:func:`pdcmap.io_utils.atomic_open`): a failure midway leaves any previous file
+at the path untouched. The state of an :class:`~pdcmap.mapping.OccupancyMap` comes from
+its ``state_dict()`` and goes back through ``from_state_dict``
+(:func:`pdcmap.mapping.occupancy_map.save_map` and ``load_map``); this module knows
+nothing of the map itself.
 """
 
 from __future__ import annotations
@@ -27,8 +30,9 @@ import dataclasses
 import hashlib
 import json
 import struct
+from importlib import metadata
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -47,16 +51,19 @@ _ALIGN = 64
 _MAX_HEADER = 1 << 30
 
 
-def save_map(occupancy_map: Any, path: str | Path) -> Path:
-    """Write ``occupancy_map`` to ``path`` atomically.
+def save_state(state: dict[str, Any], path: str | Path, map_type: str, config: Any = None) -> Path:
+    """Write a map's state to ``path`` atomically.
 
     Parameters
     ----------
-    occupancy_map : OccupancyMap
-        Any object with ``state_dict()`` (a ``dict[str, ndarray | scalar]``) and
-        ``config`` (a dataclass, stored as JSON metadata for people and tools).
+    state : dict[str, ndarray | scalar]
+        The map's ``state_dict()``.
     path : str or Path
         Destination file (conventionally ``*.pdcmap``); parent folders are created.
+    map_type : str
+        Name of the map's class, stored in the header.
+    config : dataclass, optional
+        The map's configuration, stored as JSON metadata for people and tools.
 
     Returns
     -------
@@ -69,7 +76,6 @@ def save_map(occupancy_map: Any, path: str | Path) -> Path:
         If the state holds a value this format cannot store (e.g. an object array).
     """
     path = Path(path)
-    state = occupancy_map.state_dict()
     arrays, scalars = _split_state(state, path)
 
     numpy_scalars = {name for name, value in state.items() if isinstance(value, np.generic)}
@@ -92,8 +98,8 @@ def save_map(occupancy_map: Any, path: str | Path) -> Path:
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
         "pdcmap_version": _pdcmap_version(),
-        "map_type": type(occupancy_map).__name__,
-        "config": _config_json(getattr(occupancy_map, "config", None)),
+        "map_type": map_type,
+        "config": _config_json(config),
         "scalars": scalars,
         "arrays": entries,
         "payload_nbytes": payload_nbytes,
@@ -122,21 +128,8 @@ def save_map(occupancy_map: Any, path: str | Path) -> Path:
     return path
 
 
-def load_map(path: str | Path, map_class: Callable[..., Any] | None = None) -> Any:
-    """Read a map written by :func:`save_map`.
-
-    Parameters
-    ----------
-    path : str or Path
-        The map file.
-    map_class : type, optional
-        Class whose ``from_state_dict(state)`` builds the map; default
-        :class:`pdcmap.mapping.OccupancyMap`.
-
-    Returns
-    -------
-    OccupancyMap
-        The map, identical to the one saved.
+def load_state(path: str | Path) -> dict[str, Any]:
+    """Read and verify a map file written by :func:`save_state`; the state dict.
 
     Raises
     ------
@@ -144,19 +137,6 @@ def load_map(path: str | Path, map_class: Callable[..., Any] | None = None) -> A
         If the file is missing, not a pdcmap map, of an unknown version, truncated,
         or corrupt (checksum mismatch, malformed header).
     """
-    state = load_state(path)
-    if map_class is None:
-        from pdcmap.mapping.occupancy_map import OccupancyMap
-
-        map_class = OccupancyMap
-    try:
-        return map_class.from_state_dict(state)
-    except (KeyError, ValueError, TypeError) as exc:
-        raise MapFileError(path, f"map state is inconsistent ({type(exc).__name__}: {exc})") from None
-
-
-def load_state(path: str | Path) -> dict[str, Any]:
-    """Read and verify a map file, returning the state dict (see :func:`load_map`)."""
     path = Path(path)
     header, payload = _read_verified(path)
     try:
@@ -303,8 +283,6 @@ def _config_json(config: Any) -> Any:
 
 def _pdcmap_version() -> str:
     try:
-        from importlib.metadata import version
-
-        return version("pdcmap")
+        return metadata.version("pdcmap")
     except Exception:  # noqa: BLE001 - metadata is informative only
         return "unknown"

@@ -1,9 +1,10 @@
-"""The multi-resolution occupancy map: :class:`OccupancyMap`.
+"""The multi-resolution occupancy map: :class:`OccupancyMap`, and map files.
 
 Ties together the storage (:mod:`~pdcmap.mapping.octree`), the integrator
 (:mod:`~pdcmap.mapping.integrator`) and the queries (:mod:`~pdcmap.mapping.queries`).
-Outputs (meshes, cross-sections, files, OctoMap export) live in their own modules and
-are reached through thin methods here.
+Outputs (meshes, cross-sections, OctoMap export) live in their own modules and are
+reached through thin methods here. :func:`save_map` and :func:`load_map` write and read
+a map's state in the file format of :mod:`~pdcmap.mapping.io`.
 """
 
 from __future__ import annotations
@@ -11,13 +12,20 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
+from pdcmap.config import from_dict, to_dict
+from pdcmap.errors import MapFileError
+from pdcmap.mapping import io as map_io
 from pdcmap.mapping import queries as q
 from pdcmap.mapping.camera import Camera, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.config import MapConfig
+from pdcmap.mapping.cross_section import cross_section
 from pdcmap.mapping.integrator import integrate_frame
+from pdcmap.mapping.mesh import mesh_map
+from pdcmap.mapping.octomap_export import export_octomap
 from pdcmap.mapping.octree import Octree
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
@@ -366,8 +374,6 @@ class OccupancyMap:
         coordinates, blocks in node order, unused cells zeroed), so equal maps give
         equal states.
         """
-        from pdcmap.config import to_dict
-
         state: dict = {
             "format": STATE_FORMAT,
             "version": STATE_VERSION,
@@ -388,8 +394,6 @@ class OccupancyMap:
         ValueError
             If the state is of another format or version, or inconsistent.
         """
-        from pdcmap.config import from_dict
-
         if state.get("format") != STATE_FORMAT:
             raise ValueError(f"not an OccupancyMap state (format {state.get('format')!r})")
         if int(state.get("version", -1)) != STATE_VERSION:
@@ -415,36 +419,84 @@ class OccupancyMap:
     def mesh(self, *args, **kwargs):
         """Marching-cubes mesh at o = 0 (DESIGN §3.5): (vertices, faces); see
         :func:`pdcmap.mapping.mesh.mesh_map`."""
-        from pdcmap.mapping.mesh import mesh_map
-
         return mesh_map(self, *args, **kwargs)
 
     def cross_section(self, axis, value, *args, **kwargs):
         """Occupancy cross-section image; see :func:`pdcmap.mapping.cross_section.cross_section`."""
-        from pdcmap.mapping.cross_section import cross_section
-
         return cross_section(self, axis, value, *args, **kwargs)
 
     def save(self, path: str | Path) -> Path:
-        """Write the map to ``path`` (versioned, checksummed, atomic); see :mod:`pdcmap.mapping.io`."""
-        from pdcmap.mapping.io import save_map
-
+        """Write the map to ``path`` (versioned, checksummed, atomic); see :func:`save_map`."""
         return save_map(self, path)
 
     @classmethod
     def load(cls, path: str | Path) -> "OccupancyMap":
         """Read a map written by :meth:`save`."""
-        from pdcmap.mapping.io import load_map
-
         return load_map(path, cls)
 
     def export_octomap(self, path: str | Path, *args, **kwargs):
         """Write an OctoMap ``.bt`` file; see :mod:`pdcmap.mapping.octomap_export`."""
-        from pdcmap.mapping.octomap_export import export_octomap
-
         return export_octomap(self, path, *args, **kwargs)
 
     def __repr__(self) -> str:
         c = self.config
         return (f"OccupancyMap({self.size_voxels}^3 voxels of {c.voxel_size} m, "
                 f"{self.n_blocks} blocks, {self.n_nodes} nodes, {self.frames_integrated} frames)")
+
+
+# ---------------------------------------------------------------- map files
+
+def save_map(occupancy_map: Any, path: str | Path) -> Path:
+    """Write ``occupancy_map`` to ``path`` atomically (format: :mod:`pdcmap.mapping.io`).
+
+    Parameters
+    ----------
+    occupancy_map : OccupancyMap
+        Any object with ``state_dict()`` (a ``dict[str, ndarray | scalar]``) and
+        ``config`` (a dataclass, stored as JSON metadata for people and tools).
+    path : str or Path
+        Destination file (conventionally ``*.pdcmap``); parent folders are created.
+
+    Returns
+    -------
+    Path
+        The written path.
+
+    Raises
+    ------
+    MapFileError
+        If the state holds a value this format cannot store (e.g. an object array).
+    """
+    return map_io.save_state(occupancy_map.state_dict(), path, type(occupancy_map).__name__,
+                             getattr(occupancy_map, "config", None))
+
+
+def load_map(path: str | Path, map_class: Callable[..., Any] | None = None) -> Any:
+    """Read a map written by :func:`save_map`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The map file.
+    map_class : type, optional
+        Class whose ``from_state_dict(state)`` builds the map; default
+        :class:`OccupancyMap`.
+
+    Returns
+    -------
+    OccupancyMap
+        The map, identical to the one saved.
+
+    Raises
+    ------
+    MapFileError
+        If the file is missing, not a pdcmap map, of an unknown version, truncated,
+        or corrupt (checksum mismatch, malformed header).
+    """
+    state = map_io.load_state(path)
+    if map_class is None:
+        map_class = OccupancyMap
+    try:
+        return map_class.from_state_dict(state)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise MapFileError(path, f"map state is inconsistent ({type(exc).__name__}: {exc})") from None

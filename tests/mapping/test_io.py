@@ -10,7 +10,8 @@ import pytest
 from fake_maps import DenseFakeMap, sphere_map
 from pdcmap.errors import MapFileError
 from pdcmap.mapping import io as map_io
-from pdcmap.mapping.io import FORMAT_VERSION, MAGIC, load_map, load_state, read_header, save_map
+from pdcmap.mapping.io import FORMAT_VERSION, MAGIC, load_state, read_header
+from pdcmap.mapping.occupancy_map import load_map, save_map
 
 
 class StateMap:

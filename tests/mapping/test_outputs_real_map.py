@@ -13,8 +13,8 @@ import pytest
 occupancy_map = pytest.importorskip("pdcmap.mapping.occupancy_map")
 from pdcmap.mapping import MapConfig  # noqa: E402
 from pdcmap.mapping.cross_section import FREE_RGB, UNKNOWN_RGB, cross_section  # noqa: E402
-from pdcmap.mapping.io import load_map, save_map  # noqa: E402
 from pdcmap.mapping.mesh import mesh_map  # noqa: E402
+from pdcmap.mapping.occupancy_map import load_map, save_map  # noqa: E402
 from pdcmap.mapping.octomap_export import export_octomap  # noqa: E402
 
 ROOM_LO = np.array([-2.0, -1.5, 0.0])
