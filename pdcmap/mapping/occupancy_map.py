@@ -18,14 +18,14 @@ import numpy as np
 
 from pdcmap.config import from_dict, to_dict
 from pdcmap.errors import MapFileError
+from pdcmap.mapping import cross_section as sections
 from pdcmap.mapping import io as map_io
+from pdcmap.mapping import octomap_export
 from pdcmap.mapping import queries as q
 from pdcmap.mapping.camera import Camera, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.config import MapConfig
-from pdcmap.mapping.cross_section import cross_section
 from pdcmap.mapping.integrator import integrate_frame
 from pdcmap.mapping.mesh import mesh_map
-from pdcmap.mapping.octomap_export import export_octomap
 from pdcmap.mapping.octree import Octree
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
@@ -423,7 +423,7 @@ class OccupancyMap:
 
     def cross_section(self, axis, value, *args, **kwargs):
         """Occupancy cross-section image; see :func:`pdcmap.mapping.cross_section.cross_section`."""
-        return cross_section(self, axis, value, *args, **kwargs)
+        return sections.cross_section(self, axis, value, *args, **kwargs)
 
     def save(self, path: str | Path) -> Path:
         """Write the map to ``path`` (versioned, checksummed, atomic); see :func:`save_map`."""
@@ -436,7 +436,7 @@ class OccupancyMap:
 
     def export_octomap(self, path: str | Path, *args, **kwargs):
         """Write an OctoMap ``.bt`` file; see :mod:`pdcmap.mapping.octomap_export`."""
-        return export_octomap(self, path, *args, **kwargs)
+        return octomap_export.export_octomap(self, path, *args, **kwargs)
 
     def __repr__(self) -> str:
         c = self.config
