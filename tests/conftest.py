@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from pdcmap.data.frame import Frame, Intrinsics
 
@@ -21,6 +22,11 @@ if _LIMIT_GB > 0:
     _want = int(_LIMIT_GB * 2**30)
     if _hard == resource.RLIM_INFINITY or _hard > _want:
         resource.setrlimit(resource.RLIMIT_AS, (_want, _hard))
+
+# Property tests are reproducible: every run draws the same examples (seeded by a hash of
+# each test function; no example database). `--hypothesis-profile=default` draws at random.
+settings.register_profile("pdcmap", derandomize=True, database=None)
+settings.load_profile("pdcmap")
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
