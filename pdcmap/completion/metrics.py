@@ -142,6 +142,10 @@ def ssim_map(
     Pixels without ground truth take the predicted value in the ground-truth image, and
     missing predictions count as 0, so that only real differences lower the map.
 
+    The local moments are computed in float64: a variance ``E[x^2] - E[x]^2`` of depths of
+    a few metres loses about 1e-6 m^2 in float32, which against ``C2 = 9e-4 m^2`` moves
+    SSIM by up to 2e-3 on smooth surfaces.
+
     Returns
     -------
     ndarray, (H, W) float32
@@ -151,13 +155,13 @@ def ssim_map(
     _check_same_shape(pred=pred, gt=gt)
     if pred.ndim != 2:
         raise ValueError(f"ssim_map expects (H, W) depth images, got shape {pred.shape}")
-    p = np.where(valid_depth(pred), pred, 0.0).astype(np.float32)
-    g = np.where(valid_depth(gt), gt, p).astype(np.float32)
+    p = np.where(valid_depth(pred), pred, 0.0).astype(np.float64)
+    g = np.where(valid_depth(gt), gt, p).astype(np.float64)
     with torch.no_grad():
         tp = torch.from_numpy(p)[None, None]
         tg = torch.from_numpy(g)[None, None]
         out = kornia.metrics.ssim(tp, tg, window_size, max_val=max_val, padding="same")
-    return out[0, 0].numpy()
+    return out[0, 0].numpy().astype(np.float32)
 
 
 def ssim(
