@@ -37,11 +37,14 @@ STAGES = {
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    torch.set_num_threads(1)  # (the module-scoped fixture runs before the one_thread fixture)
     out = tmp_path_factory.mktemp("learns")
     train_data, val_data = toy_datasets(n_train=8, n_val=2)
     cfg = tiny_train_config(out / "run", log_every=1, select_metric=SELECT, **STAGES)
-    model = Trainer(cfg, train_data=train_data, val_data=val_data).run()
+    threads = torch.get_num_threads()  # the Trainer sets cfg.threads = 1 for the process
+    try:
+        model = Trainer(cfg, train_data=train_data, val_data=val_data).run()
+    finally:
+        torch.set_num_threads(threads)
     with open(out / "run" / "log.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     # val[stage][epoch][metric] and lr[stage] = [(global step, lr), ...]

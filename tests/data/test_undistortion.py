@@ -17,8 +17,12 @@ import cv2
 import numpy as np
 import pytest
 
+from rosbags.rosbag2 import Writer
+from rosbags.typesys import Stores, get_typestore
+
 from pdcmap.data.imageio import DataWarning
 from pdcmap.data.poses import write_tum_trajectory
+from pdcmap.data.rosbag import read_rosbag
 from pdcmap.data.tum import read_tum
 
 from _readers_helpers import write_tum_folder
@@ -138,16 +142,11 @@ def test_intrinsics_file_distortion_is_undistorted(tmp_path):
 
 # --- ROS bags ---------------------------------------------------------------------------
 
-rosbags = pytest.importorskip("rosbags")
-
 T0 = 1700000000.0
 
 
 def write_ros2_marker_bag(path, K, dist, model, rgb, depth_m):
     """One ROS 2 frame: rgb8 colour, 32FC1 depth (m) and a camera info with ``dist``."""
-    from rosbags.rosbag2 import Writer
-    from rosbags.typesys import Stores, get_typestore
-
     store = get_typestore(Stores.ROS2_HUMBLE)
     T = store.types
     stamp = T["builtin_interfaces/msg/Time"](sec=int(T0), nanosec=0)
@@ -180,8 +179,6 @@ def write_ros2_marker_bag(path, K, dist, model, rgb, depth_m):
     ("rational_polynomial", (-0.3, 0.1, 0.001, 0.0005, 0.0, 0.02, 0.01, 0.0)),  # + k4 k5 k6
 ])
 def test_ros_camera_info_undistortion_moves_points_to_their_pinhole_pixels(tmp_path, model, dist):
-    from pdcmap.data.rosbag import read_rosbag
-
     width, height = 160, 120
     K = np.array([[150.0, 0, 80.5], [0, 148.0, 58.5], [0, 0, 1]])
     targets = pinhole_targets(width, height)
