@@ -1,4 +1,5 @@
-"""Small file helpers shared by every part: atomic writes, optional YAML files.
+"""Small file helpers shared by every part: atomic writes, PNG images and figures, optional
+YAML files, JSON-plain values.
 
 Writing to a temporary file in the destination folder and renaming it means a crash or
 kill mid-write never leaves a half-written file where a good one was.
@@ -6,14 +7,17 @@ kill mid-write never leaves a half-written file where a good one was.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Any, Iterator
 
+import numpy as np
 import yaml
+from PIL import Image
 
 from pdcmap.errors import DataError
 
@@ -61,6 +65,21 @@ def write_figure_png(path: str | Path, fig, **savefig_kwargs) -> Path:
     return Path(path)
 
 
+def write_image_png(path: str | Path, image: np.ndarray) -> Path:
+    """Save an image array as PNG at ``path`` atomically (PIL's encoder).
+
+    Parameters
+    ----------
+    path : str or Path
+    image : ndarray, (H, W, 3) or (H, W)
+        Converted to uint8 (RGB or grey).
+    """
+    buffer = io.BytesIO()
+    Image.fromarray(np.asarray(image, dtype=np.uint8)).save(buffer, format="PNG")
+    atomic_write_bytes(path, buffer.getvalue())
+    return Path(path)
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
@@ -82,3 +101,22 @@ def read_optional_yaml_dict(path: str | Path) -> dict:
     except yaml.YAMLError as exc:
         raise DataError(path, f"not valid YAML ({exc})") from None
     return data if isinstance(data, dict) else {}
+
+
+def to_plain(obj: Any) -> Any:
+    """``obj`` as plain JSON values: dataclasses and dicts become dicts (string keys),
+    tuples and arrays lists, NumPy scalars Python numbers, non-finite floats strings
+    (``"inf"``, ``"nan"``); anything else is returned as it is."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return str(obj)
+    return obj
