@@ -7,6 +7,10 @@ Two dataclasses, loadable from YAML with :func:`pdcmap.config.from_dict`:
   the paper's values.
 - :class:`MapConfig`: voxel size, size and placement of the map cube, near/far planes,
   the coarse free-space option and the block scale thresholds.
+
+:func:`map_config_from_preset` builds the map configuration a command asks for (a
+sensor preset, voxel and cube size), and :meth:`MapConfig.centred_on` with
+:func:`scene_centre` places the cube on a scene from its camera positions or bounds.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+from pdcmap.errors import ConfigError
 
 #: Names accepted by :attr:`SensorConfig.sigma_model`.
 SIGMA_MODELS = ("quadratic", "linear")
@@ -234,3 +240,76 @@ class MapConfig:
     def with_(self, **changes) -> "MapConfig":
         """A copy with some fields changed (``dataclasses.replace``)."""
         return replace(self, **changes)
+
+    def centred_on(self, centre: np.ndarray) -> "MapConfig":
+        """A copy whose cube is centred on ``centre`` ((3,) m, world).
+
+        The origin is rounded to whole voxels, so that maps made with the same settings
+        share their grid exactly.
+        """
+        centre = np.asarray(centre, dtype=np.float64)
+        origin = np.round((centre - 0.5 * self.cube_size) / self.voxel_size) * self.voxel_size
+        return self.with_(origin=tuple(float(v) for v in origin))
+
+
+def scene_centre(camera_positions: np.ndarray,
+                 scene_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray | None:
+    """Centre of a scene in world coordinates ((3,) float64, m).
+
+    Parameters
+    ----------
+    camera_positions : (N, 3) array
+        Camera centres (m); rows with NaN or infinite values are ignored.
+    scene_bounds : ((3,), (3,)) arrays, optional
+        Min and max corner of the scene (m); when given, its middle is the centre.
+
+    Returns
+    -------
+    ndarray or None
+        None when there are no bounds and no finite camera position.
+    """
+    if scene_bounds is not None:
+        return 0.5 * (np.asarray(scene_bounds[0], np.float64) + np.asarray(scene_bounds[1], np.float64))
+    t = np.asarray(camera_positions, dtype=np.float64).reshape(-1, 3)
+    t = t[np.all(np.isfinite(t), axis=1)]
+    return t.mean(axis=0) if len(t) else None
+
+
+def map_config_from_preset(preset: str = "interiornet", voxel_size: float | None = None,
+                           map_size: float | None = None, origin: tuple[float, float, float] | None = None,
+                           **overrides) -> MapConfig:
+    """The :class:`MapConfig` of a sensor preset with the given grid.
+
+    Parameters
+    ----------
+    preset : {"interiornet", "tum"}
+        The paper's sensor model for synthetic or TUM data (:data:`PRESETS`).
+    voxel_size, map_size : float, optional
+        Metres; default the map's defaults (0.0146 m, 15 m cube).
+    origin : (3,) float, optional
+        World min corner of the cube (m); default None (see :meth:`MapConfig.centred_on`
+        to centre it on a scene).
+    **overrides
+        Other :class:`MapConfig` fields.
+
+    Raises
+    ------
+    ConfigError
+        Unknown preset or invalid map settings.
+    """
+    try:
+        sensor = sensor_preset(preset)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    kwargs = dict(overrides)
+    if voxel_size is not None:
+        kwargs["voxel_size"] = float(voxel_size)
+    if map_size is not None:
+        kwargs["map_size"] = float(map_size)
+    try:
+        config = MapConfig(sensor=sensor, **kwargs)
+    except ValueError as exc:
+        raise ConfigError(f"map configuration: {exc}") from None
+    if origin is not None:
+        config = config.with_(origin=tuple(float(v) for v in origin))
+    return config

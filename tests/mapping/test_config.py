@@ -1,0 +1,31 @@
+"""Building a map configuration from a preset and placing its cube on a scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pdcmap.errors import ConfigError
+from pdcmap.mapping.config import MapConfig, map_config_from_preset, scene_centre
+
+
+def test_map_config_from_preset():
+    cfg = map_config_from_preset("tum", voxel_size=0.05, map_size=6.4, origin=(1, 2, 3))
+    assert cfg.sensor.k_sigma == pytest.approx(0.0025) and cfg.voxel_size == 0.05
+    assert cfg.origin == (1.0, 2.0, 3.0)
+    assert map_config_from_preset().origin is None
+    with pytest.raises(ConfigError, match="unknown sensor preset"):
+        map_config_from_preset("kinect")
+    with pytest.raises(ConfigError, match="map configuration: voxel_size"):
+        map_config_from_preset(voxel_size=-1.0)
+
+
+def test_scene_centre_and_centred_cube():
+    positions = np.array([[0.0, 0.0, 1.0], [2.0, 2.0, 1.0], [np.nan, 0.0, 0.0]])
+    np.testing.assert_allclose(scene_centre(positions), [1.0, 1.0, 1.0])
+    bounds = (np.zeros(3), np.array([12.0, 8.0, 4.0]))
+    np.testing.assert_allclose(scene_centre(positions, bounds), [6.0, 4.0, 2.0])
+    assert scene_centre(np.full((2, 3), np.nan)) is None
+    cfg = MapConfig(voxel_size=0.05, map_size=6.4).centred_on(np.array([1.01, 1.0, 1.0]))
+    assert np.allclose(np.asarray(cfg.origin) / 0.05, np.round(np.asarray(cfg.origin) / 0.05))
+    np.testing.assert_allclose(np.asarray(cfg.origin) + cfg.cube_size / 2, [1.0, 1.0, 1.0], atol=0.025)
