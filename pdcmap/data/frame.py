@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Iterator, Sequence as TypingSequence
 
 import numpy as np
+
+from pdcmap.errors import ConfigError
 
 # Codes of the per-pixel cause of a missing raw depth value (synthetic data only).
 HOLE_NONE = 0
@@ -177,9 +180,30 @@ class Sequence(ABC):
 
     Subclasses implement :meth:`__len__`, :meth:`load` (read one frame from disk) and the
     cheap metadata properties; images are read only when a frame is asked for.
+
+    Attributes
+    ----------
+    name : str
+        Short name (the folder's name for the readers).
+    path : Path or None
+        The folder or file the sequence was read from; None for sequences made in
+        memory.
+    depth_scale : float or None
+        Raw depth units per metre of the depth images on disk (5000 for TUM, 1000 for
+        millimetres); None when the depth was not read from images.
+    meta : dict or None
+        What the source says about itself beyond the frames (a pdcmap layout's
+        ``meta.yaml``, with ``scene.bounds`` for synthetic rooms; a completion
+        folder's ``completion.yaml``); None when it says nothing.
+    scene_mesh_path : Path or None
+        The true scene mesh (``scene.ply`` of a synthetic layout), or None.
     """
 
     name: str = "sequence"
+    path: Path | None = None
+    depth_scale: float | None = None
+    meta: dict | None = None
+    scene_mesh_path: Path | None = None
 
     @property
     @abstractmethod
@@ -207,6 +231,22 @@ class Sequence(ABC):
     def has_ground_truth(self) -> bool:
         """Whether frames carry ``depth_gt``."""
         return False
+
+    @property
+    def location(self) -> Path | str:
+        """:attr:`path`, or :attr:`name` for a sequence not read from disk: what error
+        messages name the sequence by."""
+        return self.path if self.path is not None else self.name
+
+    def first(self, n: int) -> "FirstFrames":
+        """The first ``n`` frames (all of them if the sequence is shorter), as a view.
+
+        Raises
+        ------
+        ConfigError
+            If ``n`` < 1.
+        """
+        return FirstFrames(self, n)
 
     def __getitem__(self, index: int | slice) -> Frame | list[Frame]:
         if isinstance(index, slice):
@@ -256,3 +296,65 @@ class InMemorySequence(Sequence):
     @property
     def has_ground_truth(self) -> bool:
         return self._frames[0].depth_gt is not None
+
+
+class FirstFrames(Sequence):
+    """The first ``n`` frames of a sequence (:meth:`Sequence.first`): same name, path,
+    intrinsics, metadata and scene mesh, shorter.
+
+    Parameters
+    ----------
+    sequence : Sequence
+        The full sequence (kept as :attr:`base`).
+    n : int
+        Frames to keep, >= 1; at most ``len(sequence)`` are.
+
+    Raises
+    ------
+    ConfigError
+        If ``n`` < 1.
+    """
+
+    def __init__(self, sequence: Sequence, n: int):
+        if n < 1:
+            raise ConfigError(f"the number of frames must be >= 1, got {n}")
+        self.base = sequence
+        self.n = min(int(n), len(sequence))
+        self.name = sequence.name
+        self.path = sequence.path
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return self.base.intrinsics
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return self.base.has_ground_truth
+
+    @property
+    def depth_scale(self) -> float | None:  # type: ignore[override]
+        return self.base.depth_scale
+
+    @property
+    def meta(self) -> dict | None:  # type: ignore[override]
+        return self.base.meta
+
+    @property
+    def scene_mesh_path(self) -> Path | None:  # type: ignore[override]
+        return self.base.scene_mesh_path
+
+    def __len__(self) -> int:
+        return self.n
+
+    def load(self, index: int) -> Frame:
+        if not 0 <= index < self.n:
+            raise IndexError(f"frame index {index} out of range for {self.n} frames")
+        return self.base.load(index)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return np.asarray(self.base.timestamps)[: self.n]
+
+    @property
+    def poses(self) -> np.ndarray:
+        return np.asarray(self.base.poses)[: self.n]

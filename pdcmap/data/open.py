@@ -3,12 +3,27 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 from pdcmap.data.frame import Sequence
+from pdcmap.data.interiornet import InteriorNetSequence, is_interiornet
+from pdcmap.data.layout import LayoutSequence, is_layout
+from pdcmap.data.matterport import MatterportSequence, is_matterport
+from pdcmap.data.rosbag import RosbagSequence, is_rosbag
+from pdcmap.data.tum import TumSequence, is_tum
 from pdcmap.errors import ConfigError, DataError
 
 # Names accepted by ``open_sequence(path, kind=...)``, in autodetection order.
 KINDS = ("rosbag", "layout", "matterport", "interiornet", "tum")
+
+#: The reader of each kind.
+READERS: dict[str, Callable[..., Sequence]] = {
+    "rosbag": RosbagSequence,
+    "layout": LayoutSequence,
+    "matterport": MatterportSequence,
+    "interiornet": InteriorNetSequence,
+    "tum": TumSequence,
+}
 
 
 def detect_kind(path: str | Path) -> str:
@@ -25,12 +40,6 @@ def detect_kind(path: str | Path) -> str:
     DataError
         If the path does not exist or matches no layout.
     """
-    from pdcmap.data.interiornet import is_interiornet
-    from pdcmap.data.layout import is_layout
-    from pdcmap.data.matterport import is_matterport
-    from pdcmap.data.rosbag import is_rosbag
-    from pdcmap.data.tum import is_tum
-
     path = Path(path)
     if not path.exists():
         raise DataError(path, "sequence path does not exist")
@@ -76,18 +85,9 @@ def open_sequence(path: str | Path, kind: str | None = None, **kwargs) -> Sequen
         An option the chosen reader does not take.
     """
     kind = kind or detect_kind(path)
-    if kind == "layout":
-        from pdcmap.data.layout import LayoutSequence as cls
-    elif kind == "tum":
-        from pdcmap.data.tum import TumSequence as cls
-    elif kind == "rosbag":
-        from pdcmap.data.rosbag import RosbagSequence as cls
-    elif kind == "interiornet":
-        from pdcmap.data.interiornet import InteriorNetSequence as cls
-    elif kind == "matterport":
-        from pdcmap.data.matterport import MatterportSequence as cls
-    else:
+    if kind not in READERS:
         raise ValueError(f"unknown sequence kind {kind!r}; known: {', '.join(KINDS)}")
+    cls = READERS[kind]
     try:
         return cls(path, **kwargs)
     except TypeError as exc:
