@@ -39,10 +39,15 @@ from typing import Any
 
 import numpy as np
 import yaml
+from tqdm import tqdm
 
+from pdcmap.completion.methods import Completer, complete_many
 from pdcmap.data.frame import Frame, Intrinsics, Sequence
 from pdcmap.data.imageio import read_depth_png, read_uint16_png, write_depth_png, write_png
+from pdcmap.data.layout import LayoutWriter, read_layout
+from pdcmap.data.open import open_sequence
 from pdcmap.data.poses import format_timestamp
+from pdcmap.data.tum import read_index
 from pdcmap.errors import DataError
 from pdcmap.io_utils import atomic_write_bytes, atomic_write_text
 
@@ -94,7 +99,7 @@ def stamps_of(sequence: Sequence) -> list[str]:
     values = [float(s) for s in stamps]
     for k in range(1, len(values)):
         if values[k] <= values[k - 1]:
-            raise DataError(getattr(sequence, "path", None),
+            raise DataError(sequence.path,
                             f"frame timestamps must increase (frame {k}: {stamps[k]} after {stamps[k - 1]}); "
                             "a completion folder keys its images by timestamp")
     return stamps
@@ -302,13 +307,12 @@ class CompletionSummary:
 
 
 def _source_path(sequence: Sequence) -> Path | None:
-    p = getattr(sequence, "path", None)
-    return Path(p).resolve() if p is not None else None
+    return Path(sequence.path).resolve() if sequence.path is not None else None
 
 
 def complete_sequence(
     sequence: Sequence,
-    method: Any,
+    method: Completer,
     out_dir: str | Path,
     *,
     info: dict[str, Any] | None = None,
@@ -323,7 +327,7 @@ def complete_sequence(
     ----------
     sequence : Sequence
         Any readable sequence (``pdcmap.data.open.open_sequence``).
-    method : object
+    method : Completer
         ``complete(rgb, depth) -> (depth, sigma)`` (a ``CompletionPipeline`` or a
         baseline), optionally with ``complete_batch``.
     out_dir : str or Path
@@ -343,10 +347,6 @@ def complete_sequence(
     -------
     CompletionSummary
     """
-    from tqdm import tqdm
-
-    from pdcmap.completion.methods import complete_many
-
     if batch_size < 1:
         raise ValueError(f"batch size must be at least 1, got {batch_size}")
     out_dir = Path(out_dir)
@@ -356,9 +356,9 @@ def complete_sequence(
     if len(sequence) == 0:
         raise DataError(source, "the sequence has no frames")
     stamps = stamps_of(sequence)
-    source_scale = getattr(sequence, "depth_scale", None)
+    source_scale = sequence.depth_scale
     info = dict(info or {})
-    info.setdefault("source", str(source) if source is not None else getattr(sequence, "name", None))
+    info.setdefault("source", str(source) if source is not None else sequence.name)
     info["copied_source"] = bool(copy_source)
     writer = CompletionWriter(out_dir, stamps, sequence.intrinsics, completion_depth_scale(source_scale),
                               info=info, overwrite=overwrite)
@@ -368,8 +368,6 @@ def complete_sequence(
         info["copied_source"] = writer.meta["copied_source"] = True  # the finished copy stays valid
         copy_source = False
     if copy_source:
-        from pdcmap.data.layout import LayoutWriter
-
         layout = LayoutWriter(out_dir, sequence.intrinsics, depth_scale=float(source_scale or TUM_DEPTH_SCALE),
                               overwrite=True)
     name = str(info.get("method") or type(method).__name__)
@@ -417,12 +415,12 @@ def complete_sequence(
                              spent / computed if computed else float("nan"))
 
 
-def _copy_scene_files(sequence: Sequence, layout: Any) -> None:
+def _copy_scene_files(sequence: Sequence, layout: LayoutWriter) -> None:
     """Copy the source's true scene mesh and generator metadata, when it has them."""
-    mesh = getattr(sequence, "scene_mesh_path", None)
+    mesh = sequence.scene_mesh_path
     if mesh is not None and Path(mesh).is_file():
         atomic_write_bytes(layout.out_dir / "scene.ply", Path(mesh).read_bytes())
-    meta = getattr(sequence, "meta", None)
+    meta = sequence.meta
     if isinstance(meta, dict) and meta:
         layout.write_meta(meta)
 
@@ -453,8 +451,6 @@ class CompletionSequence(Sequence):
     """
 
     def __init__(self, path: str | Path, source: Sequence | None = None, check_files: bool = True):
-        from pdcmap.data.tum import read_index
-
         self.path = Path(path)
         self.meta = _read_meta(self.path)
         self.name = self.path.name
@@ -509,15 +505,11 @@ class CompletionSequence(Sequence):
         """The source sequence (opened on first use)."""
         if self._source is None:
             if self.meta.get("copied_source") and (self.path / "depth.txt").is_file():
-                from pdcmap.data.layout import read_layout
-
                 seq = read_layout(self.path)
             else:
                 where = self.meta.get("source")
                 if not where:
                     raise DataError(self.path, "the completion folder holds no copy of its source and names none")
-                from pdcmap.data.open import open_sequence
-
                 seq = open_sequence(where)
             self.check_matches(seq)
             self._source = seq
@@ -532,14 +524,18 @@ class CompletionSequence(Sequence):
         return self.source.poses
 
     def check_matches(self, sequence: Sequence) -> None:
-        """Raise :class:`DataError` unless this completion covers exactly ``sequence``."""
+        """Raise :class:`DataError` unless this completion covers exactly ``sequence``:
+        the same image size, frame count and frame timestamps."""
         if sequence.intrinsics.shape != self._shape:
             h, w = sequence.intrinsics.shape
             raise DataError(self.path, f"completed images are {self._shape[1]}x{self._shape[0]} but the sequence's "
                                        f"are {w}x{h} (width x height)")
+        if len(self) < len(sequence):
+            raise DataError(self.path, f"holds {len(self)} completed frames but the sequence has {len(sequence)}; "
+                                       "run `pdcmap complete` on the whole sequence")
         if len(sequence) != len(self):
             raise DataError(self.path, f"holds {len(self)} completed frames but the sequence "
-                                       f"{getattr(sequence, 'path', sequence.name)} has {len(sequence)}")
+                                       f"{sequence.location} has {len(sequence)}")
         theirs = [format_timestamp(float(t)) for t in sequence.timestamps]
         if theirs != self.stamps:
             k = next(i for i, (a, b) in enumerate(zip(theirs, self.stamps)) if a != b)

@@ -1,10 +1,13 @@
 """Completion methods by name: the trained network or a classical baseline.
 
-Every method has the interface of :class:`pdcmap.completion.pipeline.CompletionPipeline`:
-``complete(rgb, depth) -> (depth_completed, sigma)`` and, optionally,
-``complete_batch(rgbs, depths)``. :func:`load_method` resolves the ``--method`` /
-``--checkpoint`` options of the command line; :func:`complete_many` runs a method on a
-batch of frames and checks what it returns.
+Every method is a :class:`Completer`, the interface of
+:class:`pdcmap.completion.pipeline.CompletionPipeline`: ``complete(rgb, depth) ->
+(depth_completed, sigma)`` and, optionally, ``complete_batch(rgbs, depths)``.
+:func:`load_method` builds one from a name and a checkpoint; :func:`complete_many` runs
+one on a batch of frames, and :func:`check_completion_shape` is the one check that a
+completion fits its raw depth image. The sources of completions for a whole sequence
+(a method run on the fly, or a ``pdcmap complete`` folder) are in
+:mod:`pdcmap.completion.sources`.
 """
 
 from __future__ import annotations
@@ -15,7 +18,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from pdcmap.completion.baselines import BASELINES, get_baseline
-from pdcmap.errors import ConfigError
+from pdcmap.completion.pipeline import CompletionPipeline
+from pdcmap.errors import ConfigError, DataError
 
 NETWORK = "network"
 
@@ -56,9 +60,36 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> 
         return get_baseline(key)
     if key != NETWORK:
         raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
-    from pdcmap.completion.pipeline import CompletionPipeline
-
     return CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint))
+
+
+def _size(shape: tuple[int, ...]) -> str:
+    """``(H, W)`` -> ``"WxH"``."""
+    return "x".join(str(v) for v in reversed(shape))
+
+
+def check_completion_shape(depth: np.ndarray, sigma: np.ndarray, raw_shape: tuple[int, ...],
+                           where: str | Path | None, frame: int | None = None) -> None:
+    """Raise :class:`DataError` unless ``depth`` and ``sigma`` have the raw depth's shape.
+
+    Parameters
+    ----------
+    depth, sigma : ndarray
+        A completion: completed depth and sigma, each (H, W).
+    raw_shape : tuple of int
+        ``(H, W)`` of the raw depth image it completes.
+    where : str or Path or None
+        What the error names (the completion folder, model or method).
+    frame : int, optional
+        Index of the frame in its sequence, named in the error.
+    """
+    if depth.shape != tuple(raw_shape) or sigma.shape != tuple(raw_shape):
+        raise DataError(
+            where,
+            ("" if frame is None else f"frame {frame}: ")
+            + f"completed depth is {_size(depth.shape)} (sigma {_size(sigma.shape)}) but the raw depth is "
+              f"{_size(tuple(raw_shape))} (mismatched resolutions)",
+        )
 
 
 def _as_pairs(out: Any, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -89,7 +120,9 @@ def complete_many(
     Raises
     ------
     ValueError
-        If the method returns images of the wrong number or shape.
+        If the method returns another number of images than it was given.
+    DataError
+        If it returns images of another shape (:func:`check_completion_shape`).
     """
     if len(rgbs) != len(depths):
         raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
@@ -104,7 +137,6 @@ def complete_many(
     for (d, s), raw in zip(pairs, depths):
         d = np.asarray(d, dtype=np.float32)
         s = np.asarray(s, dtype=np.float32)
-        if d.shape != raw.shape or s.shape != raw.shape:
-            raise ValueError(f"{name}: returned depth {d.shape} and sigma {s.shape} for a {raw.shape} input")
+        check_completion_shape(d, s, raw.shape, name)
         out.append((d, s))
     return out

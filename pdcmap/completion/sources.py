@@ -1,0 +1,245 @@
+"""Where the completions of a sequence's frames come from.
+
+A :class:`CompletionSource` gives the completed depth and network sigma of frame
+``index`` of one sequence. There are two kinds: a completion method
+(:class:`~pdcmap.completion.methods.Completer`, the network or a classical baseline)
+run on each frame as it comes (:class:`MethodCompletion`, with
+:class:`PipelineCompletion` and :class:`BaselineCompletion` to build one), and a folder
+written earlier by ``pdcmap complete`` (:class:`CompletedFolder`).
+:class:`CachedCompletion` lets several maps of one frame share one completion.
+
+:func:`completion_source` is the one place where the command line's choices
+(``--completion DIR``, ``--method NAME``, ``--checkpoint PATH``) become a source: the
+mapping commands call it, and the commands that have no ``--completion`` (``pdcmap
+complete``, ``eval-completion``, ``show``) call its method half,
+:func:`completion_method`. The rules for names and checkpoints are those of
+:func:`pdcmap.completion.methods.load_method`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pdcmap.completion.completed_io import read_completion
+from pdcmap.completion.methods import NETWORK, Completer, check_completion_shape, load_method
+from pdcmap.data.frame import Frame, Sequence
+from pdcmap.errors import ConfigError
+
+#: The error for a command given more than one of its completion sources.
+ONE_SOURCE_ONLY = "give only one of --completion, --checkpoint and --method"
+
+
+class CompletionSource:
+    """Completed depth and network sigma for the frames of one sequence.
+
+    Subclasses implement :meth:`complete`; :meth:`check` validates the source against
+    the sequence before any work starts. Any object with these three members serves
+    (tests use an oracle that returns the ground truth).
+    """
+
+    #: Short description stored in checkpoints (a resumed run must use the same source).
+    description: str = "completion"
+
+    def check(self, sequence: Sequence) -> None:  # pragma: no cover - trivial default
+        """Raise :class:`~pdcmap.errors.DataError` if the source cannot serve ``sequence``."""
+
+    def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        """``(depth (H, W) float32 m, sigma (H, W) float32 m)`` for frame ``index``."""
+        raise NotImplementedError
+
+
+class CompletedFolder(CompletionSource):
+    """Completions written by ``pdcmap complete`` (see :mod:`pdcmap.completion.completed_io`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The completion folder (``completion.yaml``, ``depth_completed.txt``,
+        ``sigma.txt`` and the PNGs).
+
+    Raises
+    ------
+    DataError
+        If the folder is not a finished completion.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._completed = read_completion(self.path)
+        self.description = f"folder:{self.path.resolve()}"
+
+    def __len__(self) -> int:
+        return len(self._completed)
+
+    def check(self, sequence: Sequence) -> None:
+        """Same resolution, frame count and timestamps as ``sequence``, else DataError
+        (:meth:`~pdcmap.completion.completed_io.CompletionSequence.check_matches`)."""
+        self._completed.check_matches(sequence)
+
+    def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        depth, sigma = self._completed.load_completion(index)
+        depth = np.asarray(depth, dtype=np.float32)
+        sigma = np.asarray(sigma, dtype=np.float32)
+        check_completion_shape(depth, sigma, frame.depth.shape, self.path, index)
+        return depth, sigma
+
+
+class MethodCompletion(CompletionSource):
+    """Completes each frame on the fly with a completion method.
+
+    Parameters
+    ----------
+    completer : Completer
+        Anything with ``complete(rgb, depth) -> (depth, sigma)`` (a
+        :class:`~pdcmap.completion.pipeline.CompletionPipeline` or a baseline).
+    description : str
+        Identifies the method in checkpoints (e.g. the checkpoint path).
+
+    Attributes
+    ----------
+    method : str
+        ``"network"`` or the baseline's name (what ``completion.yaml`` records).
+    checkpoint : str or None
+        The network's checkpoint (an absolute path, or ``"default"`` for the shipped
+        model); None for a baseline.
+    """
+
+    method: str = NETWORK
+    checkpoint: str | None = None
+
+    def __init__(self, completer: Completer, description: str = "method"):
+        self.completer = completer
+        self.description = description
+
+    def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        depth, sigma = self.completer.complete(frame.rgb, frame.depth)
+        depth, sigma = np.asarray(depth, dtype=np.float32), np.asarray(sigma, dtype=np.float32)
+        check_completion_shape(depth, sigma, frame.depth.shape, self.description, index)
+        return depth, sigma
+
+
+class PipelineCompletion(MethodCompletion):
+    """Completes each frame with the network (a :class:`CompletionPipeline`).
+
+    Parameters
+    ----------
+    pipeline : CompletionPipeline
+        Anything with ``complete(rgb, depth) -> (depth, sigma)``.
+    description : str
+        Identifies the model in checkpoints (e.g. the checkpoint path).
+    """
+
+    def __init__(self, pipeline: Completer, description: str = "pipeline"):
+        super().__init__(pipeline, description)
+        self.pipeline = pipeline
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path | None = None) -> "PipelineCompletion":
+        """Load a model (None = the shipped default model)."""
+        checkpoint = str(Path(path).resolve()) if path else "default"
+        source = cls(load_method(NETWORK, path), description=f"model:{checkpoint}")
+        source.checkpoint = checkpoint
+        return source
+
+
+class BaselineCompletion(MethodCompletion):
+    """Completes each frame with a classical method (``ipbasic`` or ``telea``) of
+    :mod:`pdcmap.completion.baselines`, with its heuristic uncertainty as sigma.
+
+    Raises
+    ------
+    ConfigError
+        For ``"network"`` or an unknown name.
+    """
+
+    def __init__(self, method: str = "ipbasic"):
+        if method.strip().lower() == NETWORK:
+            raise ConfigError("the network is not a baseline; give a checkpoint instead")
+        super().__init__(load_method(method), description=f"baseline:{method}")
+        self.method = method.strip().lower()
+
+
+class CachedCompletion(CompletionSource):
+    """Wraps a source so several tracks of one frame share a single completion."""
+
+    def __init__(self, source: CompletionSource):
+        self.source = source
+        self.description = source.description
+        self._key: int | None = None
+        self._value: tuple[np.ndarray, np.ndarray] | None = None
+
+    def check(self, sequence: Sequence) -> None:
+        self.source.check(sequence)
+
+    def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        if self._key != index:
+            self._value = self.source.complete(index, frame)
+            self._key = index
+        assert self._value is not None
+        return self._value
+
+
+def completion_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> MethodCompletion:
+    """The completion method a command asked for, as a source (``completion_source``
+    without a folder; the commands without ``--completion`` call this).
+
+    Parameters
+    ----------
+    method : str
+        ``"network"`` or a classical baseline (``"ipbasic"``, ``"telea"``).
+    checkpoint : str or Path, optional
+        The network's checkpoint (default: the shipped model); not with a baseline.
+
+    Raises
+    ------
+    ConfigError
+        A baseline with a checkpoint, or an unknown method.
+    CheckpointError
+        A missing, truncated or incompatible checkpoint.
+    """
+    if method.strip().lower() == NETWORK:
+        return PipelineCompletion.from_checkpoint(checkpoint)
+    if checkpoint is not None:
+        load_method(method, checkpoint)  # raises: a checkpoint goes with the network only
+    return BaselineCompletion(method)
+
+
+def completion_source(completion_dir: str | Path | None = None, checkpoint: str | Path | None = None,
+                      method: str | None = None, needed: bool = True) -> CompletionSource | None:
+    """The completion source a command asked for.
+
+    Parameters
+    ----------
+    completion_dir : str or Path, optional
+        A folder written by ``pdcmap complete``; excludes ``checkpoint`` and ``method``.
+    checkpoint : str or Path, optional
+        The network's checkpoint (default: the shipped model).
+    method : str, optional
+        ``"network"`` or a classical baseline (``"ipbasic"``, ``"telea"``); a baseline
+        excludes ``checkpoint``. Default: the network.
+    needed : bool
+        With nothing asked for, the shipped model when True, else None.
+
+    Returns
+    -------
+    CompletionSource or None
+        A :class:`CompletedFolder`, or :func:`completion_method`'s
+        :class:`PipelineCompletion` or :class:`BaselineCompletion`.
+
+    Raises
+    ------
+    ConfigError
+        A folder with a method or checkpoint, a baseline with a checkpoint, or an
+        unknown method.
+    """
+    if completion_dir is not None:
+        if checkpoint is not None or method is not None:
+            raise ConfigError(ONE_SOURCE_ONLY)
+        return CompletedFolder(completion_dir)
+    if method is None:
+        if checkpoint is None and not needed:
+            return None
+        method = NETWORK
+    return completion_method(method, checkpoint)
