@@ -36,11 +36,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pdcmap.completion.sources import CompletedFolder  # noqa: E402
 from pdcmap.data.frame import HOLE_CAUSES  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 from pdcmap.evaluation.compare import compare_free_space  # noqa: E402
 from pdcmap.evaluation.fusion import FusionConfig  # noqa: E402
-from pdcmap.evaluation.runner import CompletedFolder, build_map_config, map_sequence  # noqa: E402
+from pdcmap.evaluation.map_setup import build_map_config  # noqa: E402
+from pdcmap.evaluation.runner import map_sequence  # noqa: E402
 from pdcmap.mapping.occupancy_map import OccupancyMap  # noqa: E402
 
 

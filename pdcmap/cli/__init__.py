@@ -3,7 +3,15 @@
 Each sub-command lives in its own module of this package, exposing
 ``add_parser(subparsers)`` (which registers the command and sets ``func``) and calls
 into the library. Errors pdcmap raises on purpose are printed as one line, without a
-traceback, and exit with status 2.
+traceback, and exit with status 2. Options and set-up shared by several commands live
+in the private helper modules (``_common_args``, ``_mapping_args``, ``_tables``), never
+in another command's module.
+
+Unlike the library, the command modules import the library inside their ``run``
+functions (and the helpers they call), not at the top: building the parser imports
+every command module, and importing the whole library (torch, the numba kernels,
+trimesh, ...) would make ``pdcmap --help`` take several seconds instead of half a
+second.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ import argparse
 import importlib
 import sys
 
+from pdcmap import __version__
 from pdcmap.errors import PdcmapError
 
 # Sub-command modules, in the order ``pdcmap --help`` lists them.
@@ -38,8 +47,6 @@ def build_parser() -> argparse.ArgumentParser:
         prog="pdcmap",
         description="Occupancy mapping with probabilistic depth completion.",
     )
-    from pdcmap import __version__
-
     parser.add_argument("--version", action="version", version=f"pdcmap {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:

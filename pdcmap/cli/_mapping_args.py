@@ -1,8 +1,27 @@
-"""Command-line options shared by ``pdcmap map``, ``evaluate``, ``discover`` and ``view``."""
+"""Command-line options and set-up shared by ``pdcmap map``, ``evaluate``, ``discover`` and ``view``.
+
+The option groups (map grid, completion source, fusion; the evaluation options of
+``evaluate`` and ``discover``) and the functions that turn the parsed options into the
+library's inputs: the sequence, the map configuration, the completion source and the
+fusion and evaluation settings. The library is imported in those functions, not at the
+top (see :mod:`pdcmap.cli`).
+"""
 
 from __future__ import annotations
 
 import argparse
+
+from typing import TYPE_CHECKING
+
+from pdcmap.cli._common_args import add_progress_option
+from pdcmap.errors import ConfigError
+
+if TYPE_CHECKING:  # the library is imported where it is used (see pdcmap.cli)
+    from pdcmap.completion.sources import CompletionSource
+    from pdcmap.data.frame import Sequence
+    from pdcmap.evaluation.fusion import FusionConfig
+    from pdcmap.evaluation.protocol import EvaluationConfig
+    from pdcmap.mapping import MapConfig
 
 
 def add_map_options(parser: argparse.ArgumentParser, default_preset: str = "interiornet") -> None:
@@ -56,7 +75,28 @@ def add_single_strategy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strategy", default="RC", help="R, C, RC-quadratic, RC-maxdepth or RC (default RC)")
 
 
-def single_strategy_inputs(args: argparse.Namespace):
+def add_evaluation_options(parser: argparse.ArgumentParser, default_strategies: str) -> None:
+    """The sequence, strategies, output, curve, checkpoint and cross-section options of
+    ``pdcmap evaluate`` and ``discover``."""
+    p = parser
+    p.add_argument("sequence", help="sequence folder")
+    p.add_argument("--strategies", default=default_strategies,
+                   help=f"comma-separated fusion strategies (default {default_strategies})")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--curve-every", type=int, default=10, metavar="N",
+                   help="measure the curves every N frames (default 10)")
+    p.add_argument("--every", type=int, default=50, metavar="N", help="checkpoint every N frames")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="use only the first N frames")
+    p.add_argument("--section-axis", choices=("x", "y", "z"), default="z")
+    p.add_argument("--section-value", type=float, default=None, metavar="M",
+                   help="cross-section position (default: mean camera position on that axis)")
+    p.add_argument("--section-frame", type=int, default=None, metavar="K",
+                   help="take the cross-sections after frame K (0-based; default the last)")
+    add_progress_option(p)
+
+
+def single_strategy_inputs(args: argparse.Namespace) -> tuple[str, Sequence, MapConfig, CompletionSource | None]:
     """(strategy, sequence, map config, completion source) from :func:`add_single_strategy_arguments`."""
     from pdcmap.data.open import open_sequence
     from pdcmap.evaluation.fusion import check_strategy
@@ -66,14 +106,36 @@ def single_strategy_inputs(args: argparse.Namespace):
     return strategy, sequence, map_config_from_args(args, sequence), completion_from_args(args, [strategy])
 
 
-def map_config_from_args(args: argparse.Namespace, sequence):
-    from pdcmap.evaluation.runner import build_map_config
+def open_for_evaluation(args: argparse.Namespace) -> Sequence:
+    """The sequence of :func:`add_evaluation_options` (its first ``--frames`` frames)."""
+    from pdcmap.data.open import open_sequence
+
+    sequence = open_sequence(args.sequence)
+    return sequence.first(args.frames) if args.frames is not None else sequence
+
+
+def evaluation_config(args: argparse.Namespace) -> EvaluationConfig:
+    """The :class:`~pdcmap.evaluation.protocol.EvaluationConfig` of ``evaluate`` / ``discover``."""
+    from pdcmap.evaluation.fusion import parse_strategies
+    from pdcmap.evaluation.protocol import EvaluationConfig
+
+    return EvaluationConfig(strategies=parse_strategies(args.strategies), curve_every=args.curve_every,
+                            save_every=args.every, mesh_samples=getattr(args, "mesh_samples", 100_000),
+                            seed=getattr(args, "seed", 0), section_axis=args.section_axis,
+                            section_value=args.section_value, section_frame=args.section_frame,
+                            fusion=fusion_config_from_args(args))
+
+
+def map_config_from_args(args: argparse.Namespace, sequence: Sequence) -> MapConfig:
+    """The map configuration of :func:`add_map_options`, centred on ``sequence``."""
+    from pdcmap.evaluation.map_setup import build_map_config
 
     return build_map_config(sequence, preset=args.preset, voxel_size=args.voxel_size,
                             map_size=args.map_size, origin=args.origin)
 
 
-def fusion_config_from_args(args: argparse.Namespace):
+def fusion_config_from_args(args: argparse.Namespace) -> FusionConfig:
+    """The fusion settings of :func:`add_fusion_options`."""
     from pdcmap.evaluation.fusion import FusionConfig
 
     factor = args.free_only_factor
@@ -82,11 +144,18 @@ def fusion_config_from_args(args: argparse.Namespace):
                         stop_at_known_surfaces=getattr(args, "stop_at_surfaces", True))
 
 
-def completion_from_args(args: argparse.Namespace, strategies: list[str]):
-    from pdcmap.evaluation.fusion import NEEDS_COMPLETION
-    from pdcmap.evaluation.runner import completion_source
+def completion_from_args(args: argparse.Namespace, strategies: list[str]) -> CompletionSource | None:
+    """The completion source of :func:`add_completion_options` (the shipped model when none
+    is given), or None when no strategy in ``strategies`` needs one.
 
-    needed = any(s in NEEDS_COMPLETION for s in strategies)
-    if not needed:
+    ``--completion``, ``--checkpoint`` and ``--method`` exclude each other here: the
+    method choices are the baselines, so a checkpoint beside one contradicts it.
+    """
+    from pdcmap.completion.sources import ONE_SOURCE_ONLY, completion_source
+    from pdcmap.evaluation.fusion import NEEDS_COMPLETION
+
+    if not any(s in NEEDS_COMPLETION for s in strategies):
         return None
+    if sum(x is not None for x in (args.completion, args.checkpoint, args.method)) > 1:
+        raise ConfigError(ONE_SOURCE_ONLY)
     return completion_source(args.completion, args.checkpoint, args.method, needed=True)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from pdcmap.cli._common_args import add_checkpoint_option, add_progress_option, check_at_least
 
@@ -36,25 +35,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.completed_io import complete_sequence
-    from pdcmap.completion.methods import NETWORK, load_method
+    from pdcmap.completion.sources import completion_method
     from pdcmap.data.open import open_sequence
 
     check_at_least(args.batch_size, "--batch-size", 1)
-    method_name = args.method.strip().lower()
-    method = load_method(method_name, args.checkpoint)
-    checkpoint = None
-    if method_name == NETWORK:
-        checkpoint = str(Path(args.checkpoint).resolve()) if args.checkpoint else "default"
+    source = completion_method(args.method.strip().lower(), args.checkpoint)
     sequence = open_sequence(args.sequence, kind=args.kind)
     summary = complete_sequence(
-        sequence, method, args.out,
-        info={"method": method_name, "checkpoint": checkpoint},
+        sequence, source.completer, args.out,
+        info={"method": source.method, "checkpoint": source.checkpoint},
         batch_size=args.batch_size, overwrite=args.overwrite, copy_source=not args.no_copy,
         progress=not args.no_progress,
     )
     per_frame = (f", {1000 * summary.seconds_per_frame:.0f} ms per frame"
                  if summary.n_computed else "")
     resumed = f" ({summary.n_resumed} kept from an earlier run)" if summary.n_resumed else ""
-    print(f"completed {summary.n_frames} frames with {method_name}{resumed} into {summary.out_dir}"
+    print(f"completed {summary.n_frames} frames with {source.method}{resumed} into {summary.out_dir}"
           f" in {summary.seconds:.1f} s{per_frame}")
     return 0

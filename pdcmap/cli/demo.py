@@ -14,6 +14,9 @@ import argparse
 import time
 from pathlib import Path
 
+from pdcmap.cli._tables import print_claims, print_evaluation_table
+from pdcmap.errors import CheckpointError, ConfigError
+
 DEMO_FAMILY = "hall"
 DEMO_SEED = 7
 DEMO_FRAMES = 240
@@ -36,13 +39,10 @@ def add_parser(subparsers) -> None:
 
 
 def default_model_path() -> Path:
-    import pdcmap
-
-    return Path(pdcmap.__file__).resolve().parent / "models" / "default.pt"
+    return Path(__file__).resolve().parents[1] / "models" / "default.pt"
 
 
 def run(args: argparse.Namespace) -> int:
-    from pdcmap.errors import CheckpointError, ConfigError
     from pdcmap.evaluation.demo import run_demo
 
     try:
@@ -59,12 +59,8 @@ def run(args: argparse.Namespace) -> int:
                        checkpoint=None if args.checkpoint is None else checkpoint,
                        progress=not args.no_progress)
     elapsed = time.perf_counter() - t0
-    from pdcmap.cli.evaluate import print_table
-    from pdcmap.evaluation.report import check_claims
-
-    print_table(summary["results"])
-    for c in check_claims(summary["results"]):
-        print(f"  {'PASS' if c['passed'] else 'FAIL'}: {c['claim']} ({c['value']})")
+    print_evaluation_table(summary["results"])
+    print_claims(summary["results"])
     print(f"demo finished in {elapsed / 60:.1f} min ({elapsed:.0f} s); "
           f"report: {summary['report']['html']} (Markdown: {summary['report']['markdown']})")
     return 0

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._mapping_args import add_mapping_options, completion_from_args, map_config_from_args
-from pdcmap.cli.evaluate import add_evaluation_options, evaluation_config, open_for_evaluation
+from pdcmap.cli._mapping_args import (add_evaluation_options, add_mapping_options, completion_from_args,
+                                      evaluation_config, map_config_from_args, open_for_evaluation)
+from pdcmap.cli._tables import print_discover_table
 
 
 def add_parser(subparsers) -> None:
@@ -32,9 +33,6 @@ def run(args: argparse.Namespace) -> int:
     results = discover(sequence, map_config, args.out, completion=completion, config=config,
                        resume=args.resume, progress=not args.no_progress)
     written = write_report(args.out, results)
-    percents = list(results["frames_at"])
-    print(f"{'strategy':<14}" + "".join(f"{p + ' %':>12}" for p in percents) + "   (free m^3)")
-    for name, e in results["strategies"].items():
-        print(f"{name:<14}" + "".join(f"{e['free_m3_at'][p]:>12.2f}" for p in percents))
+    print_discover_table(results)
     print(f"report: {written['html']} and {written['markdown']}; numbers in {args.out}/results.json")
     return 0

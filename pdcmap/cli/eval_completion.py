@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from pdcmap.cli._common_args import add_progress_option
+from pdcmap.errors import ConfigError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -53,14 +54,13 @@ def _checkpoint_methods(specs: list[str] | None) -> dict[str, str | None]:
 
 def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.evaluate import EvaluationConfig, evaluate_completion
-    from pdcmap.completion.methods import load_method
+    from pdcmap.completion.sources import completion_method
     from pdcmap.data.open import open_sequence
-    from pdcmap.errors import ConfigError
 
     methods = {}
     if not args.no_network:
         for name, path in _checkpoint_methods(args.checkpoint).items():
-            methods[name] = load_method("network", path)
+            methods[name] = completion_method("network", path).completer
     elif args.checkpoint:
         raise ConfigError("--checkpoint and --no-network contradict each other")
     names = [] if args.baselines.strip().lower() in ("", "none") else [
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     for name in names:
         if name in methods:
             raise ConfigError(f"method name {name!r} is used twice")
-        methods[name] = load_method(name)
+        methods[name] = completion_method(name).completer
     if not methods:
         raise ConfigError("nothing to evaluate: no network (--no-network) and no baseline")
     try:

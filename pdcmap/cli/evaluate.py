@@ -11,27 +11,9 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._common_args import add_progress_option
-from pdcmap.cli._mapping_args import (add_mapping_options, completion_from_args, fusion_config_from_args,
-                                      map_config_from_args)
-
-
-def add_evaluation_options(p: argparse.ArgumentParser, default_strategies: str) -> None:
-    p.add_argument("sequence", help="sequence folder")
-    p.add_argument("--strategies", default=default_strategies,
-                   help=f"comma-separated fusion strategies (default {default_strategies})")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--curve-every", type=int, default=10, metavar="N",
-                   help="measure the curves every N frames (default 10)")
-    p.add_argument("--every", type=int, default=50, metavar="N", help="checkpoint every N frames")
-    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
-    p.add_argument("--frames", type=int, default=None, metavar="N", help="use only the first N frames")
-    p.add_argument("--section-axis", choices=("x", "y", "z"), default="z")
-    p.add_argument("--section-value", type=float, default=None, metavar="M",
-                   help="cross-section position (default: mean camera position on that axis)")
-    p.add_argument("--section-frame", type=int, default=None, metavar="K",
-                   help="take the cross-sections after frame K (0-based; default the last)")
-    add_progress_option(p)
+from pdcmap.cli._mapping_args import (add_evaluation_options, add_mapping_options, completion_from_args,
+                                      evaluation_config, map_config_from_args, open_for_evaluation)
+from pdcmap.cli._tables import print_claims, print_evaluation_table
 
 
 def add_parser(subparsers) -> None:
@@ -45,52 +27,18 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def open_for_evaluation(args: argparse.Namespace):
-    from pdcmap.data.open import open_sequence
-
-    sequence = open_sequence(args.sequence)
-    if args.frames is not None:
-        from pdcmap.evaluation.runner import FirstFrames
-
-        sequence = FirstFrames(sequence, args.frames)
-    return sequence
-
-
-def evaluation_config(args: argparse.Namespace):
-    from pdcmap.evaluation.fusion import parse_strategies
-    from pdcmap.evaluation.protocol import EvaluationConfig
-
-    return EvaluationConfig(strategies=parse_strategies(args.strategies), curve_every=args.curve_every,
-                            save_every=args.every, mesh_samples=getattr(args, "mesh_samples", 100_000),
-                            seed=getattr(args, "seed", 0), section_axis=args.section_axis,
-                            section_value=args.section_value, section_frame=args.section_frame,
-                            fusion=fusion_config_from_args(args))
-
-
 def run(args: argparse.Namespace) -> int:
     from pdcmap.evaluation.protocol import evaluate
-    from pdcmap.evaluation.report import check_claims, write_report
+    from pdcmap.evaluation.report import write_report
 
     sequence = open_for_evaluation(args)
     config = evaluation_config(args)
     map_config = map_config_from_args(args, sequence)
     completion = completion_from_args(args, config.strategies)
-    scene = getattr(sequence, "scene_mesh_path", None)
     results = evaluate(sequence, map_config, args.out, completion=completion, config=config,
-                       scene_mesh=scene, resume=args.resume, progress=not args.no_progress)
+                       scene_mesh=sequence.scene_mesh_path, resume=args.resume, progress=not args.no_progress)
     written = write_report(args.out, results)
-    print_table(results)
-    for c in check_claims(results):
-        print(f"  {'PASS' if c['passed'] else 'FAIL'}: {c['claim']} ({c['value']})")
+    print_evaluation_table(results)
+    print_claims(results)
     print(f"report: {written['html']} and {written['markdown']}; numbers in {args.out}/results.json")
     return 0
-
-
-def print_table(results: dict) -> None:
-    def f(v, d=3):
-        return "n/a" if v is None else f"{v:.{d}f}"
-
-    print(f"{'strategy':<14}{'correct m3':>12}{'incorrect m3':>14}{'mesh acc m':>12}{'scene acc m':>13}")
-    for name, e in results["strategies"].items():
-        print(f"{name:<14}{f(e['correct_free_m3'], 2):>12}{f(e['incorrect_free_m3']):>14}"
-              f"{f(e['mesh_accuracy_m']):>12}{f(e['scene_mesh_accuracy_m']):>13}")

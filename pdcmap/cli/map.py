@@ -31,7 +31,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pdcmap.evaluation.runner import map_sequence, write_map_outputs
+    from pdcmap.evaluation.outputs import write_map_outputs
+    from pdcmap.evaluation.runner import map_sequence
 
     t0 = time.perf_counter()
     strategy, sequence, config, completion = single_strategy_inputs(args)

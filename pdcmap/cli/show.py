@@ -4,6 +4,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pdcmap.errors import DataError
+
+if TYPE_CHECKING:  # the library is imported where it is used (see pdcmap.cli)
+    from pdcmap.completion.completed_io import CompletionSequence
+    from pdcmap.data.frame import Sequence
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -35,7 +42,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from pdcmap.data.visualize import draw_panel, frame_tiles
-    from pdcmap.errors import DataError
 
     path = Path(args.path)
     if not path.exists():
@@ -49,10 +55,10 @@ def run(args: argparse.Namespace) -> int:
     frame = seq[k]
     title = f"{sequence_label(seq, path)}  frame {k} / {n}  t = {frame.timestamp:.3f} s"
     if completion is None and (args.method or args.checkpoint):
-        from pdcmap.completion.methods import load_method
+        from pdcmap.completion.sources import completion_method
 
         method = (args.method or "network").strip().lower()
-        depth, sigma = load_method(method, args.checkpoint).complete(frame.rgb, frame.depth)
+        depth, sigma = completion_method(method, args.checkpoint).complete(k, frame)
         frame.extras.update(depth_completed=depth, sigma=sigma)
         completion, title = seq, f"{title}  ({method})"
     if completion is not None:
@@ -67,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def sequence_label(seq, path: Path) -> str:
+def sequence_label(seq: Sequence, path: Path) -> str:
     """What a panel title calls the sequence.
 
     A plain sequence is named by itself. A completion folder is named after the
@@ -88,8 +94,8 @@ def sequence_label(seq, path: Path) -> str:
     """
     from pdcmap.completion.completed_io import FORMAT
 
-    name = str(getattr(seq, "name", None) or path.name)
-    meta = getattr(seq, "meta", None)
+    name = str(seq.name or path.name)
+    meta = seq.meta
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         return name
     source = meta.get("source")
@@ -103,20 +109,14 @@ def sequence_label(seq, path: Path) -> str:
     return name
 
 
-def _open(path: Path, kind: str | None):
-    try:
-        from pdcmap.data.open import open_sequence
-    except ImportError:  # pragma: no cover - the readers always ship open.py
-        from pdcmap.data.layout import read_layout
+def _open(path: Path, kind: str | None) -> Sequence:
+    from pdcmap.data.open import open_sequence
 
-        return read_layout(path)
     return open_sequence(path, kind=kind)
 
 
-def _completion_sequence(path: Path):
+def _completion_sequence(path: Path) -> CompletionSequence | None:
     """The completion folder at ``path`` as a sequence, or None if it is not one."""
-    try:
-        from pdcmap.completion.completed_io import is_completion, read_completion
-    except ImportError:  # pragma: no cover
-        return None
+    from pdcmap.completion.completed_io import is_completion, read_completion
+
     return read_completion(path) if is_completion(path) else None

@@ -7,19 +7,26 @@ run costs only the evaluation.
 
 from __future__ import annotations
 
+import inspect
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
+from pdcmap.completion.completed_io import complete_sequence
+from pdcmap.completion.methods import load_method
+from pdcmap.completion.sources import CompletedFolder
+from pdcmap.data.layout import read_layout
+from pdcmap.data.synth import SynthConfig, write_synthetic_sequence
 from pdcmap.evaluation.fusion import STRATEGIES
+from pdcmap.evaluation.map_setup import build_map_config
+from pdcmap.evaluation.protocol import EvaluationConfig, evaluate
+from pdcmap.evaluation.report import write_report
 
 
 def _sequence_ready(path: Path, n_frames: int, size: tuple[int, int]) -> bool:
     if not (path / "depth.txt").is_file() or not (path / "scene.ply").is_file():
         return False
     try:
-        from pdcmap.data.layout import read_layout
-
         seq = read_layout(path)
     except Exception:  # an unreadable leftover: regenerate
         return False
@@ -34,14 +41,6 @@ def run_demo(out_dir: Path, family: str = "hall", seed: int = 7, n_frames: int =
     Layout: ``out_dir/sequence`` (the synthetic pdcmap layout), ``out_dir/completion``
     (``pdcmap complete`` output), and the evaluation and report in ``out_dir`` itself.
     """
-    from pdcmap.completion.completed_io import complete_sequence
-    from pdcmap.completion.methods import load_method
-    from pdcmap.data.layout import read_layout
-    from pdcmap.data.synth import SynthConfig, write_synthetic_sequence
-    from pdcmap.evaluation.protocol import EvaluationConfig, evaluate
-    from pdcmap.evaluation.report import write_report
-    from pdcmap.evaluation.runner import CompletedFolder, build_map_config
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
@@ -83,9 +82,7 @@ def run_demo(out_dir: Path, family: str = "hall", seed: int = 7, n_frames: int =
     return {"results": results, "report": report, "timings": timings}
 
 
-def _accepts_overwrite(fn: Any) -> bool:
-    import inspect
-
+def _accepts_overwrite(fn: Callable[..., Any]) -> bool:
     try:
         return "overwrite" in inspect.signature(fn).parameters
     except (TypeError, ValueError):

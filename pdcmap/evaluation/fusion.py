@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from pdcmap.errors import ConfigError, DataError
+from pdcmap.mapping.config import SensorConfig
 from pdcmap.mapping.sensor_model import sigma_from_depth
 
 #: Strategy names in the order the paper's tables list them.
@@ -185,7 +186,7 @@ def valid_depth_mask(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
-def model_sigma(depth: np.ndarray, sensor: Any) -> np.ndarray:
+def model_sigma(depth: np.ndarray, sensor: SensorConfig) -> np.ndarray:
     """The sensor model's depth uncertainty sigma(z) (m) of DESIGN §3.1.
 
     Uses :func:`pdcmap.mapping.sensor_model.sigma_from_depth`, so the strategies use
@@ -242,7 +243,7 @@ def _completed(
 
 def _free_only_rule(
     completed_depth: np.ndarray, network_sigma: np.ndarray, candidates: np.ndarray,
-    sensor: Any, config: FusionConfig,
+    sensor: SensorConfig, config: FusionConfig,
 ) -> np.ndarray | None:
     """Completed pixels (among ``candidates``) whose sigma > factor x sigma_model(z)."""
     if not config.free_only_enabled:
@@ -251,7 +252,7 @@ def _free_only_rule(
     return candidates & (network_sigma > np.float32(config.free_only_factor) * quad)
 
 
-def _pull_free_only(fused: FusedFrame, mask: np.ndarray, depth_new: np.ndarray, sensor: Any) -> FusedFrame:
+def _pull_free_only(fused: FusedFrame, mask: np.ndarray, depth_new: np.ndarray, sensor: SensorConfig) -> FusedFrame:
     """Free-space-only pixels ``mask`` moved to ``depth_new`` (m; <= 0 drops the pixel)
     with the sensor model's sigma there: free space up to the new depth, no band behind."""
     depth_new = np.maximum(np.asarray(depth_new, np.float32), np.float32(0.0))
@@ -262,7 +263,7 @@ def _pull_free_only(fused: FusedFrame, mask: np.ndarray, depth_new: np.ndarray, 
     return FusedFrame(depth=depth, sigma=sigma, free_only=fused.free_only & (depth > 0))
 
 
-def _apply_free_only_margin(fused: FusedFrame, sensor: Any, config: FusionConfig) -> FusedFrame:
+def _apply_free_only_margin(fused: FusedFrame, sensor: SensorConfig, config: FusionConfig) -> FusedFrame:
     """Pull free-space-only pixels ``k`` sigma towards the camera (see FusionConfig)."""
     k = float(config.free_only_margin_sigmas)
     if k <= 0 or fused.free_only is None or fused.sigma is None or not fused.free_only.any():
@@ -271,7 +272,7 @@ def _apply_free_only_margin(fused: FusedFrame, sensor: Any, config: FusionConfig
     return _pull_free_only(fused, m, fused.depth[m] - np.float32(k) * fused.sigma[m], sensor)
 
 
-def stop_at_surfaces(fused: FusedFrame, surface_depth: np.ndarray, sensor: Any,
+def stop_at_surfaces(fused: FusedFrame, surface_depth: np.ndarray, sensor: SensorConfig,
                      voxel_size: float) -> FusedFrame:
     """Keep free-space-only pixels from carving through known surfaces.
 
@@ -310,7 +311,7 @@ def stop_at_surfaces(fused: FusedFrame, surface_depth: np.ndarray, sensor: Any,
     return _pull_free_only(fused, m, limit[m[hit]], sensor)
 
 
-def fuse_raw(raw_depth: np.ndarray, sensor: Any = None, config: FusionConfig | None = None,
+def fuse_raw(raw_depth: np.ndarray, sensor: SensorConfig | None = None, config: FusionConfig | None = None,
              **_: Any) -> FusedFrame:
     """``R``: raw depth with the sensor model's sigma (left to the map: ``sigma=None``)."""
     return FusedFrame(depth=_clean_depth(_check_image("raw depth", raw_depth, None)), sigma=None,
@@ -318,7 +319,7 @@ def fuse_raw(raw_depth: np.ndarray, sensor: Any = None, config: FusionConfig | N
 
 
 def fuse_completed(raw_depth: np.ndarray, completed_depth: np.ndarray, network_sigma: np.ndarray,
-                   sensor: Any, config: FusionConfig | None = None) -> FusedFrame:
+                   sensor: SensorConfig, config: FusionConfig | None = None) -> FusedFrame:
     """``C``: the completed depth everywhere with the network sigma.
 
     Pixels whose network sigma exceeds ``config.free_only_factor`` x sigma_model at the
@@ -334,7 +335,7 @@ def fuse_completed(raw_depth: np.ndarray, completed_depth: np.ndarray, network_s
 
 
 def fuse_raw_completed_quadratic(raw_depth: np.ndarray, completed_depth: np.ndarray,
-                                 network_sigma: np.ndarray | None = None, sensor: Any = None,
+                                 network_sigma: np.ndarray | None = None, sensor: SensorConfig | None = None,
                                  config: FusionConfig | None = None) -> FusedFrame:
     """``RC-quadratic``: raw depth where valid, completed depth in the holes, and the
     sensor model's sigma everywhere (the network sigma is ignored)."""
@@ -345,7 +346,7 @@ def fuse_raw_completed_quadratic(raw_depth: np.ndarray, completed_depth: np.ndar
     return FusedFrame(depth=depth, sigma=None, free_only=None)
 
 
-def fuse_raw_max_depth(raw_depth: np.ndarray, sensor: Any, config: FusionConfig | None = None,
+def fuse_raw_max_depth(raw_depth: np.ndarray, sensor: SensorConfig, config: FusionConfig | None = None,
                        **_: Any) -> FusedFrame:
     """``RC-maxdepth``: raw depth where valid; every invalid pixel filled with the
     maximum range (8 m) and sigma = max_depth_three_sigma_m / 3 (8/3 m)."""
@@ -359,7 +360,7 @@ def fuse_raw_max_depth(raw_depth: np.ndarray, sensor: Any, config: FusionConfig 
 
 
 def fuse_raw_completed(raw_depth: np.ndarray, completed_depth: np.ndarray,
-                       network_sigma: np.ndarray, sensor: Any,
+                       network_sigma: np.ndarray, sensor: SensorConfig,
                        config: FusionConfig | None = None) -> FusedFrame:
     """``RC`` (ours): raw depth with the sensor-model sigma where valid; completed depth
     with the network sigma where the raw depth is invalid; uncertain completed pixels
@@ -386,7 +387,7 @@ _FUSERS = {
 
 
 def fuse(strategy: str, raw_depth: np.ndarray, completed_depth: np.ndarray | None = None,
-         network_sigma: np.ndarray | None = None, sensor: Any = None,
+         network_sigma: np.ndarray | None = None, sensor: SensorConfig | None = None,
          config: FusionConfig | None = None) -> FusedFrame:
     """Apply fusion strategy ``strategy`` to one frame.
 

@@ -9,6 +9,11 @@ checked against the numbers, and figures (matplotlib, Agg backend):
   space against frame index;
 - ``figures/cross_sections.png``: the cross-sections of every map side by side
   (blue = free, red = occupied, cream = unknown).
+
+Every function takes the results as :func:`~pdcmap.evaluation.protocol.evaluate` or
+``discover`` return them, or as the mapping that ``results.json`` holds (so that a
+folder written earlier can be reported again); they read the results in that JSON form,
+tolerating entries an older ``results.json`` lacks.
 """
 
 from __future__ import annotations
@@ -17,12 +22,17 @@ import html
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping, Union
 
 import numpy as np
+from PIL import Image
 
 from pdcmap.evaluation.fusion import LABELS
+from pdcmap.evaluation.results import DiscoverResult, EvaluationResult
 from pdcmap.io_utils import atomic_write_text, write_figure_png
+
+#: What the functions here accept: a result, or the ``results.json`` mapping.
+Results = Union[EvaluationResult, DiscoverResult, Mapping[str, Any]]
 
 FIGURES_DIR = "figures"
 
@@ -41,7 +51,14 @@ def _label(name: str) -> str:
     return "Reference (GT depth)" if name == "GT" else LABELS.get(name, name)
 
 
+def _as_json(results: Results) -> Mapping[str, Any]:
+    """The ``results.json`` form of ``results``."""
+    return results.to_json() if isinstance(results, (EvaluationResult, DiscoverResult)) else results
+
+
 def _pyplot():
+    # pyplot is imported when a figure is drawn, after choosing the Agg backend, so that
+    # importing this module leaves the caller's matplotlib backend alone.
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -50,13 +67,14 @@ def _pyplot():
     return plt
 
 
-def _strategies(results: dict) -> list[str]:
+def _strategies(results: Mapping[str, Any]) -> list[str]:
     return list(results.get("strategies", {}))
 
 
-def plot_free_space_curves(results: dict, path: str | Path) -> Path:
+def plot_free_space_curves(results: Results, path: str | Path) -> Path:
     """Correct / incorrect free space against frame (``evaluate``) or discovered free
     space against frame (``discover``), one line per strategy; saved as PNG."""
+    results = _as_json(results)
     plt = _pyplot()
     curves = results["curves"]
     frames = np.asarray(curves["frames"]) + 1  # frames integrated so far
@@ -103,13 +121,11 @@ def plot_free_space_curves(results: dict, path: str | Path) -> Path:
         plt.close(fig)
 
 
-def plot_cross_sections(results: dict, out_dir: str | Path, path: str | Path) -> Path | None:
+def plot_cross_sections(results: Results, out_dir: str | Path, path: str | Path) -> Path | None:
     """The saved cross-sections of every map side by side; None when there are none."""
-    sections = results.get("sections")
+    sections = _as_json(results).get("sections")
     if not sections or not sections.get("images"):
         return None
-    from PIL import Image
-
     plt = _pyplot()
     out_dir = Path(out_dir)
     items = list(sections["images"].items())
@@ -138,13 +154,13 @@ def plot_cross_sections(results: dict, out_dir: str | Path, path: str | Path) ->
         plt.close(fig)
 
 
-def check_claims(results: dict) -> list[dict[str, Any]]:
+def check_claims(results: Results) -> list[dict[str, Any]]:
     """The paper's claims (issue bars) checked against ``evaluate`` results.
 
     Returns a list of ``{"claim", "value", "passed"}``; claims whose strategies are
     missing are left out.
     """
-    s = results.get("strategies", {})
+    s = _as_json(results).get("strategies", {})
     claims: list[dict[str, Any]] = []
 
     def get(name: str, key: str) -> float | None:
@@ -184,7 +200,7 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
-def _evaluate_table(results: dict) -> tuple[list[str], list[list[str]]]:
+def _evaluate_table(results: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
     head = ["Strategy", "Correct free (m³)", "Incorrect free (m³)", "Incorrect / correct",
             "Mesh accuracy (m)", "Mesh → reference (m)", "Mesh → scene (m)", "Correct vs R"]
     rows = []
@@ -199,7 +215,7 @@ def _evaluate_table(results: dict) -> tuple[list[str], list[list[str]]]:
     return head, rows
 
 
-def _discover_table(results: dict) -> tuple[list[str], list[list[str]]]:
+def _discover_table(results: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
     percents = list(next(iter(results["strategies"].values()))["free_m3_at"])
     head = ["Strategy"] + [f"{p} % (m³)" for p in percents]
     rows = []
@@ -232,7 +248,7 @@ _CSS = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222
         "img{max-width:100%}.pass{color:#1a7f37}.fail{color:#c62828}")
 
 
-def write_report(out_dir: str | Path, results: dict | None = None, title: str | None = None) -> dict[str, Path]:
+def write_report(out_dir: str | Path, results: Results | None = None, title: str | None = None) -> dict[str, Path]:
     """Write ``report.md``, ``report.html`` and the figures for an output folder.
 
     Parameters
@@ -240,7 +256,7 @@ def write_report(out_dir: str | Path, results: dict | None = None, title: str | 
     out_dir : str or Path
         Folder holding ``results.json`` (from ``evaluate`` or ``discover``) and the
         cross-sections.
-    results : dict, optional
+    results : EvaluationResult, DiscoverResult or mapping, optional
         The results (read from ``out_dir/results.json`` when None).
     title : str, optional
 
@@ -250,8 +266,7 @@ def write_report(out_dir: str | Path, results: dict | None = None, title: str | 
         Paths written: ``"markdown"``, ``"html"``, ``"curves"``, ``"sections"`` (if any).
     """
     out_dir = Path(out_dir)
-    if results is None:
-        results = json.loads((out_dir / "results.json").read_text())
+    results = json.loads((out_dir / "results.json").read_text()) if results is None else _as_json(results)
     evaluated = any("correct_free_m3" in e for e in results["strategies"].values())
     fig_dir = out_dir / FIGURES_DIR
     curves = plot_free_space_curves(results, fig_dir / "free_space_curves.png")

@@ -11,27 +11,28 @@ writes an ``.rrd`` recording without opening a viewer (``rerun PATH`` replays it
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from types import ModuleType
+from typing import Any, Callable
 
 import numpy as np
+from matplotlib import colormaps
+from tqdm import tqdm
 
+from pdcmap.completion.sources import CachedCompletion, CompletionSource
+from pdcmap.data.frame import Sequence
 from pdcmap.errors import ConfigError
+from pdcmap.evaluation.frame_fusion import check_frame_pose, fused_inputs, integrate_fused
 from pdcmap.evaluation.fusion import FusionConfig, check_strategy
-from pdcmap.evaluation.runner import (
-    CachedCompletion,
-    CompletionSource,
-    check_frame_pose,
-    fused_inputs,
-    integrate_fused,
-)
+from pdcmap.mapping import MapConfig, OccupancyMap
+from pdcmap.mapping.cross_section import cross_section
 
 #: The most occupied cells logged per map snapshot (the finest first are dropped first).
 MAX_BOXES = 200_000
 
 
-def import_rerun():
+def import_rerun() -> ModuleType:
     """Import ``rerun`` or raise a :class:`ConfigError` saying how to install it."""
-    try:
+    try:  # imported here: rerun is the optional extra ``view``
         import rerun as rr
     except ImportError:
         raise ConfigError("the 3D view needs rerun, which is not installed: "
@@ -41,8 +42,6 @@ def import_rerun():
 
 def _colourise(image: np.ndarray, vmax: float | None = None, cmap: str = "viridis") -> np.ndarray:
     """A float image as RGB uint8 through a matplotlib colour map (invalid = black)."""
-    from matplotlib import colormaps
-
     image = np.asarray(image, dtype=np.float32)
     valid = np.isfinite(image) & (image > 0)
     if vmax is None:
@@ -53,7 +52,7 @@ def _colourise(image: np.ndarray, vmax: float | None = None, cmap: str = "viridi
     return rgb
 
 
-def _jpeg(rr: Any, rgb: np.ndarray) -> Any:
+def _jpeg(rr: ModuleType, rgb: np.ndarray) -> Any:
     """An RGB panel as a JPEG-compressed rerun image (recordings stay small)."""
     image = rr.Image(np.ascontiguousarray(rgb, dtype=np.uint8))
     return image.compress(jpeg_quality=90) if hasattr(image, "compress") else image
@@ -66,7 +65,7 @@ def _set_frame(rec: Any, index: int) -> None:
         rec.set_time_sequence("frame", int(index))
 
 
-def occupied_boxes(occupancy_map: Any, max_boxes: int = MAX_BOXES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def occupied_boxes(occupancy_map: OccupancyMap, max_boxes: int = MAX_BOXES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centres (N, 3), half sizes (N, 3) (m) and log-odds (N,) of occupied leaves."""
     leaves = occupancy_map.leaves()
     o = np.asarray(leaves.log_odds, dtype=np.float32)
@@ -80,12 +79,12 @@ def occupied_boxes(occupancy_map: Any, max_boxes: int = MAX_BOXES) -> tuple[np.n
     return centres, np.repeat(half[:, None], 3, axis=1), o
 
 
-def view_sequence(sequence: Any, map_config: Any, strategy: str = "RC",
+def view_sequence(sequence: Sequence, map_config: MapConfig, strategy: str = "RC",
                   completion: CompletionSource | None = None, fusion: FusionConfig | None = None,
                   save: str | Path | None = None, spawn: bool = False, map_every: int = 5,
                   section_axis: str = "z", section_value: float | None = None,
                   max_frames: int | None = None, progress: bool = True,
-                  map_factory: Any = None) -> Any:
+                  map_factory: Callable[[], OccupancyMap] | None = None) -> OccupancyMap:
     """Map ``sequence`` with ``strategy`` and log everything to rerun.
 
     Parameters
@@ -117,8 +116,6 @@ def view_sequence(sequence: Any, map_config: Any, strategy: str = "RC",
     check_strategy(strategy)
     if map_every < 1:
         raise ConfigError(f"map_every must be >= 1, got {map_every}")
-    from pdcmap.mapping.cross_section import cross_section
-
     fusion = fusion or FusionConfig()
     cache = CachedCompletion(completion) if completion is not None else None
     if cache is not None:
@@ -136,12 +133,7 @@ def view_sequence(sequence: Any, map_config: Any, strategy: str = "RC",
         rec.save(str(save))
     elif spawn:
         rec.spawn()
-    if map_factory is None:
-        from pdcmap.mapping import OccupancyMap
-
-        occupancy_map = OccupancyMap(map_config)
-    else:
-        occupancy_map = map_factory()
+    occupancy_map = OccupancyMap(map_config) if map_factory is None else map_factory()
     intr = sequence.intrinsics
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("world/camera/image", rr.Pinhole(focal_length=[intr.fx, intr.fy],
@@ -150,8 +142,6 @@ def view_sequence(sequence: Any, map_config: Any, strategy: str = "RC",
                                              camera_xyz=rr.ViewCoordinates.RDF), static=True)
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=n, unit="frame", desc=f"view {strategy}", dynamic_ncols=True)
     trajectory = []
     try:

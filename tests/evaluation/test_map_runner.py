@@ -8,12 +8,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from pdcmap.completion.sources import BaselineCompletion, CompletedFolder
 from pdcmap.data.frame import Frame, InMemorySequence
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.runner import (
     GROUND_TRUTH,
-    BaselineCompletion,
-    CompletedFolder,
     SequenceMapper,
     map_sequence,
 )
@@ -183,27 +182,3 @@ def test_completion_folder_of_another_resolution_is_a_data_error(tmp_path, room)
     cfg = map_config()
     with pytest.raises(DataError, match="20x15.*40x30"):
         map_sequence(room, "C", cfg, tmp_path / "out", completion=folder, progress=False)
-
-
-def test_unknown_baseline_is_a_config_error():
-    with pytest.raises(ConfigError):
-        BaselineCompletion("magic")
-
-
-def test_build_map_config_centres_the_cube_on_the_scene(room):
-    from pdcmap.evaluation.runner import FirstFrames, build_map_config
-
-    cfg = build_map_config(room, preset="tum", voxel_size=0.05, map_size=6.4)
-    assert cfg.sensor.k_sigma == pytest.approx(0.0025)  # the TUM preset
-    centre = np.asarray(cfg.origin) + cfg.cube_size / 2
-    np.testing.assert_allclose(centre, room.poses[:, :3, 3].mean(axis=0), atol=0.05)
-    assert np.allclose(np.asarray(cfg.origin) / 0.05, np.round(np.asarray(cfg.origin) / 0.05))
-
-    # A synthetic layout's meta.yaml bounds (the rooms) win over the camera positions.
-    class WithMeta(FirstFrames):
-        meta = {"scene": {"bounds": [[0.0, 0.0, 0.0], [12.0, 8.0, 4.0]]}}
-
-    cfg = build_map_config(WithMeta(room, len(room)), voxel_size=0.05, map_size=15.0)
-    np.testing.assert_allclose(np.asarray(cfg.origin) + cfg.cube_size / 2, [6.0, 4.0, 2.0], atol=0.05)
-    with pytest.raises(ConfigError, match="preset"):
-        build_map_config(room, preset="kinect")

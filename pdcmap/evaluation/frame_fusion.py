@@ -1,0 +1,101 @@
+"""One frame into one map: the per-frame glue around the fusion strategies.
+
+:func:`fused_inputs` turns a frame (and its completion) into the ``integrate`` inputs of
+one *track* -- a fusion strategy of :mod:`pdcmap.evaluation.fusion`, or
+:data:`GROUND_TRUTH` for the reference map built from ground-truth depth;
+:func:`integrate_fused` integrates them, first stopping free-space-only rays at the
+surfaces the map already holds; :func:`check_frame_pose` validates the frame's pose.
+The sequence mapper (:mod:`pdcmap.evaluation.runner`) and the rerun view
+(:mod:`pdcmap.evaluation.view`) both map frame by frame through these.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from skimage.measure import block_reduce
+
+from pdcmap.completion.sources import CompletionSource
+from pdcmap.data.frame import Frame, Intrinsics, Sequence, validate_pose
+from pdcmap.errors import ConfigError, DataError
+from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusedFrame, FusionConfig, fuse, fuse_raw, stop_at_surfaces
+from pdcmap.mapping import OccupancyMap, SensorConfig
+from pdcmap.mapping.integrator import intrinsics_tuple
+
+#: Track name of the reference map built from ground-truth depth.
+GROUND_TRUTH = "GT"
+
+
+def check_frame_pose(sequence: Sequence, index: int, frame: Frame) -> np.ndarray:
+    """The frame's pose as a validated 4x4 float64, or a :class:`DataError`."""
+    where = sequence.location
+    if frame.T_WC is None:
+        raise DataError(where, f"frame {index} has no pose (missing groundtruth / trajectory)")
+    try:
+        return validate_pose(frame.T_WC, where=f"frame {index}")
+    except ValueError as exc:
+        raise DataError(where, f"{exc}; the sequence needs a valid camera pose for every frame") from None
+
+
+def fused_inputs(track: str, frame: Frame, index: int, sensor: SensorConfig | None,
+                 completion: CompletionSource | None, fusion: FusionConfig,
+                 sequence: Sequence | None = None) -> FusedFrame:
+    """The ``integrate`` inputs of one frame for one track (a strategy or ``"GT"``).
+
+    Parameters
+    ----------
+    track : str
+        A fusion strategy name or :data:`GROUND_TRUTH`.
+    frame : Frame
+        Frame ``index`` of ``sequence``.
+    index : int
+    sensor : SensorConfig
+        The map's sensor model.
+    completion : CompletionSource or None
+        Needed by the strategies of :data:`~pdcmap.evaluation.fusion.NEEDS_COMPLETION`.
+    fusion : FusionConfig
+    sequence : Sequence, optional
+        Named in errors.
+    """
+    if track == GROUND_TRUTH:
+        if frame.depth_gt is None:
+            raise DataError(sequence.location if sequence is not None else None,
+                            f"frame {index} has no ground-truth depth (depth_gt); the "
+                            "reference map needs a synthetic sequence")
+        return fuse_raw(frame.depth_gt, sensor=sensor, config=fusion)
+    if track in NEEDS_COMPLETION:
+        if completion is None:
+            raise ConfigError(f"strategy {track} needs a completion (a model, a baseline or a "
+                              "`pdcmap complete` folder)")
+        depth_c, sigma_c = completion.complete(index, frame)
+        return fuse(track, frame.depth, depth_c, sigma_c, sensor=sensor, config=fusion)
+    return fuse(track, frame.depth, sensor=sensor, config=fusion)
+
+
+def integrate_fused(occupancy_map: OccupancyMap, fused: FusedFrame, T_WC: np.ndarray,
+                    intrinsics: Intrinsics, fusion: FusionConfig) -> dict:
+    """Integrate one fused frame, first stopping free-space-only rays at known surfaces.
+
+    With ``fusion.stop_at_known_surfaces`` the free-space-only pixels are cast into the
+    map being built (one ray per ``known_surface_stride``^2 pixels) and pulled in front
+    of the first occupied voxel they meet (:func:`pdcmap.evaluation.fusion.stop_at_surfaces`).
+    Returns the map's integration statistics.
+    """
+    if fusion.stop_at_known_surfaces and fused.free_only is not None and fused.free_only.any():
+        s = int(fusion.known_surface_stride)
+        h, w = fused.depth.shape
+        # One ray per s x s block, cast if any pixel of the block is free-space-only and
+        # as far as the block's deepest such pixel, so that no pixel goes unchecked.
+        reach = block_reduce(np.where(fused.free_only, fused.depth, np.float32(0.0)), (s, s), np.max, cval=0)
+        hits = occupancy_map.first_occupied_depth(T_WC, _strided_intrinsics(intrinsics, s), reach > 0,
+                                                  reach, fusion.known_surface_log_odds)
+        if s > 1:
+            hits = np.repeat(np.repeat(hits, s, axis=0), s, axis=1)[:h, :w]
+        fused = stop_at_surfaces(fused, hits, occupancy_map.config.sensor, occupancy_map.voxel_size)
+    return occupancy_map.integrate(fused.depth, T_WC, intrinsics, sigma=fused.sigma, free_only=fused.free_only)
+
+
+def _strided_intrinsics(intrinsics: Intrinsics, s: int) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) of the image subsampled as ``image[::s, ::s]`` (pixel (i, j) there
+    is pixel (s i, s j) of the full image)."""
+    fx, fy, cx, cy = intrinsics_tuple(intrinsics)
+    return fx / s, fy / s, cx / s, cy / s
