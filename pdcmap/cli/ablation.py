@@ -4,6 +4,8 @@ and report them side by side."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
+from pathlib import Path
 
 from pdcmap.cli._common_args import split_size
 
@@ -52,9 +54,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-    from pathlib import Path
-
     from pdcmap.completion.ablation import AblationScale, ablation_configs, run_ablation
     from pdcmap.completion.dataset import split_folders
     from pdcmap.completion.evaluate import EvaluationConfig

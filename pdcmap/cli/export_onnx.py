@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from pdcmap.cli._common_args import add_checkpoint_option, split_size
+from pdcmap.errors import ConfigError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -29,7 +30,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.export import export_onnx
-    from pdcmap.errors import ConfigError
 
     try:
         w, h = split_size(args.frame_size)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 
 from pdcmap.cli._common_args import add_progress_option, check_at_least, size_type
+from pdcmap.data.scenes import SCENE_FAMILIES  # loaded for the parser anyway (synth --scene)
+from pdcmap.errors import ConfigError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -35,15 +37,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.dataset import make_dataset
-    from pdcmap.errors import ConfigError
 
     for name in ("train_scenes", "val_scenes", "test_scenes"):
         check_at_least(getattr(args, name), f"--{name.replace('_', '-')}", 0)
     check_at_least(args.frames, "--frames", 1)
     families = [f.strip() for f in args.families.split(",") if f.strip()] if args.families else None
     if families:
-        from pdcmap.data.scenes import SCENE_FAMILIES
-
         unknown = sorted(set(families) - set(SCENE_FAMILIES))
         if unknown:
             raise ConfigError(f"unknown scene families {unknown}; known: {list(SCENE_FAMILIES)}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 from pdcmap.cli._common_args import add_progress_option, check_at_least, size_type
 from pdcmap.data.scenes import SCENE_FAMILIES
@@ -35,8 +36,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from pdcmap.config import load_yaml
     from pdcmap.data.synth import SynthConfig, write_synthetic_sequence
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from pdcmap.cli._common_args import add_progress_option
 
@@ -27,8 +28,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-
     from pdcmap.completion.config import load_train_config
     from pdcmap.completion.train import TrainingInterrupted, train
 

@@ -1,9 +1,9 @@
 """The map configuration for mapping a given sequence.
 
-:func:`build_map_config` reads what it needs from the sequence (camera positions, the
-scene bounds of a synthetic layout) and hands plain arrays to
-:func:`pdcmap.mapping.config.map_config_from_preset`, :func:`~pdcmap.mapping.config.scene_centre`
-and :meth:`~pdcmap.mapping.MapConfig.centred_on`, which know nothing of sequences.
+:func:`build_map_config` reads what it needs from the sequence (the scene bounds of a
+synthetic layout, else the camera positions) and hands plain arrays to
+:func:`pdcmap.mapping.config.scene_centre` and
+:func:`~pdcmap.mapping.config.map_config_from_preset`, which know nothing of sequences.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ def scene_bounds_of(sequence: Sequence) -> tuple[np.ndarray, np.ndarray] | None:
     """Bounding box (m) of a synthetic sequence's scene, from ``meta.yaml``'s
     ``scene.bounds`` (the rooms; ``scene.ply`` may also hold a far backdrop), or None."""
     try:
-        lo, hi = (np.asarray(b, dtype=np.float64).reshape(3) for b in sequence.meta["scene"]["bounds"])
+        lo, hi = sequence.meta["scene"]["bounds"]
+        lo, hi = np.asarray(lo, dtype=np.float64).reshape(3), np.asarray(hi, dtype=np.float64).reshape(3)
     except (TypeError, KeyError, ValueError):
         return None
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
@@ -60,10 +61,12 @@ def build_map_config(sequence: Sequence, preset: str = "interiornet", voxel_size
     DataError
         The cube is to be centred on the cameras but no frame has a valid pose.
     """
-    config = map_config_from_preset(preset, voxel_size=voxel_size, map_size=map_size, origin=origin, **overrides)
-    if origin is not None:
-        return config
-    centre = scene_centre(camera_positions(sequence), scene_bounds_of(sequence))
-    if centre is None:
+    centre = None
+    if origin is None:  # the scene's bounds when known, else its cameras (read only then)
+        bounds = scene_bounds_of(sequence)
+        centre = scene_centre(camera_positions(sequence) if bounds is None else None, bounds)
+    config = map_config_from_preset(preset, voxel_size=voxel_size, map_size=map_size, origin=origin,
+                                    centre=centre, **overrides)
+    if origin is None and centre is None:
         raise DataError(sequence.location, "no frame has a valid pose")
-    return config.centred_on(centre)
+    return config

@@ -15,7 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import trimesh
 
+from pdcmap._open3d import open3d  # imports Open3D when first called
 from pdcmap.errors import DataError
 
 
@@ -79,8 +81,6 @@ def point_to_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.n
         return np.full(len(points), np.inf)
     if len(points) == 0:
         return np.zeros(0)
-    from pdcmap._open3d import open3d
-
     o3d = open3d()
     # Open3D works in float32: centre both on the points so precision does not depend
     # on how far the scene lies from the world origin.
@@ -131,8 +131,6 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "mesh file not found")
-    import trimesh
-
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types on bad files

@@ -22,7 +22,7 @@ import html
 import json
 import math
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any, Mapping
 
 import numpy as np
 from PIL import Image
@@ -32,7 +32,7 @@ from pdcmap.evaluation.results import DiscoverResult, EvaluationResult
 from pdcmap.io_utils import atomic_write_text, write_figure_png
 
 #: What the functions here accept: a result, or the ``results.json`` mapping.
-Results = Union[EvaluationResult, DiscoverResult, Mapping[str, Any]]
+Results = EvaluationResult | DiscoverResult | Mapping[str, Any]
 
 FIGURES_DIR = "figures"
 

@@ -9,8 +9,9 @@ Two dataclasses, loadable from YAML with :func:`pdcmap.config.from_dict`:
   the coarse free-space option and the block scale thresholds.
 
 :func:`map_config_from_preset` builds the map configuration a command asks for (a
-sensor preset, voxel and cube size), and :meth:`MapConfig.centred_on` with
-:func:`scene_centre` places the cube on a scene from its camera positions or bounds.
+sensor preset, voxel and cube size, the cube placed by its origin or centred on a
+scene: :func:`scene_centre` of the camera positions or scene bounds,
+:meth:`MapConfig.centred_on`).
 """
 
 from __future__ import annotations
@@ -252,14 +253,15 @@ class MapConfig:
         return self.with_(origin=tuple(float(v) for v in origin))
 
 
-def scene_centre(camera_positions: np.ndarray,
+def scene_centre(camera_positions: np.ndarray | None,
                  scene_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray | None:
     """Centre of a scene in world coordinates ((3,) float64, m).
 
     Parameters
     ----------
-    camera_positions : (N, 3) array
-        Camera centres (m); rows with NaN or infinite values are ignored.
+    camera_positions : (N, 3) array or None
+        Camera centres (m); rows with NaN or infinite values are ignored. Not used
+        (and may be None) when ``scene_bounds`` are given.
     scene_bounds : ((3,), (3,)) arrays, optional
         Min and max corner of the scene (m); when given, its middle is the centre.
 
@@ -270,6 +272,8 @@ def scene_centre(camera_positions: np.ndarray,
     """
     if scene_bounds is not None:
         return 0.5 * (np.asarray(scene_bounds[0], np.float64) + np.asarray(scene_bounds[1], np.float64))
+    if camera_positions is None:
+        return None
     t = np.asarray(camera_positions, dtype=np.float64).reshape(-1, 3)
     t = t[np.all(np.isfinite(t), axis=1)]
     return t.mean(axis=0) if len(t) else None
@@ -277,7 +281,7 @@ def scene_centre(camera_positions: np.ndarray,
 
 def map_config_from_preset(preset: str = "interiornet", voxel_size: float | None = None,
                            map_size: float | None = None, origin: tuple[float, float, float] | None = None,
-                           **overrides) -> MapConfig:
+                           centre: np.ndarray | None = None, **overrides) -> MapConfig:
     """The :class:`MapConfig` of a sensor preset with the given grid.
 
     Parameters
@@ -287,8 +291,11 @@ def map_config_from_preset(preset: str = "interiornet", voxel_size: float | None
     voxel_size, map_size : float, optional
         Metres; default the map's defaults (0.0146 m, 15 m cube).
     origin : (3,) float, optional
-        World min corner of the cube (m); default None (see :meth:`MapConfig.centred_on`
-        to centre it on a scene).
+        World min corner of the cube (m).
+    centre : (3,) float, optional
+        Without ``origin``: centre the cube on this point (m, see
+        :meth:`MapConfig.centred_on`). With neither, the origin stays None (the cube
+        centred on the world origin).
     **overrides
         Other :class:`MapConfig` fields.
 
@@ -311,5 +318,5 @@ def map_config_from_preset(preset: str = "interiornet", voxel_size: float | None
     except ValueError as exc:
         raise ConfigError(f"map configuration: {exc}") from None
     if origin is not None:
-        config = config.with_(origin=tuple(float(v) for v in origin))
-    return config
+        return config.with_(origin=tuple(float(v) for v in origin))
+    return config.centred_on(centre) if centre is not None else config

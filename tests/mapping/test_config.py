@@ -29,3 +29,5 @@ def test_scene_centre_and_centred_cube():
     cfg = MapConfig(voxel_size=0.05, map_size=6.4).centred_on(np.array([1.01, 1.0, 1.0]))
     assert np.allclose(np.asarray(cfg.origin) / 0.05, np.round(np.asarray(cfg.origin) / 0.05))
     np.testing.assert_allclose(np.asarray(cfg.origin) + cfg.cube_size / 2, [1.0, 1.0, 1.0], atol=0.025)
+    assert map_config_from_preset(voxel_size=0.05, map_size=6.4, centre=np.array([1.01, 1.0, 1.0])) == cfg
+    assert scene_centre(None) is None
