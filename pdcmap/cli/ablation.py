@@ -4,6 +4,8 @@ and report them side by side."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
+from pathlib import Path
 
 from pdcmap.cli._common_args import split_size
 
@@ -52,12 +54,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-    from pathlib import Path
-
     from pdcmap.completion.ablation import AblationScale, ablation_configs, run_ablation
     from pdcmap.completion.dataset import split_folders
-    from pdcmap.completion.evaluate import CompletionEvalConfig as EvaluationConfig
+    from pdcmap.completion.evaluate import CompletionEvalConfig
     from pdcmap.data.open import open_sequence
     from pdcmap.errors import ConfigError, DataError
 
@@ -76,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         if not paths:
             raise DataError(Path(root) / "test", "no test sequences found; pass SEQ arguments")
     try:
-        eval_config = EvaluationConfig(stride=args.stride, max_frames=args.max_frames, batch_size=4)
+        eval_config = CompletionEvalConfig(stride=args.stride, max_frames=args.max_frames, batch_size=4)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     note = {"width_scale": args.width_scale, **{k: v for k, v in dataclasses.asdict(scale).items()

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from pdcmap.cli._common_args import add_progress_option
+from pdcmap.errors import ConfigError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -52,15 +53,14 @@ def _checkpoint_methods(specs: list[str] | None) -> dict[str, str | None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pdcmap.completion.evaluate import CompletionEvalConfig as EvaluationConfig, evaluate_completion
-    from pdcmap.completion.methods import load_method
+    from pdcmap.completion.evaluate import CompletionEvalConfig, evaluate_completion
+    from pdcmap.completion.sources import completion_method
     from pdcmap.data.open import open_sequence
-    from pdcmap.errors import ConfigError
 
     methods = {}
     if not args.no_network:
         for name, path in _checkpoint_methods(args.checkpoint).items():
-            methods[name] = load_method("network", path)
+            methods[name] = completion_method("network", path).completer
     elif args.checkpoint:
         raise ConfigError("--checkpoint and --no-network contradict each other")
     names = [] if args.baselines.strip().lower() in ("", "none") else [
@@ -68,14 +68,11 @@ def run(args: argparse.Namespace) -> int:
     for name in names:
         if name in methods:
             raise ConfigError(f"method name {name!r} is used twice")
-        methods[name] = load_method(name)
+        methods[name] = completion_method(name).completer
     if not methods:
         raise ConfigError("nothing to evaluate: no network (--no-network) and no baseline")
-    try:
-        config = EvaluationConfig(seed=args.seed, max_pixels=args.max_pixels, max_frames=args.max_frames,
+    config = CompletionEvalConfig(seed=args.seed, max_pixels=args.max_pixels, max_frames=args.max_frames,
                                   stride=args.stride, batch_size=args.batch_size)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
     sequences = [open_sequence(s) for s in args.sequences]
     evaluation = evaluate_completion(sequences, methods, config, progress=not args.no_progress)
     written = evaluation.write(args.out, plots=not args.no_plots)
