@@ -15,6 +15,7 @@ from typing import Any, TypeVar
 import yaml
 
 from pdcmap.errors import ConfigError
+from pdcmap.io_utils import atomic_write_text
 
 T = TypeVar("T")
 
@@ -122,6 +123,4 @@ def load_yaml(cls: type[T], path: str | Path) -> T:
 
 def save_yaml(config: Any, path: str | Path) -> None:
     """Write a configuration dataclass to YAML (atomically)."""
-    from pdcmap.io_utils import atomic_write_text
-
     atomic_write_text(path, yaml.safe_dump(to_dict(config), sort_keys=False))

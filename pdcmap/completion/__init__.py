@@ -1,10 +1,18 @@
 """pdcmap.completion: depth-completion networks with per-pixel uncertainty.
 
-Modules: :mod:`~pdcmap.completion.networks` (normal, boundary and completion networks),
-:mod:`~pdcmap.completion.loss`, :mod:`~pdcmap.completion.train` (``pdcmap train``),
-:mod:`~pdcmap.completion.pipeline` (inference), :mod:`~pdcmap.completion.export`
-(ONNX files), :mod:`~pdcmap.completion.onnx_backend` (the pipeline run by ONNX Runtime),
-:mod:`~pdcmap.completion.metrics` and :mod:`~pdcmap.completion.baselines`.
+Modules: :mod:`~pdcmap.completion.networks` (normal, boundary and completion networks,
+built from :mod:`~pdcmap.completion.layers`), :mod:`~pdcmap.completion.inputs` (network
+input tensors), :mod:`~pdcmap.completion.loss`, :mod:`~pdcmap.completion.config`,
+:mod:`~pdcmap.completion.dataset` (training data), :mod:`~pdcmap.completion.train`
+(``pdcmap train``), :mod:`~pdcmap.completion.checkpoint`,
+:mod:`~pdcmap.completion.pipeline` (inference), :mod:`~pdcmap.completion.export` (ONNX
+files), :mod:`~pdcmap.completion.onnx_backend` (the pipeline run by ONNX Runtime),
+:mod:`~pdcmap.completion.baselines` (IP-Basic, Telea), :mod:`~pdcmap.completion.methods`
+(a method by name), :mod:`~pdcmap.completion.sources` (where a command's completions come
+from: a model, a baseline or a folder), :mod:`~pdcmap.completion.completed_io` (the
+folders ``pdcmap complete`` writes), :mod:`~pdcmap.completion.metrics`,
+:mod:`~pdcmap.completion.evaluate` (``pdcmap eval-completion``),
+:mod:`~pdcmap.completion.ablation` and :mod:`~pdcmap.completion.panel` (figures).
 """
 
 import os as _os

@@ -179,7 +179,7 @@ class CompletionDataset(torch.utils.data.Dataset):
         frame = self.frame(item.index)
         if self.require_gt and frame.depth_gt is None:
             seq = self.sequences[self.items[item.index][0]]
-            raise DataError(getattr(seq, "path", None) or seq.name,
+            raise DataError(seq.location,
                             f"frame {self.items[item.index][1]} has no ground-truth depth (depth_gt); "
                             "training needs sequences with ground truth")
         sample = frame_tensors(frame, self.image_width)

@@ -152,7 +152,7 @@ def evaluate_completion(
         raise ValueError("no method to evaluate")
     for seq in sequences:
         if not seq.has_ground_truth:
-            raise DataError(getattr(seq, "path", seq.name), "has no ground-truth depth (depth_gt); completion "
+            raise DataError(seq.location, "has no ground-truth depth (depth_gt); completion "
                                                             "metrics need it (e.g. a synthetic sequence from "
                                                             "`pdcmap synth`)")
     results = {
@@ -167,7 +167,7 @@ def evaluate_completion(
             frames = [sequences[s][i] for s, i in chunk]
             for frame, (s, i) in zip(frames, chunk):
                 if frame.depth_gt is None:
-                    raise DataError(getattr(sequences[s], "path", sequences[s].name),
+                    raise DataError(sequences[s].location,
                                     f"frame {i} has no ground-truth depth")
             rgbs = [f.rgb for f in frames]
             raws = [f.depth for f in frames]
@@ -180,7 +180,7 @@ def evaluate_completion(
                 for frame, (pred, sigma) in zip(frames, outputs):
                     _add_frame(res, frame.depth, frame.depth_gt, pred, sigma)
             bar.update(len(chunk))
-    names = [getattr(seq, "path", None) or seq.name for seq in sequences]
+    names = [seq.location for seq in sequences]
     return CompletionEvaluation(results, [str(n) for n in names], len(plan), config)
 
 

@@ -180,7 +180,7 @@ def summarize(seq: Sequence, stride: int = 1, max_frames: int | None = None, pro
         fy=intr.fy,
         cx=intr.cx,
         cy=intr.cy,
-        depth_scale=getattr(seq, "depth_scale", None),
+        depth_scale=seq.depth_scale,
         duration_s=duration,
         frame_rate_hz=rate,
         trajectory_length_m=trajectory_length(poses[:, :3, 3]) if len(poses) else 0.0,

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from pdcmap.errors import ConfigError
+from pdcmap.mapping.sensor_model import probability_to_log_odds
 
 #: Free-space probability thresholds of the protocol.
 FREE_PROB_EVALUATED = 0.0004
@@ -36,7 +37,7 @@ def prob_to_log_odds(p: float) -> float:
     """Log-odds ``log(p / (1 - p))`` of a probability ``0 < p < 1``."""
     if not 0.0 < p < 1.0:
         raise ConfigError(f"a probability threshold must lie in (0, 1), got {p}")
-    return float(np.log(p / (1.0 - p)))
+    return probability_to_log_odds(p)
 
 
 @njit(cache=True, inline="always")

@@ -19,7 +19,7 @@ from pdcmap.data.frame import Frame, Intrinsics, Sequence, validate_pose
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusedFrame, FusionConfig, fuse, fuse_raw, stop_at_surfaces
 from pdcmap.mapping import OccupancyMap, SensorConfig
-from pdcmap.mapping.integrator import intrinsics_tuple
+from pdcmap.mapping.camera import intrinsics_tuple
 
 #: Track name of the reference map built from ground-truth depth.
 GROUND_TRUTH = "GT"

@@ -15,19 +15,16 @@ import csv
 import io
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterable
+from typing import Iterable
 
 import numpy as np
 
 from pdcmap.data.frame import Sequence
-from pdcmap.evaluation.results import EvaluationCurves
+from pdcmap.evaluation.results import EvaluationCurves, FrameRecord
 from pdcmap.io_utils import atomic_write_text, write_image_png
 from pdcmap.mapping import OccupancyMap
 from pdcmap.mapping.cross_section import cross_section, save_cross_section_png
 from pdcmap.mapping.mesh import write_ply
-
-if TYPE_CHECKING:  # the runner writes its records through this module
-    from pdcmap.evaluation.runner import FrameRecord
 
 SECTIONS_DIR = "sections"
 

@@ -4,7 +4,8 @@
 :class:`ReferenceScores`, :class:`EvaluationCurves`) and :class:`DiscoverResult` (per
 strategy :class:`DiscoveredFreeSpace`, :class:`DiscoverCurves`). ``to_json()`` gives
 the content of ``results.json``; indexing a result (``result["strategies"]["RC"]``)
-reads that same JSON form. Volumes are m^3, distances m.
+reads that same JSON form. :class:`FrameRecord` is one row of the mapper's per-frame
+record (``frames.csv``). Volumes are m^3, distances m.
 """
 
 from __future__ import annotations
@@ -13,6 +14,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from pdcmap.io_utils import to_plain
+
+
+@dataclass
+class FrameRecord:
+    """What :class:`~pdcmap.evaluation.runner.SequenceMapper` records per frame and track (the CSV rows)."""
+
+    frame: int
+    timestamp: float
+    track: str
+    free_m3: float
+    occupied_m3: float
+    integrate_ms: float
 
 
 @dataclass

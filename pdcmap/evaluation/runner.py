@@ -33,6 +33,7 @@ from pdcmap.evaluation.compare import FREE_PROB_EVALUATED
 from pdcmap.evaluation.frame_fusion import GROUND_TRUTH, check_frame_pose, fused_inputs, integrate_fused
 from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusionConfig, check_strategy
 from pdcmap.evaluation.outputs import write_records_csv
+from pdcmap.evaluation.results import FrameRecord
 from pdcmap.io_utils import atomic_write_text, to_plain
 from pdcmap.mapping import MapConfig, OccupancyMap
 
@@ -41,18 +42,6 @@ __all__ = ["GROUND_TRUTH", "FrameRecord", "MapperResult", "SequenceMapper", "map
 STATE_FILE = "state.json"
 CHECKPOINT_DIR = "checkpoint"
 STATE_VERSION = 1
-
-
-@dataclass
-class FrameRecord:
-    """What :class:`SequenceMapper` records per frame and track (the CSV rows)."""
-
-    frame: int
-    timestamp: float
-    track: str
-    free_m3: float
-    occupied_m3: float
-    integrate_ms: float
 
 
 @dataclass

@@ -27,6 +27,7 @@ from pdcmap.mapping.config import MapConfig
 from pdcmap.mapping.integrator import integrate_frame
 from pdcmap.mapping.mesh import mesh_map
 from pdcmap.mapping.octree import Octree
+from pdcmap.mapping.sensor_model import probability_to_log_odds
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
 STATE_VERSION = 1
@@ -291,7 +292,7 @@ class OccupancyMap:
         """
         if not 0.0 < prob_threshold < 1.0:
             raise ValueError(f"prob_threshold must be in (0, 1), got {prob_threshold}")
-        thr = float(np.log(prob_threshold / (1.0 - prob_threshold)))
+        thr = probability_to_log_odds(prob_threshold)
         return q.volume_voxels(self._tree.arrays(), thr, 0) * self.voxel_size ** 3
 
     def occupied_volume(self) -> float:

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from pdcmap.mapping.config import MapConfig
-from pdcmap.mapping.sensor_model import fuse, inverse_sensor_model, sigma_from_depth, tau
+from pdcmap.mapping.sensor_model import (fuse, inverse_sensor_model, probability_to_log_odds, sigma_from_depth,
+                                         tau)
 
 
 class DenseReferenceMap:
@@ -101,7 +102,7 @@ class DenseReferenceMap:
 
     def free_volume(self, prob_threshold: float) -> float:
         """Observed volume (m^3) with p < prob_threshold."""
-        thr = np.log(prob_threshold / (1.0 - prob_threshold))
+        thr = probability_to_log_odds(prob_threshold)
         return float(((self.w > 0) & (self.o < thr)).sum()) * self.config.voxel_size ** 3
 
     def occupied_volume(self) -> float:
