@@ -11,13 +11,22 @@ Randomness: one seed drives everything, split into independent streams for the s
 the trajectory and each frame's sensor noise, so frame ``k`` is the same whether or not
 earlier frames were generated, and changing the degradation settings leaves scene and
 trajectory untouched.
+
+Scene styles: where the scene and the camera path come from is a *style*
+(:class:`SceneStyle`): ``training`` (the default, :class:`TrainingStyle`:
+:mod:`pdcmap.data.scenes` + :mod:`pdcmap.data.trajectory`, the generator the completion
+network is trained on, also used for its test split, the end-to-end sequences and the
+demo) or ``heldout`` (:class:`pdcmap.data.heldout.HeldoutStyle`, built by other rules,
+for measuring generalisation only). The renderer, the sensor model and the writer are
+the same for every style. ``meta.yaml`` of a non-default style names it (``style``);
+the training style's files are exactly what they were before styles existed.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Protocol
 
 import numpy as np
 from tqdm import tqdm
@@ -26,6 +35,7 @@ from pdcmap import __version__
 from pdcmap.config import to_dict
 from pdcmap.data.degrade import DegradationConfig, degrade_depth, degrade_rgb
 from pdcmap.data.frame import Frame, Intrinsics
+from pdcmap.data.heldout import HeldoutStyle
 from pdcmap.data.layout import LayoutWriter
 from pdcmap.data.render import RenderConfig, Renderer
 from pdcmap.data.scenes import SCENE_FAMILIES, Scene, SceneConfig, make_scene
@@ -83,8 +93,88 @@ class SynthConfig:
         return default_intrinsics(self.width, self.height)
 
 
-def _seed_sequence(family: str, seed: int, stream: int, *extra: int) -> np.random.SeedSequence:
-    return np.random.SeedSequence([int(seed), SCENE_FAMILIES.index(family), stream, *extra])
+class SceneStyle(Protocol):
+    """Where a synthetic sequence's scene and camera path come from.
+
+    Attributes
+    ----------
+    name : str
+        Recorded in ``meta.yaml`` (except for the default, ``training``).
+    families : tuple of str
+        The scene families it can build.
+    modes : tuple of str
+        Its trajectory modes (``auto`` first; how one is chosen is the style's own
+        setting: ``SynthConfig.trajectory.mode`` for the training style,
+        ``HeldoutStyle.with_mode`` for the held-out one).
+    """
+
+    name: str
+    families: tuple[str, ...]
+    modes: tuple[str, ...]
+
+    def seed_entropy(self, family: str, seed: int) -> list[int]:
+        """Leading words of every seed sequence of ``(family, seed)`` (streams follow)."""
+
+    def make_scene(self, family: str, seed: int, config: SynthConfig) -> Scene:
+        """The seeded scene."""
+
+    def plan_trajectory(self, scene: Scene, n_frames: int, rng: np.random.Generator,
+                        config: SynthConfig) -> Trajectory:
+        """The camera path, drawn from ``rng`` (the trajectory stream)."""
+
+    def make_renderer(self, scene: Scene, config: SynthConfig) -> Renderer:
+        """The renderer of the scene."""
+
+    def meta_config(self, config: SynthConfig) -> dict:
+        """The ``config`` entry of ``meta.yaml``."""
+
+
+class TrainingStyle:
+    """The training generator (:mod:`pdcmap.data.scenes` + :mod:`pdcmap.data.trajectory`), the default.
+
+    Its scene and trajectory settings are ``SynthConfig.scene`` and ``SynthConfig.trajectory``.
+    """
+
+    name = "training"
+    families = SCENE_FAMILIES
+    modes = ("auto", "robot", "handheld")
+
+    def seed_entropy(self, family: str, seed: int) -> list[int]:
+        return [int(seed), SCENE_FAMILIES.index(family)]
+
+    def make_scene(self, family: str, seed: int, config: SynthConfig) -> Scene:
+        return make_scene(family, seed, config.scene)
+
+    def plan_trajectory(self, scene: Scene, n_frames: int, rng: np.random.Generator,
+                        config: SynthConfig) -> Trajectory:
+        return plan_trajectory(scene, n_frames, config.fps, rng, config.trajectory, start_time=config.start_time)
+
+    def make_renderer(self, scene: Scene, config: SynthConfig) -> Renderer:
+        return Renderer(scene, config.render)
+
+    def meta_config(self, config: SynthConfig) -> dict:
+        return to_dict(config)
+
+
+#: The scene styles by name; ``training`` is the default.
+STYLES: dict[str, SceneStyle] = {"training": TrainingStyle(), "heldout": HeldoutStyle()}
+DEFAULT_STYLE = "training"
+
+
+def get_style(style: str | SceneStyle | None) -> SceneStyle:
+    """A style from its name (None: the default), or the style object itself."""
+    if style is None:
+        return STYLES[DEFAULT_STYLE]
+    if isinstance(style, str):
+        if style not in STYLES:
+            raise ValueError(f"unknown scene style {style!r}; choose one of {', '.join(STYLES)}")
+        return STYLES[style]
+    return style
+
+
+def _seed_sequence(family: str, seed: int, stream: int, *extra: int,
+                   style: str | SceneStyle | None = None) -> np.random.SeedSequence:
+    return np.random.SeedSequence([*get_style(style).seed_entropy(family, seed), stream, *extra])
 
 
 def render_frame(renderer: Renderer, T_WC: np.ndarray, intrinsics: Intrinsics, rng: np.random.Generator,
@@ -136,24 +226,29 @@ def render_frame(renderer: Renderer, T_WC: np.ndarray, intrinsics: Intrinsics, r
 
 
 def generate_trajectory(scene: Scene, family: str, seed: int, n_frames: int,
-                        config: SynthConfig | None = None) -> Trajectory:
+                        config: SynthConfig | None = None, style: str | SceneStyle | None = None) -> Trajectory:
     """The camera walk of sequence ``(family, seed)`` (independent of rendering settings)."""
     cfg = config or SynthConfig()
-    rng = np.random.default_rng(_seed_sequence(family, seed, _STREAM_TRAJECTORY))
-    return plan_trajectory(scene, n_frames, cfg.fps, rng, cfg.trajectory, start_time=cfg.start_time)
+    st = get_style(style)
+    rng = np.random.default_rng(_seed_sequence(family, seed, _STREAM_TRAJECTORY, style=st))
+    return st.plan_trajectory(scene, n_frames, rng, cfg)
 
 
-def generate_sequence(family: str, seed: int, n_frames: int,
-                      config: SynthConfig | None = None) -> tuple[Scene, Iterator[Frame]]:
+def generate_sequence(family: str, seed: int, n_frames: int, config: SynthConfig | None = None,
+                      style: str | SceneStyle | None = None) -> tuple[Scene, Iterator[Frame]]:
     """A synthetic sequence: the scene and a lazy iterator over its frames.
 
     Parameters
     ----------
     family : str
-        One of :data:`pdcmap.data.scenes.SCENE_FAMILIES`.
+        One of the style's families (:data:`pdcmap.data.scenes.SCENE_FAMILIES` for
+        the default style).
     seed : int
     n_frames : int
     config : SynthConfig, optional
+    style : str or SceneStyle, optional
+        ``"training"`` (default) or ``"heldout"``, or a style object (e.g.
+        ``HeldoutStyle(HeldoutConfig(...))`` with other settings).
 
     Returns
     -------
@@ -167,40 +262,49 @@ def generate_sequence(family: str, seed: int, n_frames: int,
         Unknown family, ``n_frames < 1``, or a scene without free space.
     """
     cfg = config or SynthConfig()
-    scene, traj = _prepare(family, seed, n_frames, cfg)
-    return scene, _frames(scene, traj, family, seed, cfg)
+    st = get_style(style)
+    scene, traj = _prepare(family, seed, n_frames, cfg, st)
+    return scene, _frames(scene, traj, family, seed, cfg, st)
 
 
-def _prepare(family: str, seed: int, n_frames: int, cfg: SynthConfig) -> tuple[Scene, Trajectory]:
-    if family not in SCENE_FAMILIES:
-        raise ValueError(f"unknown scene family {family!r}; choose one of {', '.join(SCENE_FAMILIES)}")
+def _prepare(family: str, seed: int, n_frames: int, cfg: SynthConfig,
+             style: str | SceneStyle | None = None) -> tuple[Scene, Trajectory]:
+    st = get_style(style)
+    if family not in st.families:
+        raise ValueError(f"unknown scene family {family!r} of the {st.name} style; "
+                         f"choose one of {', '.join(st.families)}")
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
-    scene = make_scene(family, seed, cfg.scene)
-    return scene, generate_trajectory(scene, family, seed, n_frames, cfg)
+    scene = st.make_scene(family, seed, cfg)
+    return scene, generate_trajectory(scene, family, seed, n_frames, cfg, st)
 
 
-def _frames(scene: Scene, traj: Trajectory, family: str, seed: int, cfg: SynthConfig) -> Iterator[Frame]:
-    renderer = Renderer(scene, cfg.render)
+def _frames(scene: Scene, traj: Trajectory, family: str, seed: int, cfg: SynthConfig,
+            style: str | SceneStyle | None = None) -> Iterator[Frame]:
+    st = get_style(style)
+    renderer = st.make_renderer(scene, cfg)
     intr = cfg.intrinsics
     for k in range(len(traj.poses)):
-        rng = np.random.default_rng(_seed_sequence(family, seed, _STREAM_FRAME, k))
+        rng = np.random.default_rng(_seed_sequence(family, seed, _STREAM_FRAME, k, style=st))
         yield render_frame(renderer, traj.poses[k], intr, rng, cfg.degradation,
                            timestamp=float(traj.timestamps[k]), index=k)
 
 
 def sequence_meta(scene: Scene, family: str, seed: int, n_frames: int, config: SynthConfig,
-                  trajectory: Trajectory | None = None) -> dict:
-    """The ``meta.yaml`` content of a synthetic sequence."""
-    meta = {
-        "generator": "pdcmap.synth",
+                  trajectory: Trajectory | None = None, style: str | SceneStyle | None = None) -> dict:
+    """The ``meta.yaml`` content of a synthetic sequence (``style`` only for a non-default style)."""
+    st = get_style(style)
+    meta = {"generator": "pdcmap.synth"}
+    if st.name != DEFAULT_STYLE:
+        meta["style"] = st.name
+    meta.update({
         "pdcmap_version": __version__,
         "family": family,
         "seed": int(seed),
         "frames": int(n_frames),
-        "config": to_dict(config),
+        "config": st.meta_config(config),
         "scene": scene.summary(),
-    }
+    })
     if trajectory is not None:
         meta["trajectory"] = {"mode": trajectory.mode, "height": round(trajectory.height, 4),
                               "length_m": round(trajectory.length, 4)}
@@ -209,7 +313,7 @@ def sequence_meta(scene: Scene, family: str, seed: int, n_frames: int, config: S
 
 def write_synthetic_sequence(out_dir: str | Path, family: str, seed: int, n_frames: int,
                              config: SynthConfig | None = None, progress: bool = True,
-                             overwrite: bool = False) -> Path:
+                             overwrite: bool = False, style: str | SceneStyle | None = None) -> Path:
     """Generate a sequence and write it in the pdcmap folder layout.
 
     Writes the frames (raw and ground-truth images), ``scene.ply`` and ``meta.yaml``;
@@ -219,7 +323,7 @@ def write_synthetic_sequence(out_dir: str | Path, family: str, seed: int, n_fram
     Parameters
     ----------
     out_dir : str or Path
-    family, seed, n_frames, config
+    family, seed, n_frames, config, style
         As for :func:`generate_sequence`.
     progress : bool
         Show a tqdm progress bar.
@@ -232,15 +336,17 @@ def write_synthetic_sequence(out_dir: str | Path, family: str, seed: int, n_fram
         ``out_dir``.
     """
     cfg = config or SynthConfig()
-    scene, traj = _prepare(family, seed, n_frames, cfg)
-    frames = _frames(scene, traj, family, seed, cfg)
+    st = get_style(style)
+    scene, traj = _prepare(family, seed, n_frames, cfg, st)
+    frames = _frames(scene, traj, family, seed, cfg, st)
     out_dir = Path(out_dir)
     writer = LayoutWriter(out_dir, cfg.intrinsics, depth_scale=cfg.depth_scale, overwrite=overwrite)
     writer.write_scene_mesh(scene.vertices, scene.faces)
-    writer.write_meta(sequence_meta(scene, family, seed, n_frames, cfg, traj))
+    writer.write_meta(sequence_meta(scene, family, seed, n_frames, cfg, traj, st))
     iterator = frames
     if progress:
-        iterator = tqdm(frames, total=n_frames, desc=f"synth {family}/{seed}", unit="frame")
+        label = family if st.name == DEFAULT_STYLE else f"{st.name}/{family}"
+        iterator = tqdm(frames, total=n_frames, desc=f"synth {label}/{seed}", unit="frame")
     for frame in iterator:
         writer.write(frame)
     writer.close()
