@@ -64,3 +64,33 @@ def test_synth_rejects_bad_arguments(tmp_path, args):
 def test_synth_rejects_zero_frames(tmp_path, capsys):
     assert main(["synth", "--scene", "kitchen", "--frames", "0", "--out", str(tmp_path / "o")]) == 2
     assert "--frames" in capsys.readouterr().err
+
+
+def test_synth_writes_a_heldout_sequence(tmp_path, capsys):
+    from pdcmap.data.layout import read_layout
+
+    out = tmp_path / "gallery"
+    rc = main(["synth", "--style", "heldout", "--scene", "gallery", "--seed", "2", "--frames", "2", "--size", "48x36",
+               "--mode", "rover", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    assert "wrote 2 frames of gallery (heldout style)" in capsys.readouterr().out
+    seq = read_layout(out)
+    assert seq.meta["style"] == "heldout" and seq.meta["trajectory"]["mode"] == "rover"
+    f = seq[1]
+    assert f.depth_gt is not None and f.hole_cause is not None and f.normals_gt is not None
+    assert f.boundary_gt is not None and f.material is not None
+    assert 0.25 <= f.T_WC[2, 3] <= 0.6
+    assert (out / "scene.ply").is_file()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--scene", "atrium"], "not a family of the training style"),
+    (["--style", "heldout", "--scene", "office"], "not a family of the heldout style"),
+    (["--style", "heldout", "--scene", "loft", "--mode", "handheld"], "not a camera mode of the heldout style"),
+    (["--scene", "office", "--mode", "orbit"], "not a camera mode of the training style"),
+])
+def test_synth_scene_and_mode_choices_depend_on_the_style(tmp_path, capsys, args, message):
+    argv = ["synth", "--out", str(tmp_path / "o"), "--frames", "1", "--size", "32x24", "--no-progress"] + args
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -126,3 +126,52 @@ def test_config_loads_from_nested_dicts():
         generate_sequence("garage", 0, 2)
     with pytest.raises(ValueError, match="n_frames"):
         generate_sequence("hall", 0, 0)
+
+
+def test_the_default_style_writes_what_it_always_wrote(tmp_path):
+    """Styles must not change the training generator: same seed streams, same files, no
+    ``style`` key in its meta.yaml (checked against a direct call of its parts)."""
+    from pdcmap.data.scenes import make_scene
+    from pdcmap.data.synth import TrainingStyle
+    from pdcmap.data.trajectory import plan_trajectory
+
+    cfg = SynthConfig(**SMALL)
+    dirs = [write_synthetic_sequence(tmp_path / name, "living_room", 2, 2, cfg, progress=False, style=style)
+            for name, style in (("none", None), ("name", "training"), ("object", TrainingStyle()))]
+    files = sorted(p.relative_to(dirs[0]) for p in dirs[0].rglob("*") if p.is_file())
+    assert len(files) > 10
+    for other in dirs[1:]:
+        assert sorted(p.relative_to(other) for p in other.rglob("*") if p.is_file()) == files
+        for rel in files:
+            assert (dirs[0] / rel).read_bytes() == (other / rel).read_bytes(), rel
+    from pdcmap.data.layout import read_layout
+
+    meta = read_layout(dirs[0]).meta
+    assert "style" not in meta and set(meta["config"]) == {"width", "height", "fps", "start_time", "depth_scale",
+                                                           "degradation", "scene", "trajectory", "render"}
+    # The seed streams are those of the generator before styles: [seed, family index, stream].
+    scene, traj = _prepare("living_room", 2, 5, cfg)
+    rng = np.random.default_rng(np.random.SeedSequence([2, SCENE_FAMILIES.index("living_room"), 1]))
+    direct = plan_trajectory(make_scene("living_room", 2, cfg.scene), 5, cfg.fps, rng, cfg.trajectory)
+    assert np.array_equal(traj.poses, direct.poses)
+
+
+def test_a_heldout_sequence_is_written_with_its_style_named(tmp_path):
+    from pdcmap.data.layout import read_layout
+
+    cfg = SynthConfig(**SMALL)
+    out = write_synthetic_sequence(tmp_path / "seq", "corridor", 3, 3, cfg, progress=False, style="heldout")
+    scene, frames = generate_sequence("corridor", 3, 3, cfg, style="heldout")
+    seq = read_layout(out)
+    assert len(seq) == 3
+    for f, g in zip(frames, seq):
+        np.testing.assert_allclose(g.depth_gt, f.depth_gt, atol=0.26e-3)
+        assert np.array_equal(g.rgb, f.rgb) and np.array_equal(g.hole_cause, f.hole_cause)
+        assert np.array_equal(g.material, f.material) and np.array_equal(g.boundary_gt, f.boundary_gt)
+    meta = seq.meta
+    assert meta["style"] == "heldout" and meta["family"] == "corridor" and meta["seed"] == 3
+    assert "scene" not in meta["config"] and "trajectory" not in meta["config"]
+    assert meta["config"]["heldout"]["trajectory"]["clearance"] == 0.35
+    assert meta["scene"]["style"] == "heldout" and len(meta["scene"]["bounds"]) == 2
+    assert meta["trajectory"]["mode"] in ("rover", "orbit", "scan")
+    assert (out / "scene.ply").is_file()
