@@ -14,7 +14,7 @@
                 pallet racks, work benches, a platform with steps, aisle markings
 ``open_office`` a T- or U-shaped floor 12-22 m across, flat or stepped ceiling, desk rows
                 with screens, round tables, felt partitions, a glass meeting box, cone plants
-``loft``        a 9-16 m room with cut corners under a 3.5-7 m gable with exposed beams, a
+``loft``        an 8-13 m room with cut corners under a 3-6.3 m gable with exposed beams, a
                 raised platform with steps, a kitchen island, lounge blocks, big windows
 =============== ==============================================================================
 
@@ -452,8 +452,8 @@ def _gallery(b: HeldoutBuilder, cfg: HeldoutSceneConfig) -> None:
             if not points_in_polygon(b.outline, p[None])[0]:
                 continue
             zc = b.ceiling_at(p)
-            b.mesh.cylinder((p[0], p[1], zc - 0.25), 0.05, 0.25, body, obstacle=False, segments=8)
-            b.add_light((p[0], p[1], zc - 0.4), b.u(0.35, 0.9))
+            b.mesh.cylinder((p[0], p[1], zc - 0.35), 0.05, 0.35, body, obstacle=False, segments=8)
+            b.add_light((p[0], p[1], zc - 0.5), b.u(0.35, 0.9))
     b.accent_lights(0.2)
 
 
@@ -727,12 +727,12 @@ def _open_office(b: HeldoutBuilder, cfg: HeldoutSceneConfig) -> None:
 
 
 def _loft(b: HeldoutBuilder, cfg: HeldoutSceneConfig) -> None:
-    W, D = b.u(9.0, 16.0), b.u(7.0, 12.0)
+    W, D = b.u(8.0, 13.0), b.u(6.0, 10.0)
     outline = _cut_rectangle(b, W, D, int(b.rng.integers(1, 3)))
-    low = b.u(3.2, 4.2)
+    low = b.u(3.0, 3.8)
     d = (outline[1] - outline[0]) / np.linalg.norm(outline[1] - outline[0])
     across = np.array([-d[1], d[0]])
-    profile = _profile(b, outline, "gable", low, low + b.u(1.2, 3.0), direction=across)
+    profile = _profile(b, outline, "gable", low, low + b.u(1.0, 2.5), direction=across)
     b.plan(outline, profile)
     windows = []
     if b.chance(cfg.window_probability + 0.2):

@@ -94,7 +94,7 @@ class HeldoutPalette:
         if kind == "slats":
             wood = _hsv(self._u(0.05, 0.1), self._u(0.35, 0.6), self._u(0.35, 0.7))
             return self._new("slats", color=wood, color2=self._shade(wood, 0.75), texture="slats",
-                             pattern_scale=self._u(0.06, 0.12), specular_strength=0.1, shininess=30.0)
+                             pattern_scale=self._u(0.12, 0.2), specular_strength=0.1, shininess=30.0)
         if kind == "corrugated":
             return self._new("corrugated", color=c, color2=self._shade(c, 0.6), texture="corrugated",
                              pattern_scale=self._u(0.1, 0.18), specular_strength=0.25, shininess=25.0)
@@ -225,13 +225,13 @@ class HeldoutPalette:
 
     def sky(self) -> HeldoutMaterial:
         return self._new("sky", color=_hsv(self._u(0.55, 0.62), self._u(0.15, 0.45), self._u(0.8, 0.95)),
-                         texture="mottled", pattern_scale=1.0, emissive=self._u(1.2, 2.2))
+                         texture="mottled", pattern_scale=1.0, emissive=self._u(0.8, 1.5))
 
     def exterior(self) -> HeldoutMaterial:
         """The building across the street, seen through windows (lit by daylight: emissive)."""
         c = _hsv(self._u(0, 1), self._u(0.1, 0.35), self._u(0.4, 0.7))
         return self._new("facade", color=c, color2=_hsv(0.58, 0.25, 0.35), texture="facade", pattern_scale=1.0,
-                         emissive=self._u(0.5, 0.9))
+                         emissive=self._u(0.35, 0.7))
 
     def paving(self) -> HeldoutMaterial:
         c = _hsv(self._u(0, 1), self._u(0, 0.1), self._u(0.35, 0.55))
