@@ -8,7 +8,11 @@ pixel sets:
 - ``all``: every pixel with valid ground truth;
 - ``holes``: raw depth invalid, ground truth valid (what completion is for);
 - ``valid``: raw depth and ground truth valid (reported for the sigma ratio
-  holes / valid, and in ``results.json``).
+  holes / valid, and in ``results.json``);
+- ``range_holes`` / ``other_holes``: the holes whose cause (synthetic frames'
+  ``hole_cause``) is the sensor's range, and all other holes (material, grazing,
+  shadow, edge). Range holes are what completion must extrapolate far into; the others
+  sit next to measured surfaces. Empty for frames without hole causes (real data).
 
 :meth:`CompletionEvaluation.write` puts a Markdown table in the style of the paper's
 Table I (``results.md``), the sparsification plots (method, oracle, random;
@@ -40,17 +44,19 @@ from pdcmap.completion.metrics import (
     ssim_map,
     valid_depth,
 )
-from pdcmap.data.frame import Sequence
+from pdcmap.data.frame import HOLE_RANGE, Sequence
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.io_utils import atomic_write_text, write_figure_png
 
-REGIONS: tuple[str, ...] = ("all", "holes", "valid")
+REGIONS: tuple[str, ...] = ("all", "holes", "valid", "range_holes", "other_holes")
 REGION_TITLES = {
     "all": "All pixels with valid ground truth",
     "holes": "Hole pixels (raw depth invalid, ground truth valid)",
     "valid": "Measured pixels (raw depth and ground truth valid)",
+    "range_holes": "Range holes (no depth because beyond the sensor's range)",
+    "other_holes": "Other holes (material, grazing, shadow, edge)",
 }
-TABLE_REGIONS: tuple[str, ...] = ("all", "holes")
+TABLE_REGIONS: tuple[str, ...] = ("all", "holes", "range_holes", "other_holes")
 CONVENTION = (
     "Metrics on pixels with valid ground truth, pooled over all frames (every pixel weighs the same). "
     "Error = predicted - true depth (m); a pixel left without prediction counts as depth 0. "
@@ -178,16 +184,21 @@ def evaluate_completion(
                 res.seconds += time.perf_counter() - t0
                 res.n_frames += len(frames)
                 for frame, (pred, sigma) in zip(frames, outputs):
-                    _add_frame(res, frame.depth, frame.depth_gt, pred, sigma)
+                    _add_frame(res, frame.depth, frame.depth_gt, pred, sigma, frame.hole_cause)
             bar.update(len(chunk))
     names = [seq.location for seq in sequences]
     return CompletionEvaluation(results, [str(n) for n in names], len(plan), config)
 
 
-def _add_frame(res: MethodResult, raw: np.ndarray, gt: np.ndarray, pred: np.ndarray, sigma: np.ndarray) -> None:
+def _add_frame(res: MethodResult, raw: np.ndarray, gt: np.ndarray, pred: np.ndarray, sigma: np.ndarray,
+               hole_cause: np.ndarray | None = None) -> None:
     ssim_values = ssim_map(pred, gt)
     measured = valid_depth(raw)
     regions = {"all": None, "holes": ~measured, "valid": measured}
+    if hole_cause is not None:
+        beyond_range = np.asarray(hole_cause) == HOLE_RANGE
+        regions["range_holes"] = ~measured & beyond_range
+        regions["other_holes"] = ~measured & ~beyond_range
     for region, mask in regions.items():
         res.regions[region].update(pred, gt, sigma, region=mask, ssim_values=ssim_values)
 
@@ -260,6 +271,8 @@ class CompletionEvaluation:
                   "δ1.05 | δ1.10 | δ1.25 | δ1.25² | δ1.25³ | ≤1σ | ≤2σ | ≤3σ | pixels |")
         rule = "|" + "---|" * (header.count("|") - 1)
         for region in TABLE_REGIONS:
+            if all(self.metrics(name, region)["n_pixels"] == 0 for name in self.methods):
+                continue  # e.g. hole causes on real frames
             lines += [f"## {REGION_TITLES[region]}", "", header, rule]
             for name in self.methods:
                 m = self.metrics(name, region)

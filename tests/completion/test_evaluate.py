@@ -87,3 +87,29 @@ def test_completion_eval_config_refuses_values_below_one(bad):
     with pytest.raises(ConfigError, match="at least 1") as info:
         EvaluationConfig(**bad)
     assert isinstance(info.value, ValueError)
+
+
+def test_range_and_other_holes_split_the_holes_by_cause(holey_sequence):
+    from dataclasses import replace
+
+    from pdcmap.data.frame import HOLE_MATERIAL, HOLE_RANGE
+
+    frames = []
+    for f in holey_sequence:
+        cause = np.where(f.depth == 0, HOLE_MATERIAL, 0).astype(np.uint8)
+        cause[:, : f.depth.shape[1] // 2][f.depth[:, : f.depth.shape[1] // 2] == 0] = HOLE_RANGE
+        frames.append(replace(f, hole_cause=cause))
+    seq = InMemorySequence(frames)
+    ev = evaluate_completion([seq], {"ipbasic": get_baseline("ipbasic")}, progress=False)
+    n_range = sum(int(((f.depth == 0) & (f.hole_cause == HOLE_RANGE)).sum()) for f in frames)
+    holes, rng, other = (ev.metrics("ipbasic", r) for r in ("holes", "range_holes", "other_holes"))
+    assert rng["n_pixels"] == n_range > 0
+    assert rng["n_pixels"] + other["n_pixels"] == holes["n_pixels"]
+    # The pooled squared errors of the two parts add up to those of all holes.
+    assert (rng["rmse"] ** 2 * rng["n_pixels"] + other["rmse"] ** 2 * other["n_pixels"]) == pytest.approx(
+        holes["rmse"] ** 2 * holes["n_pixels"], rel=1e-9)
+    assert "Range holes" in ev.markdown() and "Other holes" in ev.markdown()
+    # Without hole causes (real frames) the two regions are empty and left out of the table.
+    plain = evaluate_completion([holey_sequence], {"ipbasic": get_baseline("ipbasic")}, progress=False)
+    assert plain.metrics("ipbasic", "range_holes")["n_pixels"] == 0
+    assert "Range holes" not in plain.markdown()
