@@ -12,15 +12,19 @@ A checkpoint is a ``torch.save`` dictionary (loadable with ``weights_only=True``
     train_config  (training) the TrainConfig as a dict
     state         (training) progress, optimiser, scheduler, RNG, best-epoch records
 
-Files are written atomically. Reading a truncated or foreign file, or loading weights
-into a network of another architecture, raises :class:`pdcmap.errors.CheckpointError`
-naming the file and the mismatch.
+Files are written atomically. ``torch.save`` writes a zip archive whose members carry
+CRC-32 checksums, but ``torch.load`` does not check them: a file with flipped bytes
+loads silently with wrong weights. :func:`load_checkpoint` therefore checks every
+member's CRC first (:func:`check_archive`). Reading a truncated, corrupt or foreign
+file, or loading weights into a network of another architecture, raises
+:class:`pdcmap.errors.CheckpointError` naming the file and the problem.
 """
 
 from __future__ import annotations
 
 import datetime
 import io
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +102,31 @@ def save_checkpoint(path: str | Path, checkpoint: dict[str, Any]) -> Path:
     return path
 
 
+def check_archive(path: str | Path) -> None:
+    """Raise :class:`CheckpointError` unless ``path`` is a zip archive whose members all
+    match their CRC-32 checksums.
+
+    ``torch.load`` reads the members without checking their checksums, so this is what
+    catches a checkpoint damaged on disk or in a copy. Reading the whole file once costs
+    about a millisecond per megabyte.
+    """
+    path = Path(path)
+    try:
+        if not zipfile.is_zipfile(path):
+            raise CheckpointError(path, "is not a zip archive (as torch.save writes checkpoints): the file is "
+                                        "truncated or corrupt, or not a pdcmap checkpoint")
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except CheckpointError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, NotImplementedError) as exc:
+        raise CheckpointError(path, f"cannot be read as a zip archive; the file is truncated or corrupt "
+                                    f"({type(exc).__name__}: {exc})") from None
+    if bad is not None:
+        raise CheckpointError(path, f"is corrupt: archive member {bad!r} fails its CRC check (the file was "
+                                    "damaged after it was written); use an intact copy or train it again")
+
+
 def load_checkpoint(path: str | Path, kind: str | None = None) -> dict[str, Any]:
     """Read and check a checkpoint.
 
@@ -111,12 +140,14 @@ def load_checkpoint(path: str | Path, kind: str | None = None) -> dict[str, Any]
     Raises
     ------
     CheckpointError
-        Missing, truncated or corrupt file; not a pdcmap checkpoint; unknown version;
-        wrong kind; invalid model configuration.
+        Missing, truncated or corrupt file (a member failing its CRC check,
+        :func:`check_archive`); not a pdcmap checkpoint; unknown version; wrong kind;
+        invalid model configuration.
     """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(path, "checkpoint file not found")
+    check_archive(path)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises RuntimeError, EOFError, UnpicklingError...

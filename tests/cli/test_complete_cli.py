@@ -101,6 +101,20 @@ def test_complete_and_eval_with_a_checkpoint(tmp_path, holey_layout, tiny_checkp
     assert rc == 2 and "missing.pt" in capsys.readouterr().err
 
 
+def test_complete_refuses_a_corrupt_checkpoint(tmp_path, holey_layout, tiny_checkpoint, capsys):
+    data = bytearray(tiny_checkpoint.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 64] = bytes(b ^ 0xFF for b in data[middle:middle + 64])
+    flipped = tmp_path / "flipped.pt"
+    flipped.write_bytes(bytes(data))
+    out = tmp_path / "o"
+    rc = cli.main(["complete", str(holey_layout), "--out", str(out), "--checkpoint", str(flipped),
+                   "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "flipped.pt" in err and "corrupt" in err
+    assert not (out / "depth_completed").exists()
+
+
 def test_show_draws_the_completion_panel(tmp_path, holey_layout, capsys):
     png = tmp_path / "live.png"
     assert cli.main(["show", str(holey_layout), "--frame", "1", "--method", "telea", "--out", str(png)]) == 0

@@ -92,3 +92,38 @@ def test_missing_default_model_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setattr(pipeline, "DEFAULT_MODEL", tmp_path / "default.pt")
     with pytest.raises(CheckpointError, match="default model is missing"):
         CompletionPipeline.from_checkpoint(None)
+
+
+def _flip_middle(data: bytes, n: int = 64) -> bytes:
+    middle = len(data) // 2
+    return data[:middle] + bytes(b ^ 0xFF for b in data[middle:middle + n]) + data[middle + n:]
+
+
+def test_flipped_bytes_are_detected(model_file, tmp_path):
+    # torch.load does not check the zip CRCs: without a check these weights load silently.
+    path, _, _ = model_file
+    bad = tmp_path / "flipped.pt"
+    bad.write_bytes(_flip_middle(path.read_bytes()))
+    with pytest.raises(CheckpointError, match="corrupt.*CRC") as info:
+        load_checkpoint(bad)
+    assert str(bad) in str(info.value)
+    with pytest.raises(CheckpointError, match="corrupt"):
+        CompletionPipeline.from_checkpoint(bad)
+
+
+def test_flipped_shipped_model_is_detected(tmp_path):
+    # The case of issue 14: 64 bytes flipped in the middle of the shipped model.
+    from pdcmap.completion.pipeline import DEFAULT_MODEL
+
+    bad = tmp_path / "flipped.pt"
+    bad.write_bytes(_flip_middle(DEFAULT_MODEL.read_bytes()))
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_checkpoint(bad)
+
+
+def test_not_a_zip_file(tmp_path):
+    text = tmp_path / "text.pt"
+    text.write_bytes(b"\x80\x02}q\x00." + b"not a zip" * 10)
+    with pytest.raises(CheckpointError, match="not a zip archive") as info:
+        load_checkpoint(text)
+    assert str(text) in str(info.value)
