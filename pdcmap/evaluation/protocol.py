@@ -177,7 +177,8 @@ def _map_and_measure(sequence: Sequence, tracks: list[str], map_config: MapConfi
                                               config.section_axis, section_value, i)
 
     mapper = SequenceMapper(sequence, tracks, map_config, out_dir, completion=completion, fusion=config.fusion,
-                            save_every=config.save_every, volume_every=volume_every, progress=progress,
+                            save_every=config.save_every, volume_every=volume_every,
+                            free_prob=config.evaluated_free_prob, progress=progress,
                             on_step=on_step, map_factory=map_factory, map_loader=map_loader,
                             fingerprint={"protocol": protocol, "curve_every": config.curve_every,
                                          "section": [config.section_axis, section_value, section_frame],

@@ -29,7 +29,7 @@ from tqdm import tqdm
 from pdcmap.completion.sources import CachedCompletion, CompletionSource
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.evaluation.compare import FREE_PROB_EVALUATED
+from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, prob_to_log_odds
 from pdcmap.evaluation.frame_fusion import GROUND_TRUTH, check_frame_pose, fused_inputs, integrate_fused
 from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusionConfig, check_strategy
 from pdcmap.evaluation.outputs import write_records_csv
@@ -87,6 +87,11 @@ class SequenceMapper:
     volume_every : int
         Record free/occupied volume every this many frames (and at the last frame);
         0 = never.
+    free_prob : float
+        Occupancy probability below which a voxel counts as free in the recorded volumes
+        (``FrameRecord.free_m3``); the protocols pass their
+        ``EvaluationConfig.evaluated_free_prob`` so that ``frames.csv`` and
+        ``results.json`` agree.
     progress : bool
         Show a tqdm progress bar.
     on_step : callable, optional
@@ -98,8 +103,8 @@ class SequenceMapper:
 
     def __init__(self, sequence: Sequence, tracks: Iterable[str], map_config: MapConfig, out_dir: str | Path,
                  completion: CompletionSource | None = None, fusion: FusionConfig | None = None,
-                 save_every: int = 50, volume_every: int = 1, progress: bool = True,
-                 on_step: StepHook | None = None, map_factory: Callable[[], OccupancyMap] | None = None,
+                 save_every: int = 50, volume_every: int = 1, free_prob: float = FREE_PROB_EVALUATED,
+                 progress: bool = True, on_step: StepHook | None = None, map_factory: Callable[[], OccupancyMap] | None = None,
                  map_loader: Callable[[Path], OccupancyMap] | None = None, fingerprint: dict | None = None):
         self.sequence = sequence
         self.tracks = list(tracks)
@@ -123,6 +128,8 @@ class SequenceMapper:
         self.completion = CachedCompletion(completion) if completion is not None else None
         self.save_every = int(save_every)
         self.volume_every = int(volume_every)
+        prob_to_log_odds(free_prob)  # raises ConfigError outside (0, 1)
+        self.free_prob = float(free_prob)
         self.progress = progress
         self.on_step = on_step
         self.map_factory = map_factory or _default_map_factory(map_config)
@@ -134,6 +141,7 @@ class SequenceMapper:
             "sequence": str(sequence.name),
             "map_config": to_plain(map_config),
             "fusion": to_plain(self.fusion),
+            "free_prob": self.free_prob,
             "completion": completion.description if completion is not None and needs else None,
             **(fingerprint or {}),
         }
@@ -244,7 +252,7 @@ class SequenceMapper:
                     if record_volume:
                         records.append(FrameRecord(
                             frame=i, timestamp=float(frame.timestamp), track=name,
-                            free_m3=float(maps[name].free_volume(FREE_PROB_EVALUATED)),
+                            free_m3=float(maps[name].free_volume(self.free_prob)),
                             occupied_m3=float(maps[name].occupied_volume()), integrate_ms=ms))
                 if self.on_step is not None:
                     self.on_step(i, frame, maps, extra)
@@ -266,7 +274,8 @@ def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_d
                  save_every: int = 50, resume: bool = False, progress: bool = True,
                  map_factory: Callable[[], OccupancyMap] | None = None,
                  map_loader: Callable[[Path], OccupancyMap] | None = None,
-                 on_step: StepHook | None = None, keep_checkpoint: bool = False) -> MapperResult:
+                 on_step: StepHook | None = None, keep_checkpoint: bool = False,
+                 free_prob: float = FREE_PROB_EVALUATED) -> MapperResult:
     """Map ``sequence`` with one strategy; writes ``OUT/map.pdcmap`` and ``OUT/frames.csv``.
 
     Parameters
@@ -285,6 +294,9 @@ def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_d
     keep_checkpoint : bool
         Keep ``OUT/checkpoint/`` after the run (default: delete it once ``map.pdcmap``
         is written).
+    free_prob : float
+        Threshold of the free volume recorded in ``frames.csv`` (DESIGN §3.7's
+        evaluated threshold by default).
 
     Returns
     -------
@@ -293,7 +305,8 @@ def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_d
     """
     out_dir = Path(out_dir)
     mapper = SequenceMapper(sequence, [strategy], map_config, out_dir, completion=completion,
-                            fusion=fusion, save_every=save_every, volume_every=1, progress=progress,
+                            fusion=fusion, save_every=save_every, volume_every=1, free_prob=free_prob,
+                            progress=progress,
                             on_step=on_step, map_factory=map_factory, map_loader=map_loader)
     result = mapper.run(resume=resume)
     result.maps[strategy].save(out_dir / "map.pdcmap")

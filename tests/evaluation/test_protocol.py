@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -141,3 +142,16 @@ def test_discover_frames():
     assert discover_frames(4) == {"25": 0, "50": 1, "75": 2, "100": 3}
     assert discover_frames(1) == {"25": 0, "50": 0, "75": 0, "100": 0}
     assert discover_frames(95)["100"] == 94
+
+
+def test_discover_frames_csv_uses_the_configured_threshold(tmp_path):
+    # frames.csv and results.json must measure free space with the same threshold.
+    seq = room_sequence(4)
+    config = EvaluationConfig(strategies=["R"], curve_every=100, evaluated_free_prob=0.2)
+    results = discover(seq, map_config(), tmp_path, config=config, progress=False)
+    with open(tmp_path / "frames.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["track"] == "R"]
+    last = float(rows[-1]["free_m3"])
+    assert last == pytest.approx(results["strategies"]["R"]["free_m3_at"]["100"], rel=1e-12)
+    strict = OccupancyMap.load(tmp_path / "maps" / "R.pdcmap").free_volume(0.0004)
+    assert last > strict  # a looser threshold counts more voxels as free
