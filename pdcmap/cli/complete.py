@@ -49,7 +49,13 @@ def run(args: argparse.Namespace) -> int:
     )
     per_frame = (f", {1000 * summary.seconds_per_frame:.0f} ms per frame"
                  if summary.n_computed else "")
-    resumed = f" ({summary.n_resumed} kept from an earlier run)" if summary.n_resumed else ""
+    earlier = []
+    if summary.n_resumed:
+        earlier.append(f"{summary.n_resumed} kept from an earlier run")
+    if summary.redone:
+        why = ", ".join(f"{reason}: {n}" for reason, n in sorted(summary.redone.items()))
+        earlier.append(f"{sum(summary.redone.values())} redone ({why})")
+    resumed = f" ({'; '.join(earlier)})" if earlier else ""
     print(f"completed {summary.n_frames} frames with {source.method}{resumed} into {summary.out_dir}"
           f" in {summary.seconds:.1f} s{per_frame}")
     return 0

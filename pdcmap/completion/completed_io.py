@@ -12,6 +12,10 @@ timestamp, written ``%.6f``):
 - ``completion.yaml``: format, version, method, checkpoint, source, depth scale,
   camera, frame count and a fingerprint of the source's timestamps, and whether the
   run finished;
+- ``frames.sha256``: one line per frame, ``timestamp inputs others depth sigma``: the
+  SHA-256 of the source frame's colour and depth (what the completion is computed
+  from), of the rest of the source frame (pose, timestamp, ground truth: what the copy
+  holds), and of the two PNG files as written (see :class:`SourceDigests`);
 - unless written with ``copy_source=False``: the source frames themselves in the pdcmap
   layout (``rgb.txt``, ``depth.txt``, ``groundtruth.txt``, ``intrinsics.txt``, ground
   truth if any, ``scene.ply`` / ``meta.yaml`` if the source has them), so that
@@ -19,21 +23,28 @@ timestamp, written ``%.6f``):
   Without the copy, :func:`read_completion` opens the source named in
   ``completion.yaml``.
 
-Writing is resumable: each image is written atomically, and a frame whose two images
-exist is not computed again; the index files and ``complete: true`` are written last,
-so an interrupted folder is never mistaken for a finished one. :func:`read_completion`
+Writing is resumable: each image is written atomically, and its record appended once
+both are written. A resumed run keeps a frame only if its record is there, the source
+frame still has the recorded colour and depth, and both images still have the recorded
+bytes; any other frame is computed again (a changed source, a truncated or damaged
+image). A finished copy of the source is kept only if no source frame changed. The
+index files and ``complete: true`` are written last, so an interrupted folder is never
+mistaken for a finished one. :func:`read_completion`
 returns a :class:`CompletionSequence` whose frames carry ``extras['depth_completed']``
 and ``extras['sigma']``; a folder that is unfinished, has fewer frames than its source,
-images of another resolution, or does not match the sequence it is used with is a
+images of another resolution, or does not match the sequence it is used with (other
+timestamps, or a frame whose colour or depth differ from the recorded ones) is a
 :class:`~pdcmap.errors.DataError` that says so.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import time
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +53,9 @@ import yaml
 from tqdm import tqdm
 
 from pdcmap.completion.methods import Completer, complete_many
-from pdcmap.data.frame import Frame, Intrinsics, Sequence
-from pdcmap.data.imageio import read_depth_png, read_uint16_png, write_depth_png, write_png
+from pdcmap.data.frame import FRAME_PARTS, Frame, Intrinsics, Sequence, frame_digest
+from pdcmap.data.imageio import (decode_depth, encode_depth, read_depth_png, read_uint16_png, write_depth_png,
+                                 write_png)
 from pdcmap.data.layout import LayoutWriter, read_layout
 from pdcmap.data.open import open_sequence
 from pdcmap.data.poses import format_timestamp
@@ -58,7 +70,10 @@ DEPTH_DIR = "depth_completed"
 SIGMA_DIR = "sigma"
 DEPTH_INDEX = "depth_completed.txt"
 SIGMA_INDEX = "sigma.txt"
+RECORDS_FILE = "frames.sha256"
 TUM_DEPTH_SCALE = 5000.0
+_RECORDS_HEADER = ("# pdcmap completion records: SHA-256 of each frame's source and of its written images\n"
+                   "# timestamp inputs(rgb,depth) others(pose,timestamp,ground truth) depth_png sigma_png\n")
 # Files of the copied source layout (pdcmap.data.layout) a completion folder may hold.
 _LAYOUT_ENTRIES = ("rgb.txt", "depth.txt", "depth_gt.txt", "groundtruth.txt", "intrinsics.txt", "scene.ply",
                    "meta.yaml", "rgb", "depth", "depth_gt", "normals_gt", "boundary_gt", "material", "hole_cause")
@@ -141,8 +156,90 @@ def _write_index(path: Path, header: str, folder: str, stamps: list[str], scale:
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
+#: Parts of a source frame a completion is computed from: a change redoes the frame.
+COMPLETION_INPUTS = ("rgb", "depth")
+_OTHER_PARTS = tuple(p for p in FRAME_PARTS if p not in COMPLETION_INPUTS)
+
+# Why a resumed run computes a frame (again); the keys of CompletionSummary.redone.
+NOT_WRITTEN = "not written yet"
+NO_RECORD = "no record of its source"
+SOURCE_CHANGED = "source changed"
+OUTPUT_DAMAGED = "output damaged"
+
+
+@dataclass(frozen=True)
+class SourceDigests:
+    """SHA-256 digests (:func:`pdcmap.data.frame.frame_digest`) of a source frame.
+
+    Attributes
+    ----------
+    inputs : str
+        Of its colour and depth (:data:`COMPLETION_INPUTS`) as the copy of the source
+        stores them (depth quantised to the copy's depth scale), so that the source and
+        its copy give the same digest: what the completion is computed from.
+    others : str
+        Of the rest (pose, timestamp, ground truth): what the copy of the source holds
+        beside them.
+    """
+
+    inputs: str
+    others: str
+
+    @classmethod
+    def of(cls, frame: Frame, depth_scale: float) -> "SourceDigests":
+        """The digests of ``frame``, whose copy stores depth at ``depth_scale`` units/m."""
+        return cls(inputs_digest(frame, depth_scale), frame_digest(frame, _OTHER_PARTS))
+
+
+def inputs_digest(frame: Frame, depth_scale: float) -> str:
+    """:attr:`SourceDigests.inputs` of ``frame``: the SHA-256 of its colour and of its
+    depth quantised to ``depth_scale`` (what a copy at that scale reads back)."""
+    stored = decode_depth(encode_depth(frame.depth, depth_scale), depth_scale)
+    return frame_digest(frame.with_depth(stored), COMPLETION_INPUTS)
+
+
+@dataclass(frozen=True)
+class _Record:
+    source: SourceDigests
+    depth_sha256: str
+    sigma_sha256: str
+
+    def line(self, stamp: str) -> str:
+        return f"{stamp} {self.source.inputs} {self.source.others} {self.depth_sha256} {self.sigma_sha256}\n"
+
+
+def _file_sha256(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def _read_records(path: Path) -> dict[str, _Record]:
+    """The records of ``frames.sha256`` by timestamp (a later line wins; a line that is
+    not five fields, as a kill mid-append leaves, is ignored: its frame is redone)."""
+    records: dict[str, _Record] = {}
+    try:
+        text = path.read_text(encoding="ascii", errors="replace")
+    except FileNotFoundError:
+        return records
+    except OSError as exc:
+        raise DataError(path, f"cannot read the completion records ({exc.strerror or exc})") from None
+    for line in text.splitlines():
+        fields = line.split()
+        if line.startswith("#") or len(fields) != 5 or not all(len(f) == 64 for f in fields[1:]):
+            continue
+        stamp, inputs, others, depth, sigma = fields
+        records[stamp] = _Record(SourceDigests(inputs, others), depth, sigma)
+    return records
+
+
 class CompletionWriter:
     """Writes the completed depth and sigma of a sequence's frames, resumably.
+
+    Each frame's images are recorded with the digests of its source frame and of the
+    files (``frames.sha256``); :meth:`redo_reason` tells a resumed run which frames it
+    can keep.
 
     Parameters
     ----------
@@ -188,6 +285,8 @@ class CompletionWriter:
             "last_timestamp": self.stamps[-1] if self.stamps else None,
             "stamps_sha1": _fingerprint(self.stamps),
             "copied_source": bool((info or {}).get("copied_source", False)),
+            # Depth scale of the copy of the source, and of the recorded source digests.
+            "source_depth_scale": float((info or {}).get("source_depth_scale") or TUM_DEPTH_SCALE),
             "complete": False,
         }
         for key in ("method", "checkpoint", "source"):
@@ -198,6 +297,9 @@ class CompletionWriter:
         (self.out_dir / DEPTH_DIR).mkdir(parents=True, exist_ok=True)
         (self.out_dir / SIGMA_DIR).mkdir(parents=True, exist_ok=True)
         _write_meta(self.out_dir, self.meta)
+        self._records_path = self.out_dir / RECORDS_FILE
+        self._records = _read_records(self._records_path) if self.previous is not None else {}
+        self._start_records()
 
     def _prepare(self, overwrite: bool) -> None:
         out = self.out_dir
@@ -230,7 +332,7 @@ class CompletionWriter:
         for name in (DEPTH_DIR, SIGMA_DIR, *_LAYOUT_ENTRIES):
             if (out / name).is_dir() and not (out / name).is_symlink():
                 shutil.rmtree(out / name)
-        for name in (DEPTH_INDEX, SIGMA_INDEX, META_FILE, *_LAYOUT_ENTRIES):
+        for name in (DEPTH_INDEX, SIGMA_INDEX, RECORDS_FILE, META_FILE, *_LAYOUT_ENTRIES):
             if (out / name).is_file() or (out / name).is_symlink():
                 (out / name).unlink()
 
@@ -238,17 +340,74 @@ class CompletionWriter:
         stamp = self.stamps[index]
         return self.out_dir / DEPTH_DIR / f"{stamp}.png", self.out_dir / SIGMA_DIR / f"{stamp}.png"
 
+    def _start_records(self) -> None:
+        # Appends go after a complete line: a line torn by a kill must not swallow the next.
+        path = self._records_path
+        if not path.is_file() or path.stat().st_size == 0:
+            atomic_write_text(path, _RECORDS_HEADER + "".join(r.line(s) for s, r in self._records.items()))
+            return
+        with open(path, "rb") as handle:
+            handle.seek(-1, os.SEEK_END)
+            torn = handle.read(1) != b"\n"
+        if torn:
+            with open(path, "a", encoding="ascii") as handle:
+                handle.write("\n")
+
     def is_done(self, index: int) -> bool:
-        """Whether frame ``index`` was written (by this run or an interrupted earlier one)."""
+        """Whether frame ``index`` has both images and a record (written by this run or
+        an earlier one; :meth:`redo_reason` checks that they are still right)."""
         depth_path, sigma_path = self._paths(index)
-        return depth_path.is_file() and sigma_path.is_file()
+        return self.stamps[index] in self._records and depth_path.is_file() and sigma_path.is_file()
 
     def n_done(self) -> int:
         """Number of frames written so far."""
         return sum(self.is_done(i) for i in range(len(self.stamps)))
 
-    def write(self, index: int, depth: np.ndarray, sigma: np.ndarray) -> None:
-        """Write frame ``index``'s completed depth and sigma (metres), each atomically."""
+    def recorded_source(self, index: int) -> SourceDigests | None:
+        """The digests of the source frame ``index``'s images were computed from, or None."""
+        record = self._records.get(self.stamps[index])
+        return record.source if record is not None else None
+
+    def source_digests(self, frame: Frame) -> SourceDigests:
+        """The digests of a source frame as this folder records them."""
+        return SourceDigests.of(frame, self.meta["source_depth_scale"])
+
+    def redo_reason(self, index: int, source: SourceDigests) -> str | None:
+        """Why frame ``index`` must be computed (again), or None to keep its images.
+
+        Parameters
+        ----------
+        index : int
+        source : SourceDigests
+            Of the source frame as it is now.
+
+        Returns
+        -------
+        str or None
+            :data:`NOT_WRITTEN`, :data:`NO_RECORD` (images of an interrupted write or of
+            an older pdcmap), :data:`SOURCE_CHANGED` (the frame's colour or depth differ
+            from the recorded ones) or :data:`OUTPUT_DAMAGED` (an image is missing or
+            not the recorded bytes: truncated, damaged); None when everything matches.
+        """
+        depth_path, sigma_path = self._paths(index)
+        record = self._records.get(self.stamps[index])
+        if record is None:
+            return NO_RECORD if depth_path.exists() or sigma_path.exists() else NOT_WRITTEN
+        if record.source.inputs != source.inputs:
+            return SOURCE_CHANGED
+        if _file_sha256(depth_path) != record.depth_sha256 or _file_sha256(sigma_path) != record.sigma_sha256:
+            return OUTPUT_DAMAGED
+        return None
+
+    def keep(self, index: int, source: SourceDigests) -> None:
+        """Keep frame ``index``'s images (:meth:`redo_reason` gave None) and record
+        ``source`` as its source (its pose or ground truth may have changed)."""
+        stamp = self.stamps[index]
+        self._records[stamp] = _Record(source, self._records[stamp].depth_sha256, self._records[stamp].sigma_sha256)
+
+    def write(self, index: int, depth: np.ndarray, sigma: np.ndarray, source: SourceDigests) -> None:
+        """Write frame ``index``'s completed depth and sigma (metres), each atomically,
+        then record them with ``source``, the digests of the frame they come from."""
         depth = np.asarray(depth, dtype=np.float32)
         sigma = np.asarray(sigma, dtype=np.float32)
         if depth.shape != self.shape or sigma.shape != self.shape:
@@ -258,9 +417,17 @@ class CompletionWriter:
         stored = np.where(np.isfinite(depth) & (depth > 0) & (depth * self.depth_scale < 65535.5), depth, 0.0)
         write_png(sigma_path, encode_sigma(sigma, stored, self.depth_scale))
         write_depth_png(depth_path, stored, self.depth_scale)
+        record = _Record(source, _file_sha256(depth_path), _file_sha256(sigma_path))
+        stamp = self.stamps[index]
+        self._records[stamp] = record
+        with open(self._records_path, "a", encoding="ascii") as handle:
+            handle.write(record.line(stamp))
+            handle.flush()
+            os.fsync(handle.fileno())
 
     def close(self) -> None:
-        """Write the index files and mark the folder complete.
+        """Write the records (one line per frame), the index files, and mark the folder
+        complete.
 
         Raises
         ------
@@ -271,6 +438,7 @@ class CompletionWriter:
         if missing:
             raise DataError(self.out_dir, f"{len(missing)} of {len(self.stamps)} frames are not written yet "
                                           f"(first: {missing[0]})")
+        atomic_write_text(self._records_path, _RECORDS_HEADER + "".join(self._records[s].line(s) for s in self.stamps))
         _write_index(self.out_dir / DEPTH_INDEX, "completed depth maps", DEPTH_DIR, self.stamps, self.depth_scale)
         _write_index(self.out_dir / SIGMA_INDEX, "completion standard deviation (metres * depth_scale)",
                      SIGMA_DIR, self.stamps, self.depth_scale)
@@ -292,6 +460,9 @@ class CompletionSummary:
         Frames completed by this run.
     n_resumed : int
         Frames already written by an earlier run and kept.
+    redone : dict of str to int
+        Frames an earlier run had written that were computed again, by reason
+        (:data:`NO_RECORD`, :data:`SOURCE_CHANGED`, :data:`OUTPUT_DAMAGED`).
     seconds : float
         Wall time of the run.
     seconds_per_frame : float
@@ -304,6 +475,7 @@ class CompletionSummary:
     n_resumed: int
     seconds: float
     seconds_per_frame: float
+    redone: dict[str, int] = field(default_factory=dict)
 
 
 def _source_path(sequence: Sequence) -> Path | None:
@@ -360,50 +532,63 @@ def complete_sequence(
     info = dict(info or {})
     info.setdefault("source", str(source) if source is not None else sequence.name)
     info["copied_source"] = bool(copy_source)
+    copy_scale = float(source_scale or TUM_DEPTH_SCALE)
+    info["source_depth_scale"] = copy_scale
     writer = CompletionWriter(out_dir, stamps, sequence.intrinsics, completion_depth_scale(source_scale),
                               info=info, overwrite=overwrite)
     layout = None
     previous = writer.previous or {}
+    checked: dict[int, tuple[SourceDigests, str | None]] = {}
     if previous.get("complete") and previous.get("copied_source"):
-        info["copied_source"] = writer.meta["copied_source"] = True  # the finished copy stays valid
-        copy_source = False
+        # The finished copy stays valid if no source frame changed: check them all first.
+        for i in tqdm(range(len(stamps)), desc="checking the earlier completion", unit="frame",
+                      disable=not progress):
+            digests = writer.source_digests(sequence[i])
+            checked[i] = (digests, writer.redo_reason(i, digests))
+        unchanged = all(writer.recorded_source(i) == digests for i, (digests, _) in checked.items())
+        copy_source = not unchanged  # a stale copy is rewritten, whatever this run was asked
+        info["copied_source"] = writer.meta["copied_source"] = True
     if copy_source:
-        layout = LayoutWriter(out_dir, sequence.intrinsics, depth_scale=float(source_scale or TUM_DEPTH_SCALE),
-                              overwrite=True)
+        layout = LayoutWriter(out_dir, sequence.intrinsics, depth_scale=copy_scale, overwrite=True)
     name = str(info.get("method") or type(method).__name__)
     start = time.perf_counter()
     spent = 0.0
     computed = resumed = 0
-    pending: list[tuple[int, np.ndarray, np.ndarray]] = []
+    redone: Counter[str] = Counter()
+    pending: list[tuple[int, Frame, SourceDigests]] = []
 
     def flush() -> None:
         nonlocal spent, computed
         if not pending:
             return
         t0 = time.perf_counter()
-        outputs = complete_many(method, [p[1] for p in pending], [p[2] for p in pending], name)
+        outputs = complete_many(method, [p[1].rgb for p in pending], [p[1].depth for p in pending], name)
         spent += time.perf_counter() - t0
-        for (i, _, _), (depth, sigma) in zip(pending, outputs):
-            writer.write(i, depth, sigma)
+        for (i, _, digests), (depth, sigma) in zip(pending, outputs):
+            writer.write(i, depth, sigma, digests)
         computed += len(pending)
         bar.update(len(pending))
         pending.clear()
 
     with tqdm(total=len(stamps), desc=f"complete ({name})", unit="frame", disable=not progress) as bar:
         for i in range(len(stamps)):
-            done = writer.is_done(i)
-            if done and layout is None:
+            frame = None
+            if i in checked and layout is None:
+                digests, reason = checked[i]
+            else:
+                frame = sequence[i]
+                if layout is not None:
+                    layout.write(frame)
+                digests = writer.source_digests(frame)
+                reason = writer.redo_reason(i, digests)
+            if reason is None:
+                writer.keep(i, digests)
                 resumed += 1
                 bar.update(1)
                 continue
-            frame = sequence[i]
-            if layout is not None:
-                layout.write(frame)
-            if done:
-                resumed += 1
-                bar.update(1)
-                continue
-            pending.append((i, frame.rgb, frame.depth))
+            if reason != NOT_WRITTEN:
+                redone[reason] += 1
+            pending.append((i, frame if frame is not None else sequence[i], digests))
             if len(pending) >= batch_size:
                 flush()
         flush()
@@ -412,7 +597,7 @@ def complete_sequence(
         layout.close()
     writer.close()
     return CompletionSummary(out_dir, len(stamps), computed, resumed, time.perf_counter() - start,
-                             spent / computed if computed else float("nan"))
+                             spent / computed if computed else float("nan"), redone=dict(redone))
 
 
 def _copy_scene_files(sequence: Sequence, layout: LayoutWriter) -> None:
@@ -475,6 +660,8 @@ class CompletionSequence(Sequence):
                                                      f"({len(sigma_entries)} vs {len(depth_entries)} entries)")
         self._depth_paths = [e.path for e in depth_entries]
         self._sigma_paths = [e.path for e in sigma_entries]
+        self._records = _read_records(self.path / RECORDS_FILE)
+        self._records_scale = meta.get("source_depth_scale")
         try:
             fx, fy, cx, cy = (float(v) for v in meta["intrinsics"])
             self._intrinsics = Intrinsics(fx, fy, cx, cy, self._shape[1], self._shape[0])
@@ -542,6 +729,23 @@ class CompletionSequence(Sequence):
             raise DataError(self.path, f"frame {k} is completed at timestamp {self.stamps[k]} but the sequence's "
                                        f"frame {k} is at {theirs[k]}: this completion belongs to another sequence")
 
+    def check_source(self, index: int, frame: Frame) -> None:
+        """Raise :class:`DataError` unless ``frame`` has the colour and depth frame
+        ``index`` was completed from (as recorded in ``frames.sha256``; folders written
+        before pdcmap kept records are not checked).
+
+        :meth:`check_matches` compares timestamps only; this catches a sequence
+        regenerated or edited after its completion, frame by frame, for the cost of
+        hashing the frame's images.
+        """
+        record = self._records.get(self.stamps[index])
+        if record is None or not self._records_scale:
+            return
+        if inputs_digest(frame, float(self._records_scale)) != record.source.inputs:
+            raise DataError(self.path, f"frame {index} (timestamp {self.stamps[index]}) of the sequence is not the "
+                                       "frame this completion was made from (its colour or depth differ: the "
+                                       "sequence changed since); run `pdcmap complete` on it again")
+
     def load_completion(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """Completed depth and sigma of frame ``index`` (float32 metres, sigma inf where no depth).
 
@@ -558,6 +762,7 @@ class CompletionSequence(Sequence):
 
     def load(self, index: int) -> Frame:
         frame = self.source[index]
+        self.check_source(index, frame)  # a source named by path may have changed since
         depth, sigma = self.load_completion(index)
         frame.extras["depth_completed"] = depth
         frame.extras["sigma"] = sigma

@@ -79,6 +79,10 @@ class CompletedFolder(CompletionSource):
         self._completed.check_matches(sequence)
 
     def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        """Frame ``index``'s completion; a :class:`~pdcmap.errors.DataError` if
+        ``frame`` is not the frame it was made from
+        (:meth:`~pdcmap.completion.completed_io.CompletionSequence.check_source`)."""
+        self._completed.check_source(index, frame)
         depth, sigma = self._completed.load_completion(index)
         depth = np.asarray(depth, dtype=np.float32)
         sigma = np.asarray(sigma, dtype=np.float32)

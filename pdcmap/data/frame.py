@@ -7,10 +7,11 @@ with 0 or NaN meaning "no measurement".
 
 from __future__ import annotations
 
+import hashlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterator, Sequence as TypingSequence
+from typing import Iterable, Iterator, Sequence as TypingSequence
 
 import numpy as np
 
@@ -152,6 +153,47 @@ class Frame:
     def with_depth(self, depth: np.ndarray) -> "Frame":
         """A copy of this frame with another depth image."""
         return replace(self, depth=depth)
+
+
+#: The parts of a frame :func:`frame_digest` can cover (attribute names of :class:`Frame`).
+FRAME_PARTS = ("rgb", "depth", "T_WC", "timestamp", "depth_gt", "normals_gt", "boundary_gt", "material",
+               "hole_cause")
+
+
+def frame_digest(frame: Frame, parts: Iterable[str] = FRAME_PARTS) -> str:
+    """SHA-256 (64 hex digits) of a frame's decoded content: what resumable runs record
+    to notice that the data of a frame changed under them.
+
+    Parameters
+    ----------
+    frame : Frame
+    parts : iterable of str
+        Which of :data:`FRAME_PARTS` to cover, e.g. ``("rgb", "depth")`` for what a
+        completion is computed from. Each part's name, dtype, shape and bytes enter the
+        hash; an absent optional part (``depth_gt=None``) enters as absent.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        A part not in :data:`FRAME_PARTS`.
+    """
+    h = hashlib.sha256()
+    for name in parts:
+        if name not in FRAME_PARTS:
+            raise ValueError(f"unknown frame part {name!r}; known: {FRAME_PARTS}")
+        value = getattr(frame, name)
+        h.update(name.encode() + b"\0")
+        if value is None:
+            h.update(b"none\0")
+            continue
+        array = np.ascontiguousarray(value)
+        h.update(f"{array.dtype.str}{array.shape}\0".encode())
+        h.update(array.data)  # C-contiguous: hashed without a copy
+    return h.hexdigest()
 
 
 def validate_pose(T: np.ndarray, where: str = "pose", tol: float = 1e-3) -> np.ndarray:

@@ -35,6 +35,13 @@ def test_complete_cli_writes_a_readable_completion(tmp_path, holey_layout, capsy
     assert cli.main(["complete", str(holey_layout), "--out", str(out), "--method", "ipbasic",
                      "--no-progress"]) == 0
     assert "4 kept from an earlier run" in capsys.readouterr().out
+    # A truncated image is computed again, and the run says so.
+    damaged = sorted((out / "depth_completed").glob("*.png"))[2]
+    damaged.write_bytes(damaged.read_bytes()[:100])
+    assert cli.main(["complete", str(holey_layout), "--out", str(out), "--method", "ipbasic",
+                     "--no-progress"]) == 0
+    assert "3 kept from an earlier run; 1 redone (output damaged: 1)" in capsys.readouterr().out
+    assert read_completion(out).load_completion(2)[0].shape == (48, 64)
     # Another method into the same folder is a one-line error, not a traceback.
     rc = cli.main(["complete", str(holey_layout), "--out", str(out), "--method", "telea", "--no-progress"])
     err = capsys.readouterr().err

@@ -69,7 +69,7 @@ def test_resume_skips_written_frames_and_refuses_other_settings(tmp_path, holey_
                                   info={"method": "ipbasic", "source": "holey"})
     for i in range(2):  # an interrupted run: two frames, no close()
         f = holey_sequence[i]
-        writer.write(i, *first.inner.complete(f.rgb, f.depth))
+        writer.write(i, *first.inner.complete(f.rgb, f.depth), writer.source_digests(f))
     with pytest.raises(DataError, match="unfinished .2 of 4 frames"):
         cio.read_completion(out)
     method = CountingMethod()
@@ -131,7 +131,7 @@ def test_folder_errors(tmp_path, holey_sequence):
     assert (other / "notes.txt").read_text() == "mine"
 
 
-def test_rerun_of_a_finished_folder_reads_no_frame(tmp_path, holey_sequence):
+def test_rerun_of_a_finished_folder_reads_each_frame_once_and_computes_none(tmp_path, holey_sequence):
     from pdcmap.data.frame import InMemorySequence
 
     class CountingSequence(InMemorySequence):
@@ -145,6 +145,109 @@ def test_rerun_of_a_finished_folder_reads_no_frame(tmp_path, holey_sequence):
     out = tmp_path / "c"
     cio.complete_sequence(seq, get_baseline("ipbasic"), out, info={"method": "ipbasic"}, progress=False)
     assert CountingSequence.loads == 4
-    summary = cio.complete_sequence(seq, get_baseline("ipbasic"), out, info={"method": "ipbasic"}, progress=False)
-    assert (summary.n_resumed, CountingSequence.loads) == (4, 4)
+    method = CountingMethod()
+    summary = cio.complete_sequence(seq, method, out, info={"method": "ipbasic"}, progress=False)
+    # Each frame is read once, to check that it is still the frame completed.
+    assert (summary.n_resumed, summary.redone, method.calls, CountingSequence.loads) == (4, {}, 0, 8)
     assert len(read_layout(out)) == 4 and cio.read_completion(out).meta["copied_source"]
+
+
+class KilledAfter(Exception):
+    pass
+
+
+class DyingMethod(CountingMethod):
+    """IP-Basic that dies (as a killed run would) when asked for frame ``n + 1``."""
+
+    def __init__(self, n):
+        super().__init__()
+        self.n = n
+
+    def complete(self, rgb, depth):
+        if self.calls == self.n:
+            raise KilledAfter
+        return super().complete(rgb, depth)
+
+
+def _interrupted(sequence, out, n, **kwargs):
+    with pytest.raises(KilledAfter):
+        cio.complete_sequence(sequence, DyingMethod(n), out, info={"method": "ipbasic"}, progress=False, **kwargs)
+
+
+def test_resume_redoes_frames_whose_source_changed(tmp_path):
+    import conftest
+
+    old, new = conftest.make_holey_sequence(seed=0), conftest.make_holey_sequence(seed=1)
+    assert not np.array_equal(old[0].depth, new[0].depth)  # same timestamps, other frames
+    out = tmp_path / "c"
+    _interrupted(old, out, 2, copy_source=False)
+    method = CountingMethod()
+    summary = cio.complete_sequence(new, method, out, info={"method": "ipbasic"}, copy_source=False,
+                                    progress=False)
+    assert (summary.n_resumed, summary.n_computed, method.calls) == (0, 4, 4)
+    assert summary.redone == {"source changed": 2}
+    depth, _ = cio.read_completion(out, source=new).load_completion(0)
+    expected, _ = get_baseline("ipbasic").complete(new[0].rgb, new[0].depth)
+    np.testing.assert_allclose(depth, expected, atol=0.5 / 5000 + 1e-6)
+
+
+def test_resume_redoes_a_truncated_output(tmp_path, holey_sequence):
+    out = tmp_path / "c"
+    _interrupted(holey_sequence, out, 3, copy_source=False)
+    damaged = out / "depth_completed" / f"{cio.stamps_of(holey_sequence)[1]}.png"
+    damaged.write_bytes(damaged.read_bytes()[:-40])
+    method = CountingMethod()
+    summary = cio.complete_sequence(holey_sequence, method, out, info={"method": "ipbasic"}, copy_source=False,
+                                    progress=False)
+    assert (summary.n_resumed, summary.n_computed, method.calls) == (2, 2, 2)
+    assert summary.redone == {"output damaged": 1}
+    comp = cio.read_completion(out, source=holey_sequence)
+    assert np.count_nonzero(comp.load_completion(1)[0]) > 0  # decodes again
+
+
+def test_finished_copy_follows_a_changed_source(tmp_path):
+    import conftest
+
+    old, new = conftest.make_holey_sequence(seed=0), conftest.make_holey_sequence(seed=1)
+    out = tmp_path / "c"
+    cio.complete_sequence(old, get_baseline("ipbasic"), out, info={"method": "ipbasic"}, progress=False)
+    summary = cio.complete_sequence(new, get_baseline("ipbasic"), out, info={"method": "ipbasic"}, progress=False)
+    assert summary.n_computed == 4 and summary.redone == {"source changed": 4}
+    copy = read_layout(out)
+    np.testing.assert_allclose(copy[2].depth, new[2].depth, atol=0.5 / 2000 + 1e-6)
+    # Poses alone changed: the completions stay, the copy follows.
+    moved = conftest.make_holey_sequence(seed=1)
+    for f in moved._frames:
+        f.T_WC = f.T_WC.copy()
+        f.T_WC[2, 3] += 1.0
+    summary = cio.complete_sequence(moved, get_baseline("ipbasic"), out, info={"method": "ipbasic"},
+                                    progress=False)
+    assert (summary.n_resumed, summary.n_computed) == (4, 0)
+    np.testing.assert_allclose(read_layout(out).poses[:, 2, 3], moved.poses[:, 2, 3], atol=1e-6)
+
+
+def test_reading_a_completion_with_a_changed_source_is_refused(tmp_path):
+    import conftest
+
+    old, new = conftest.make_holey_sequence(seed=0), conftest.make_holey_sequence(seed=1)
+    out = tmp_path / "c"
+    cio.complete_sequence(old, get_baseline("ipbasic"), out, info={"method": "ipbasic"}, copy_source=False,
+                          progress=False)
+    assert cio.read_completion(out, source=old)[2].extras["depth_completed"].shape == (48, 64)
+    comp = cio.read_completion(out, source=new)  # the timestamps match ...
+    with pytest.raises(DataError, match="frame 2 .*not the frame this completion was made from"):
+        comp[2]  # ... the frame does not
+
+
+def test_the_copy_of_a_float_source_passes_the_source_check(tmp_path, holey_sequence):
+    # The copy stores depth quantised (here at 5000 units/m): its frames are the source's.
+    from pdcmap.completion.sources import CompletedFolder
+
+    out = tmp_path / "c"
+    cio.complete_sequence(holey_sequence, get_baseline("ipbasic"), out, info={"method": "ipbasic"}, progress=False)
+    copy = read_layout(out)
+    assert not np.array_equal(copy[1].depth, holey_sequence[1].depth)  # quantised
+    assert cio.read_completion(out)[1].extras["depth_completed"].shape == (48, 64)
+    folder = CompletedFolder(out)
+    for frame in (copy[1], holey_sequence[1]):
+        assert folder.complete(1, frame)[0].shape == (48, 64)

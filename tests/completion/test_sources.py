@@ -63,3 +63,26 @@ def test_method_completion_checks_the_shape_and_the_cache_completes_once():
         with pytest.raises(DataError):
             cached.complete(2, seq[2])
     assert Halving.calls == 4  # a failed completion is not cached
+
+
+def test_completed_folder_refuses_frames_it_was_not_made_from(tmp_path):
+    # The sequence regenerated after `pdcmap complete` (same timestamps): the folder's
+    # completions belong to the old frames and must not be fused with the new ones.
+    import conftest
+
+    from pdcmap.completion.completed_io import complete_sequence
+    from pdcmap.completion.methods import load_method
+    from pdcmap.completion.sources import CompletedFolder
+    from pdcmap.errors import DataError
+
+    old, new = conftest.make_holey_sequence(seed=0), conftest.make_holey_sequence(seed=1)
+    out = tmp_path / "comp"
+    complete_sequence(old, load_method("ipbasic"), out, info={"method": "ipbasic"}, copy_source=False,
+                      progress=False)
+    folder = CompletedFolder(out)
+    folder.check(new)  # same timestamps and size: only the content tells them apart
+    depth, _ = folder.complete(1, old[1])
+    assert depth.shape == (48, 64)
+    with pytest.raises(DataError, match="frame 1 .* not the frame this completion was made from") as info:
+        folder.complete(1, new[1])
+    assert str(out) in str(info.value)
