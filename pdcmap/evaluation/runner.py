@@ -10,6 +10,11 @@ its per-frame CSV.
 Checkpoints live in ``OUT/checkpoint/``: one map file per track, named by the next
 frame to integrate, and ``state.json`` (written last, atomically) pointing at them. A
 kill at any moment leaves ``state.json`` naming a complete, consistent set of files.
+The state holds the settings of the run and a digest of every integrated frame
+(:func:`pdcmap.data.frame.frame_digest` of what the maps were built from: depth, pose
+and timestamp, colour when a completion method runs on the frames, ground-truth depth
+for the reference map); a resume re-reads those frames and refuses a sequence that
+changed since.
 
 Completions come from a :class:`~pdcmap.completion.sources.CompletionSource`; each frame
 goes into each map through :mod:`pdcmap.evaluation.frame_fusion`.
@@ -27,7 +32,7 @@ from typing import Any, Callable, Iterable
 from tqdm import tqdm
 
 from pdcmap.completion.sources import CachedCompletion, CompletionSource
-from pdcmap.data.frame import Frame, Sequence
+from pdcmap.data.frame import Frame, Sequence, frame_digest
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, prob_to_log_odds
 from pdcmap.evaluation.frame_fusion import GROUND_TRUTH, check_frame_pose, fused_inputs, integrate_fused
@@ -41,7 +46,7 @@ __all__ = ["GROUND_TRUTH", "FrameRecord", "MapperResult", "SequenceMapper", "map
 
 STATE_FILE = "state.json"
 CHECKPOINT_DIR = "checkpoint"
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 
 @dataclass
@@ -134,6 +139,12 @@ class SequenceMapper:
         self.on_step = on_step
         self.map_factory = map_factory or _default_map_factory(map_config)
         self.map_loader = map_loader or OccupancyMap.load
+        # What the maps are built from, so what a resume must find unchanged.
+        self.digest_parts = ["depth", "T_WC", "timestamp"]
+        if needs:
+            self.digest_parts.append("rgb")  # a completion method reads the colour too
+        if GROUND_TRUTH in self.tracks:
+            self.digest_parts.append("depth_gt")
         self.fingerprint = {
             "version": STATE_VERSION,
             "tracks": self.tracks,
@@ -142,6 +153,7 @@ class SequenceMapper:
             "map_config": to_plain(map_config),
             "fusion": to_plain(self.fusion),
             "free_prob": self.free_prob,
+            "frame_digest_parts": self.digest_parts,
             "completion": completion.description if completion is not None and needs else None,
             **(fingerprint or {}),
         }
@@ -173,8 +185,12 @@ class SequenceMapper:
         return state
 
     def save_checkpoint(self, next_frame: int, maps: dict[str, OccupancyMap], records: list[FrameRecord],
-                        extra: dict[str, Any]) -> None:
-        """Save every map, then atomically point ``state.json`` at them."""
+                        extra: dict[str, Any], frame_digests: list[str]) -> None:
+        """Save every map, then atomically point ``state.json`` at them.
+
+        ``frame_digests`` are the :func:`~pdcmap.data.frame.frame_digest` of frames
+        ``0 .. next_frame - 1`` (of :attr:`digest_parts`), checked on resume.
+        """
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         old = self.read_state_files()
         files = {}
@@ -188,6 +204,7 @@ class SequenceMapper:
             "maps": files,
             "records": [r.__dict__ for r in records],
             "extra": extra,
+            "frame_digests": list(frame_digests[:next_frame]),
         }
         atomic_write_text(self._state_path(), json.dumps(to_plain(state)))
         for fname in old:
@@ -208,6 +225,34 @@ class SequenceMapper:
         except (OSError, json.JSONDecodeError):
             return []
 
+    def check_integrated_frames(self, state: dict) -> list[str]:
+        """The digests of the frames the checkpoint ``state`` integrated, after checking
+        that the sequence still holds those frames.
+
+        Raises
+        ------
+        DataError
+            A frame before the checkpoint's next frame differs from the one integrated
+            (the sequence was regenerated or edited since), or the state lacks digests.
+        """
+        start = int(state["next_frame"])
+        digests = state.get("frame_digests")
+        if not isinstance(digests, list) or len(digests) != start:
+            raise DataError(self._state_path(), "the checkpoint does not record the frames it integrated; "
+                                                f"run without --resume to start over (or delete {self.checkpoint_dir})")
+        seq = self.sequence
+        frames = range(start)
+        if self.progress:
+            frames = tqdm(frames, unit="frame", desc="checking the integrated frames", dynamic_ncols=True)
+        for k in frames:
+            frame = seq[k]
+            if frame_digest(frame, self.digest_parts) != digests[k]:
+                raise DataError(seq.location,
+                                f"frame {k} (timestamp {float(frame.timestamp):.6f}) is not the frame the checkpoint "
+                                f"in {self.checkpoint_dir} integrated (its {', '.join(self.digest_parts)} changed "
+                                "since the run was interrupted); run without --resume to start over")
+        return list(digests)
+
     # ---------------------------------------------------------------- the loop
     def run(self, resume: bool = False) -> MapperResult:
         """Integrate the remaining frames; returns the final maps.
@@ -224,9 +269,10 @@ class SequenceMapper:
             raise DataError(seq.location, "the sequence has no frames")
         if self.completion is not None:
             self.completion.check(seq)
-        start, records, extra = 0, [], {}
+        start, records, extra, digests = 0, [], {}, []
         state = self.read_state() if resume else None
         if state is not None:
+            digests = self.check_integrated_frames(state)
             start = int(state["next_frame"])
             maps = {name: self.map_loader(self.checkpoint_dir / state["maps"][name]) for name in self.tracks}
             records = [FrameRecord(**r) for r in state["records"]]
@@ -254,14 +300,15 @@ class SequenceMapper:
                             frame=i, timestamp=float(frame.timestamp), track=name,
                             free_m3=float(maps[name].free_volume(self.free_prob)),
                             occupied_m3=float(maps[name].occupied_volume()), integrate_ms=ms))
+                digests.append(frame_digest(frame, self.digest_parts))
                 if self.on_step is not None:
                     self.on_step(i, frame, maps, extra)
                 if bar is not None:
                     bar.update(1)
                 done = i + 1
                 if done < n and self.save_every and done % self.save_every == 0:
-                    self.save_checkpoint(done, maps, records, extra)
-            self.save_checkpoint(n, maps, records, extra)
+                    self.save_checkpoint(done, maps, records, extra, digests)
+            self.save_checkpoint(n, maps, records, extra, digests)
         finally:
             if bar is not None:
                 bar.close()

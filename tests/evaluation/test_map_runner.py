@@ -182,3 +182,42 @@ def test_completion_folder_of_another_resolution_is_a_data_error(tmp_path, room)
     cfg = map_config()
     with pytest.raises(DataError, match="20x15.*40x30"):
         map_sequence(room, "C", cfg, tmp_path / "out", completion=folder, progress=False)
+
+
+def _interrupted_map(seq, out, strategy="R", **kwargs):
+    def kill_at_5(i, frame, maps, extra):
+        if i == 4:  # frames 0..4 integrated, last checkpoint after frame 2
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        map_sequence(seq, strategy, map_config(), out, save_every=3, progress=False, on_step=kill_at_5, **kwargs)
+
+
+def test_resume_refuses_a_sequence_changed_since_the_checkpoint(tmp_path, room):
+    _interrupted_map(room, tmp_path)
+    regenerated = room_sequence(8, seed=1)  # same poses and timestamps, other depth
+    with pytest.raises(DataError, match="frame 0 .*changed.* without --resume") as info:
+        map_sequence(regenerated, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
+    assert "room" in str(info.value)
+    # One pose moved in the integrated part is caught as well ...
+    T = room[1].T_WC.copy()
+    T[0, 3] += 0.5
+    moved = _with_pose(room, 1, T)
+    moved.name = "room"
+    with pytest.raises(DataError, match="frame 1 "):
+        map_sequence(moved, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
+    # ... while a change after the checkpoint is simply mapped, and the same frames resume.
+    later = _with_pose(room, 6, T)
+    later.name = "room"
+    assert map_sequence(later, "R", map_config(), tmp_path, save_every=3, resume=True,
+                        progress=False).resumed_from == 3
+
+
+def test_resume_with_completion_covers_the_colour(tmp_path, room):
+    completion = OracleCompletion()
+    _interrupted_map(room, tmp_path, "RC", completion=completion)
+    frames = [room[i] for i in range(len(room))]
+    frames[2] = replace(frames[2], rgb=255 - frames[2].rgb)
+    with pytest.raises(DataError, match="frame 2 "):
+        map_sequence(InMemorySequence(frames, name="room"), "RC", map_config(), tmp_path, completion=completion,
+                     save_every=3, resume=True, progress=False)

@@ -155,3 +155,33 @@ def test_discover_frames_csv_uses_the_configured_threshold(tmp_path):
     assert last == pytest.approx(results["strategies"]["R"]["free_m3_at"]["100"], rel=1e-12)
     strict = OccupancyMap.load(tmp_path / "maps" / "R.pdcmap").free_volume(0.0004)
     assert last > strict  # a looser threshold counts more voxels as free
+
+
+def test_discover_resume_refuses_a_changed_sequence(tmp_path):
+    config = EvaluationConfig(strategies=["R"], curve_every=2, save_every=2)
+
+    def kill_at_4(*args, **kwargs):
+        raise RuntimeError("killed")
+
+    seq = room_sequence(6)
+    cfg = map_config()
+    calls = {"n": 0}
+
+    def factory():
+        m = OccupancyMap(cfg)
+        real = m.integrate
+
+        def integrate(*a, **k):
+            calls["n"] += 1
+            if calls["n"] == 5:  # during frame 4, after the checkpoint at 4
+                kill_at_4()
+            return real(*a, **k)
+
+        m.integrate = integrate
+        return m
+
+    with pytest.raises(RuntimeError, match="killed"):
+        discover(seq, cfg, tmp_path, config=config, progress=False, map_factory=factory)
+    with pytest.raises(DataError, match="changed"):
+        discover(room_sequence(6, seed=3), cfg, tmp_path, config=config, resume=True, progress=False)
+    assert discover(seq, cfg, tmp_path, config=config, resume=True, progress=False)["frames"] == 6
