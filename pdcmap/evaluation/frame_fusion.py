@@ -4,7 +4,8 @@
 one *track* -- a fusion strategy of :mod:`pdcmap.evaluation.fusion`, or
 :data:`GROUND_TRUTH` for the reference map built from ground-truth depth;
 :func:`integrate_fused` integrates them, first stopping free-space-only rays at the
-surfaces the map already holds; :func:`check_frame_pose` validates the frame's pose.
+surfaces the map already holds; :func:`check_frame_pose` validates the frame's pose and
+:func:`outside_map` tells whether the frame's measurements miss the map cube.
 The sequence mapper (:mod:`pdcmap.evaluation.runner`) and the rerun view
 (:mod:`pdcmap.evaluation.view`) both map frame by frame through these.
 """
@@ -18,11 +19,67 @@ from pdcmap.completion.sources import CompletionSource
 from pdcmap.data.frame import Frame, Intrinsics, Sequence, validate_pose
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusedFrame, FusionConfig, fuse, fuse_raw, stop_at_surfaces
-from pdcmap.mapping import OccupancyMap, SensorConfig
+from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
 from pdcmap.mapping.camera import intrinsics_tuple
 
 #: Track name of the reference map built from ground-truth depth.
 GROUND_TRUTH = "GT"
+
+#: A frame whose camera is inside the map cube still counts as outside the map when
+#: fewer than this share of its measured points fall inside the cube.
+MIN_SHARE_INSIDE = 0.1
+# Every this many pixels (in both directions) are tested by outside_map.
+_POINT_STRIDE = 8
+
+
+def describe_cube(map_config: MapConfig) -> str:
+    """The map cube's extent in words, ``"[x0, y0, z0] .. [x1, y1, z1] m"``."""
+    lo = map_config.origin_m
+    hi = lo + map_config.cube_size
+    return f"[{', '.join(f'{v:.2f}' for v in lo)}] .. [{', '.join(f'{v:.2f}' for v in hi)}] m"
+
+
+def outside_map(map_config: MapConfig, depth: np.ndarray, T_WC: np.ndarray, intrinsics: Intrinsics) -> str | None:
+    """Why a frame's measurements miss the map cube, or None when they do not.
+
+    A frame is outside the map when its camera centre is outside the cube, or when
+    fewer than :data:`MIN_SHARE_INSIDE` of its measured points (valid raw depth within
+    the near and far planes, one pixel in 8 x 8) fall inside it: what the map cannot
+    hold is lost, so a wrong pose or a misplaced cube would otherwise empty the map
+    without a word.
+
+    Parameters
+    ----------
+    map_config : MapConfig
+    depth : ndarray, (H, W) float
+        Raw depth (m).
+    T_WC : ndarray, (4, 4)
+        Validated camera-to-world pose.
+    intrinsics : Intrinsics
+
+    Returns
+    -------
+    str or None
+        E.g. ``"the camera at (1000.30, 0.20, 1.20) m is outside the map cube"``.
+    """
+    T = np.asarray(T_WC, dtype=np.float64)
+    c = T[:3, 3]
+    if not map_config.contains(c)[0]:
+        return f"the camera at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) m is outside the map cube"
+    s = _POINT_STRIDE
+    z = np.asarray(depth, dtype=np.float64)[::s, ::s]
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(z) & (z > map_config.near_plane) & (z <= map_config.far_plane)
+    if not valid.any():
+        return None
+    v, u = np.nonzero(valid)
+    z = z[v, u]
+    fx, fy, cx, cy = intrinsics_tuple(intrinsics)
+    p_C = np.stack([(u * s - cx) / fx * z, (v * s - cy) / fy * z, z], axis=1)
+    share = float(map_config.contains(p_C @ T[:3, :3].T + c).mean())
+    if share < MIN_SHARE_INSIDE:
+        return f"{100 * (1 - share):.0f} % of its measured points fall outside the map cube"
+    return None
 
 
 def check_frame_pose(sequence: Sequence, index: int, frame: Frame) -> np.ndarray:

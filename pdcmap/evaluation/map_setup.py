@@ -49,8 +49,8 @@ def build_map_config(sequence: Sequence, preset: str = "interiornet", voxel_size
         Metres; default the map's defaults (0.0146 m, 15 m cube).
     origin : (3,) float, optional
         World min corner of the cube; default centred on the scene: the middle of
-        :func:`scene_bounds_of` when known (a synthetic scene), else the mean camera
-        position, rounded to whole voxels.
+        :func:`scene_bounds_of` when known (a synthetic scene), else the median camera
+        position (robust to a few wrong poses), rounded to whole voxels.
     **overrides
         Other :class:`MapConfig` fields.
 

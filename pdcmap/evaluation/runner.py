@@ -16,6 +16,12 @@ and timestamp, colour when a completion method runs on the frames, ground-truth 
 for the reference map); a resume re-reads those frames and refuses a sequence that
 changed since.
 
+Frames whose measurements miss the map cube (a wrong pose, a misplaced ``--origin``;
+:func:`~pdcmap.evaluation.frame_fusion.outside_map`) are warned about as they come
+(:class:`~pdcmap.data.imageio.DataWarning`, once per frame, the first
+:data:`MAX_FRAME_WARNINGS` frames), in a summary at the end, and before mapping when
+most camera positions lie outside the cube.
+
 Completions come from a :class:`~pdcmap.completion.sources.CompletionSource`; each frame
 goes into each map through :mod:`pdcmap.evaluation.frame_fusion`.
 """
@@ -25,17 +31,21 @@ from __future__ import annotations
 import json
 import shutil
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+import numpy as np
 from tqdm import tqdm
 
 from pdcmap.completion.sources import CachedCompletion, CompletionSource
 from pdcmap.data.frame import Frame, Sequence, frame_digest
+from pdcmap.data.imageio import DataWarning
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, prob_to_log_odds
-from pdcmap.evaluation.frame_fusion import GROUND_TRUTH, check_frame_pose, fused_inputs, integrate_fused
+from pdcmap.evaluation.frame_fusion import (GROUND_TRUTH, check_frame_pose, describe_cube, fused_inputs,
+                                            integrate_fused, outside_map)
 from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusionConfig, check_strategy
 from pdcmap.evaluation.outputs import write_records_csv
 from pdcmap.evaluation.results import FrameRecord
@@ -47,11 +57,18 @@ __all__ = ["GROUND_TRUTH", "FrameRecord", "MapperResult", "SequenceMapper", "map
 STATE_FILE = "state.json"
 CHECKPOINT_DIR = "checkpoint"
 STATE_VERSION = 2
+#: Frames outside the map cube are warned about one by one up to this many (then only
+#: counted, and listed in the summary at the end).
+MAX_FRAME_WARNINGS = 10
 
 
 @dataclass
 class MapperResult:
-    """Maps and per-frame records of a finished run."""
+    """Maps and per-frame records of a finished run.
+
+    ``frames_outside`` lists the frames whose measurements missed the map cube
+    (:func:`~pdcmap.evaluation.frame_fusion.outside_map`).
+    """
 
     maps: dict[str, OccupancyMap]
     records: list[FrameRecord]
@@ -59,6 +76,7 @@ class MapperResult:
     frames: int = 0
     elapsed_s: float = 0.0
     resumed_from: int = 0
+    frames_outside: list[int] = field(default_factory=list)
 
 
 #: ``on_step(index, frame, maps, extra)``: called after each frame (see :class:`SequenceMapper`).
@@ -185,11 +203,13 @@ class SequenceMapper:
         return state
 
     def save_checkpoint(self, next_frame: int, maps: dict[str, OccupancyMap], records: list[FrameRecord],
-                        extra: dict[str, Any], frame_digests: list[str]) -> None:
+                        extra: dict[str, Any], frame_digests: list[str],
+                        frames_outside: list[int] | None = None) -> None:
         """Save every map, then atomically point ``state.json`` at them.
 
         ``frame_digests`` are the :func:`~pdcmap.data.frame.frame_digest` of frames
-        ``0 .. next_frame - 1`` (of :attr:`digest_parts`), checked on resume.
+        ``0 .. next_frame - 1`` (of :attr:`digest_parts`), checked on resume;
+        ``frames_outside`` the frames so far that missed the map cube.
         """
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         old = self.read_state_files()
@@ -205,6 +225,7 @@ class SequenceMapper:
             "records": [r.__dict__ for r in records],
             "extra": extra,
             "frame_digests": list(frame_digests[:next_frame]),
+            "frames_outside": [int(k) for k in frames_outside or [] if k < next_frame],
         }
         atomic_write_text(self._state_path(), json.dumps(to_plain(state)))
         for fname in old:
@@ -253,6 +274,39 @@ class SequenceMapper:
                                 "since the run was interrupted); run without --resume to start over")
         return list(digests)
 
+    # ------------------------------------------------------- frames outside the map
+    def warn_if_cube_misplaced(self) -> None:
+        """Warn before mapping when most camera positions lie outside the map cube."""
+        try:
+            positions = np.asarray(self.sequence.poses, dtype=np.float64).reshape(-1, 4, 4)[:, :3, 3]
+        except (TypeError, ValueError):  # a frame without a pose: check_frame_pose names it
+            return
+        positions = positions[np.all(np.isfinite(positions), axis=1)]
+        outside = int((~self.map_config.contains(positions)).sum())
+        if len(positions) and outside > len(positions) / 2:
+            m = np.median(positions, axis=0)
+            warnings.warn(f"{self.sequence.location}: {outside} of {len(positions)} camera positions (median at "
+                          f"({m[0]:.2f}, {m[1]:.2f}, {m[2]:.2f}) m) lie outside the map cube "
+                          f"{describe_cube(self.map_config)}: their frames will be lost; check the poses, "
+                          "--origin and --map-size", DataWarning, stacklevel=3)
+
+    def _warn_frame_outside(self, index: int, frame: Frame, reason: str, n_outside: int) -> None:
+        if n_outside > MAX_FRAME_WARNINGS:
+            return
+        more = (f" (further frames outside the map are counted in the summary at the end)"
+                if n_outside == MAX_FRAME_WARNINGS else "")
+        warnings.warn(f"{self.sequence.location}: frame {index} (timestamp {float(frame.timestamp):.6f}): {reason} "
+                      f"{describe_cube(self.map_config)}; its measurements are lost{more}", DataWarning,
+                      stacklevel=3)
+
+    def _warn_summary(self, outside: list[int], n: int) -> None:
+        if not outside:
+            return
+        shown = ", ".join(str(k) for k in outside[:10]) + (", ..." if len(outside) > 10 else "")
+        warnings.warn(f"{self.sequence.location}: {len(outside)} of {n} frames fell outside the map cube "
+                      f"{describe_cube(self.map_config)} (frames {shown}); their measurements are missing from "
+                      "the map: check the poses, --origin and --map-size", DataWarning, stacklevel=3)
+
     # ---------------------------------------------------------------- the loop
     def run(self, resume: bool = False) -> MapperResult:
         """Integrate the remaining frames; returns the final maps.
@@ -269,16 +323,19 @@ class SequenceMapper:
             raise DataError(seq.location, "the sequence has no frames")
         if self.completion is not None:
             self.completion.check(seq)
-        start, records, extra, digests = 0, [], {}, []
+        start, records, extra, digests, outside = 0, [], {}, [], []
         state = self.read_state() if resume else None
         if state is not None:
             digests = self.check_integrated_frames(state)
             start = int(state["next_frame"])
+            outside = [int(k) for k in state.get("frames_outside", [])]
             maps = {name: self.map_loader(self.checkpoint_dir / state["maps"][name]) for name in self.tracks}
             records = [FrameRecord(**r) for r in state["records"]]
             extra = state.get("extra", {})
         else:
             maps = {name: self.map_factory() for name in self.tracks}
+        if start < n:
+            self.warn_if_cube_misplaced()
         t0 = time.perf_counter()
         bar = None
         if self.progress:
@@ -289,6 +346,10 @@ class SequenceMapper:
                 frame = seq[i]
                 T = check_frame_pose(seq, i, frame)
                 intr = frame.intrinsics
+                reason = outside_map(self.map_config, frame.depth, T, intr)
+                if reason is not None:
+                    outside.append(i)
+                    self._warn_frame_outside(i, frame, reason, len(outside))
                 record_volume = self.volume_every > 0 and ((i + 1) % self.volume_every == 0 or i == n - 1)
                 for name in self.tracks:
                     fused = fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq)
@@ -307,13 +368,14 @@ class SequenceMapper:
                     bar.update(1)
                 done = i + 1
                 if done < n and self.save_every and done % self.save_every == 0:
-                    self.save_checkpoint(done, maps, records, extra, digests)
-            self.save_checkpoint(n, maps, records, extra, digests)
+                    self.save_checkpoint(done, maps, records, extra, digests, outside)
+            self.save_checkpoint(n, maps, records, extra, digests, outside)
         finally:
             if bar is not None:
                 bar.close()
+        self._warn_summary(outside, n)
         return MapperResult(maps=maps, records=records, extra=extra, frames=n,
-                            elapsed_s=time.perf_counter() - t0, resumed_from=start)
+                            elapsed_s=time.perf_counter() - t0, resumed_from=start, frames_outside=outside)
 
 
 def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_dir: str | Path,

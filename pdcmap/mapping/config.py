@@ -242,6 +242,14 @@ class MapConfig:
         """A copy with some fields changed (``dataclasses.replace``)."""
         return replace(self, **changes)
 
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Whether each world point ``(N, 3)`` (m) lies inside the map cube
+        ``[origin, origin + cube_size)``; False for non-finite points. ``(N,)`` bool."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        lo = self.origin_m
+        with np.errstate(invalid="ignore"):
+            return np.all((p >= lo) & (p < lo + self.cube_size), axis=1)
+
     def centred_on(self, centre: np.ndarray) -> "MapConfig":
         """A copy whose cube is centred on ``centre`` ((3,) m, world).
 
@@ -260,8 +268,10 @@ def scene_centre(camera_positions: np.ndarray | None,
     Parameters
     ----------
     camera_positions : (N, 3) array or None
-        Camera centres (m); rows with NaN or infinite values are ignored. Not used
-        (and may be None) when ``scene_bounds`` are given.
+        Camera centres (m); rows with NaN or infinite values are ignored. Their
+        per-axis median is the centre: unlike the mean, a few wrong poses (one
+        1e6 m off) do not move it. Not used (and may be None) when ``scene_bounds``
+        are given.
     scene_bounds : ((3,), (3,)) arrays, optional
         Min and max corner of the scene (m); when given, its middle is the centre.
 
@@ -276,7 +286,7 @@ def scene_centre(camera_positions: np.ndarray | None,
         return None
     t = np.asarray(camera_positions, dtype=np.float64).reshape(-1, 3)
     t = t[np.all(np.isfinite(t), axis=1)]
-    return t.mean(axis=0) if len(t) else None
+    return np.median(t, axis=0) if len(t) else None
 
 
 def map_config_from_preset(preset: str = "interiornet", voxel_size: float | None = None,

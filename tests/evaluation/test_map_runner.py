@@ -221,3 +221,36 @@ def test_resume_with_completion_covers_the_colour(tmp_path, room):
     with pytest.raises(DataError, match="frame 2 "):
         map_sequence(InMemorySequence(frames, name="room"), "RC", map_config(), tmp_path, completion=completion,
                      save_every=3, resume=True, progress=False)
+
+
+def test_frames_outside_the_map_are_warned_about(tmp_path, room):
+    from pdcmap.data.imageio import DataWarning
+
+    # An outlier pose: the camera 1e6 m away, every point of the frame outside the cube.
+    T = room[3].T_WC.copy()
+    T[0, 3] += 1e6
+    seq = _with_pose(room, 3, T)
+    with pytest.warns(DataWarning) as caught:
+        result = map_sequence(seq, "R", map_config(), tmp_path / "a", progress=False)
+    messages = [str(w.message) for w in caught]
+    assert sum("frame 3 " in m and "outside the map" in m for m in messages) == 1  # once, not per track
+    assert any("1 of 8 frames" in m and "outside the map" in m for m in messages)  # the summary
+    assert result.frames_outside == [3]
+    # A cube placed far from the cameras: warned before mapping, and every frame counted.
+    far = replace(map_config(), origin=(1000.0, 1000.0, 1000.0))
+    with pytest.warns(DataWarning) as caught:
+        result = map_sequence(room, "R", far, tmp_path / "b", progress=False)
+    messages = [str(w.message) for w in caught]
+    assert any("8 of 8 camera positions" in m for m in messages)
+    assert any("8 of 8 frames" in m for m in messages)
+    assert result.frames_outside == list(range(8))
+    assert result.maps["R"].free_volume(0.0004) == 0
+
+
+def test_frames_inside_the_map_give_no_warning(tmp_path, room):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = map_sequence(room, "R", map_config(), tmp_path, progress=False)
+    assert result.frames_outside == []

@@ -22,7 +22,7 @@ def test_build_map_config_centres_the_cube_on_the_scene(room):
     cfg = build_map_config(room, preset="tum", voxel_size=0.05, map_size=6.4)
     assert cfg.sensor.k_sigma == pytest.approx(0.0025)  # the TUM preset
     centre = np.asarray(cfg.origin) + cfg.cube_size / 2
-    np.testing.assert_allclose(centre, room.poses[:, :3, 3].mean(axis=0), atol=0.05)
+    np.testing.assert_allclose(centre, np.median(room.poses[:, :3, 3], axis=0), atol=0.05)  # robust to outliers
     assert np.allclose(np.asarray(cfg.origin) / 0.05, np.round(np.asarray(cfg.origin) / 0.05))
 
     # A synthetic layout's meta.yaml bounds (the rooms) win over the camera positions.
