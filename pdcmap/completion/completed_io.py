@@ -54,8 +54,8 @@ from tqdm import tqdm
 
 from pdcmap.completion.methods import Completer, complete_many
 from pdcmap.data.frame import FRAME_PARTS, Frame, Intrinsics, Sequence, frame_digest
-from pdcmap.data.imageio import (decode_depth, encode_depth, read_depth_png, read_uint16_png, write_depth_png,
-                                 write_png)
+from pdcmap.data.imageio import (SATURATED_DEPTH, decode_depth, encode_depth, read_depth_png, read_uint16_png,
+                                 write_depth_png, write_png)
 from pdcmap.data.layout import LayoutWriter, read_layout
 from pdcmap.data.open import open_sequence
 from pdcmap.data.poses import format_timestamp
@@ -414,7 +414,8 @@ class CompletionWriter:
             raise ValueError(f"frame {index}: depth {depth.shape} / sigma {sigma.shape}, the camera is {self.shape}")
         depth_path, sigma_path = self._paths(index)
         # The stored depth decides where sigma is meaningful (out-of-range depth -> 0).
-        stored = np.where(np.isfinite(depth) & (depth > 0) & (depth * self.depth_scale < 65535.5), depth, 0.0)
+        stored = np.where(np.isfinite(depth) & (depth > 0) & (depth * self.depth_scale < SATURATED_DEPTH - 0.5),
+                          depth, 0.0)
         write_png(sigma_path, encode_sigma(sigma, stored, self.depth_scale))
         write_depth_png(depth_path, stored, self.depth_scale)
         record = _Record(source, _file_sha256(depth_path), _file_sha256(sigma_path))

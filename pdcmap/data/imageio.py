@@ -8,7 +8,11 @@ rename), so an interrupted write never leaves a half-written image behind.
 
 Conventions: colour images are ``(H, W, 3) uint8`` in RGB order; depth images are
 ``(H, W) float32`` metres with 0 = no measurement, stored on disk as ``uint16`` PNG
-holding ``round(metres * depth_scale)``.
+holding ``round(metres * depth_scale)``. The largest value, 65535
+(:data:`SATURATED_DEPTH`), is what sensors and drivers write for a saturated or
+invalid reading: it reads as no measurement (not as a wall at 13.1 m with the TUM scale),
+with a warning giving the share of pixels affected (:class:`SaturatedDepthWarner`), and
+is never written.
 """
 
 from __future__ import annotations
@@ -31,10 +35,44 @@ JPEG_EOI = b"\xff\xd9"
 # it the depth scale is most likely wrong (e.g. millimetres read with scale 5000).
 PLAUSIBLE_MEDIAN_DEPTH = (0.1, 20.0)
 
+#: The uint16 maximum: a saturated or invalid depth reading, read as no measurement.
+SATURATED_DEPTH = 65535
+
 
 class DataWarning(UserWarning):
     """Something in a data set looks wrong but reading can go on (skipped frames,
     implausible depth scale, images that are not undistorted)."""
+
+
+class SaturatedDepthWarner:
+    """Warns the first time a sequence's depth images hold :data:`SATURATED_DEPTH`.
+
+    One warner per sequence: the first frame with saturated pixels gives a
+    :class:`DataWarning` with its share of such pixels; later frames are only counted
+    (:attr:`frames`, :attr:`pixels`), so that a sequence of 1000 frames gives one
+    warning, not 1000.
+    """
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.pixels = 0
+
+    def check(self, raw: np.ndarray, where: str | Path | None) -> None:
+        """Count the saturated pixels of raw uint16 depth ``raw`` read from ``where``
+        (a file, or a description of the message) and warn for the first such frame."""
+        n = int(np.count_nonzero(np.asarray(raw) == SATURATED_DEPTH))
+        if n == 0:
+            return
+        self.frames += 1
+        self.pixels += n
+        if self.frames == 1:
+            warnings.warn(
+                f"{where}: {100.0 * n / raw.size:.1f} % of the depth pixels hold {SATURATED_DEPTH}, the uint16 "
+                "maximum a sensor writes when saturated; they are read as no measurement (later frames of this "
+                "sequence with such pixels are not reported)",
+                DataWarning,
+                stacklevel=4,
+            )
 
 
 # ----------------------------------------------------------------------------- reading
@@ -130,7 +168,8 @@ def read_rgb(path: str | Path, shape: tuple[int, int] | None = None) -> np.ndarr
     return image
 
 
-def read_depth_png(path: str | Path, scale: float, shape: tuple[int, int] | None = None) -> np.ndarray:
+def read_depth_png(path: str | Path, scale: float, shape: tuple[int, int] | None = None,
+                   saturation: SaturatedDepthWarner | None = None) -> np.ndarray:
     """Read a 16-bit depth PNG as metres.
 
     Parameters
@@ -140,11 +179,15 @@ def read_depth_png(path: str | Path, scale: float, shape: tuple[int, int] | None
         Stored units per metre (5000 for TUM, 4000 for Matterport, 1000 for millimetres).
     shape : (H, W), optional
         Expected image size; a mismatch raises :class:`DataError`.
+    saturation : SaturatedDepthWarner, optional
+        The sequence's warner (a reader passes one for all its frames, so that it warns
+        once); without it, every image with saturated pixels warns.
 
     Returns
     -------
     ndarray, (H, W) float32
-        Depth in metres, 0 where the file holds 0 (no measurement).
+        Depth in metres, 0 where the file holds 0 or :data:`SATURATED_DEPTH` (no
+        measurement).
 
     Raises
     ------
@@ -155,7 +198,8 @@ def read_depth_png(path: str | Path, scale: float, shape: tuple[int, int] | None
     if not np.isfinite(scale) or scale <= 0:
         raise ValueError(f"depth scale must be a positive number, got {scale}")
     raw = read_uint16_png(path, shape=shape, what="depth image")
-    return (raw.astype(np.float32) / np.float32(scale)).astype(np.float32)
+    (saturation or SaturatedDepthWarner()).check(raw, path)
+    return decode_depth(raw, scale)
 
 
 def read_uint16_png(path: str | Path, shape: tuple[int, int] | None = None, what: str = "image",
@@ -193,8 +237,9 @@ def read_uint8_png(path: str | Path, shape: tuple[int, int] | None = None, what:
 def encode_depth(depth: np.ndarray, scale: float) -> np.ndarray:
     """Quantise metric depth to the ``uint16`` PNG convention.
 
-    Non-finite, non-positive and unrepresentable (> 65535 / scale) depths become 0
-    (no measurement): clipping them to the largest value would invent a surface.
+    Non-finite, non-positive and unrepresentable (>= 65535 / scale) depths become 0
+    (no measurement): clipping them to the largest value would invent a surface. 65535
+    itself is never written: it means a saturated reading (:data:`SATURATED_DEPTH`).
 
     Parameters
     ----------
@@ -208,15 +253,19 @@ def encode_depth(depth: np.ndarray, scale: float) -> np.ndarray:
     ndarray, (H, W) uint16
     """
     d = np.asarray(depth, dtype=np.float64) * float(scale)
-    good = np.isfinite(d) & (d > 0) & (d < 65535.5)
+    good = np.isfinite(d) & (d > 0) & (d < SATURATED_DEPTH - 0.5)
     out = np.zeros(d.shape, dtype=np.uint16)
     out[good] = np.rint(d[good]).astype(np.uint16)
     return out
 
 
 def decode_depth(raw: np.ndarray, scale: float) -> np.ndarray:
-    """Inverse of :func:`encode_depth`: ``uint16`` units to float32 metres."""
-    return (np.asarray(raw).astype(np.float32) / np.float32(scale)).astype(np.float32)
+    """Inverse of :func:`encode_depth`: ``uint16`` units to float32 metres, 0 where
+    ``raw`` is 0 or :data:`SATURATED_DEPTH` (no measurement)."""
+    raw = np.asarray(raw)
+    depth = (raw.astype(np.float32) / np.float32(scale)).astype(np.float32)
+    depth[raw == SATURATED_DEPTH] = 0.0
+    return depth
 
 
 def encode_normals(normals: np.ndarray) -> np.ndarray:

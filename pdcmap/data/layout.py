@@ -3,7 +3,7 @@
 A layout folder holds (see ``.team/INTERFACES.md``):
 
 - ``rgb.txt``, ``depth.txt``: TUM index files (``timestamp filename``); ``rgb/<ts>.png``
-  8-bit RGB, ``depth/<ts>.png`` uint16 = metres * depth_scale (0 = invalid);
+  8-bit RGB, ``depth/<ts>.png`` uint16 = metres * depth_scale (0 and 65535 = invalid);
 - ``groundtruth.txt``: ``timestamp tx ty tz qx qy qz qw`` (camera-to-world), one line
   per frame at the depth timestamps;
 - ``intrinsics.txt``: one line ``fx fy cx cy width height depth_scale``;
@@ -350,7 +350,7 @@ class LayoutSequence(FileSequence):
         stem = rec.depth_path.stem
         gt = self._depth_gt.get(index)
         if gt is not None:
-            frame.depth_gt = read_depth_png(gt, self.depth_scale, shape=shape)
+            frame.depth_gt = read_depth_png(gt, self.depth_scale, shape=shape, saturation=self.saturation)
         p = self.path / "normals_gt" / f"{stem}.png"
         if p.is_file():
             frame.normals_gt = decode_normals(read_uint16_png(p, shape, "normals image", channels=3))

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from pdcmap.data.frame import Frame, Intrinsics, Sequence
-from pdcmap.data.imageio import DataWarning, check_depth_scale, read_depth_png, read_rgb
+from pdcmap.data.imageio import DataWarning, SaturatedDepthWarner, check_depth_scale, read_depth_png, read_rgb
 from pdcmap.errors import DataError
 
 MATTERPORT_DEPTH_SCALE = 4000.0
@@ -145,6 +145,8 @@ class MatterportSequence(Sequence):
             warnings.warn(f"{self.path}: no {CONF_DIR}/<house>.conf; using nominal Matterport intrinsics "
                           "and identity poses", DataWarning, stacklevel=2)
         self._scale_checked = False
+        #: Counts (and warns once about) saturated depth pixels of this sequence.
+        self.saturation = SaturatedDepthWarner()
         self._stored_shape: tuple[int, int] | None = None
 
     def _house_views(self, house: Path) -> list[_View]:
@@ -215,14 +217,14 @@ class MatterportSequence(Sequence):
 
     def load(self, index: int) -> Frame:
         view = self._views[index]
-        depth = read_depth_png(view.depth, self.depth_scale)
+        depth = read_depth_png(view.depth, self.depth_scale, saturation=self.saturation)
         rgb = read_rgb(view.color)
         if rgb.shape[:2] != depth.shape:
             raise DataError(view.color, f"colour image is {rgb.shape[1]}x{rgb.shape[0]} pixels but its depth "
                                         f"image {view.depth.name} is {depth.shape[1]}x{depth.shape[0]}")
         depth_gt = None
         if view.render is not None:
-            depth_gt = read_depth_png(view.render, self.depth_scale)
+            depth_gt = read_depth_png(view.render, self.depth_scale, saturation=self.saturation)
             if depth_gt.shape != depth.shape:
                 raise DataError(view.render, f"rendered depth is {depth_gt.shape[1]}x{depth_gt.shape[0]} but "
                                              f"the raw depth is {depth.shape[1]}x{depth.shape[0]}")

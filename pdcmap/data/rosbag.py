@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from pdcmap.data.frame import Frame, Intrinsics, Sequence
-from pdcmap.data.imageio import DataWarning, Undistorter, check_depth_scale, decode_image
+from pdcmap.data.imageio import (DataWarning, SaturatedDepthWarner, Undistorter, check_depth_scale, decode_depth,
+                                 decode_image)
 from pdcmap.data.poses import Trajectory, pose_from_tq, read_tum_trajectory, validate_quaternion
 from pdcmap.data.tum import DEFAULT_TOLERANCE, associate
 from pdcmap.errors import DataError
@@ -127,6 +128,8 @@ class RosbagSequence(Sequence):
         self._reader = None
         self.world_frame: str | None = None
         self._scale_checked = False
+        #: Counts (and warns once about) saturated 16-bit depth pixels of this bag.
+        self.saturation = SaturatedDepthWarner()
         self.undistorter: Undistorter | None = None
 
         reader = self._open()
@@ -388,7 +391,8 @@ class RosbagSequence(Sequence):
         enc = msg.encoding.lower()
         if enc in ("16uc1", "mono16"):
             raw = self._pixels(msg, ref, np.uint16, 1)
-            return (raw.astype(np.float32) / np.float32(self.depth_scale)).astype(np.float32)
+            self.saturation.check(raw, f"{self.path} ({self.depth_topic} at t={ref.stamp:.6f})")
+            return decode_depth(raw, self.depth_scale)
         if enc == "32fc1":
             d = self._pixels(msg, ref, np.float32, 1).astype(np.float32)
             d[~np.isfinite(d) | (d < 0)] = 0.0

@@ -31,6 +31,7 @@ import numpy as np
 from pdcmap.data.frame import Frame, Intrinsics, Sequence
 from pdcmap.data.imageio import (
     DataWarning,
+    SaturatedDepthWarner,
     Undistorter,
     check_depth_scale,
     read_depth_png,
@@ -228,6 +229,8 @@ class FileSequence(Sequence):
         self.skipped_no_pose = 0
         self.skipped_no_rgb = 0
         self._scale_checked = False
+        #: Counts (and warns once about) saturated depth pixels of this sequence.
+        self.saturation = SaturatedDepthWarner()
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -249,7 +252,7 @@ class FileSequence(Sequence):
 
     def _read_rgbd(self, rec: FrameRecord) -> tuple[np.ndarray, np.ndarray]:
         shape = self.intrinsics.shape
-        depth = read_depth_png(rec.depth_path, self.depth_scale)
+        depth = read_depth_png(rec.depth_path, self.depth_scale, saturation=self.saturation)
         if depth.shape != shape:
             raise DataError(rec.depth_path, f"depth image is {depth.shape[1]}x{depth.shape[0]} pixels but the "
                                             f"camera is {shape[1]}x{shape[0]} (width x height)")

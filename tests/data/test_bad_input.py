@@ -166,3 +166,37 @@ def test_layout_with_an_8bit_normals_image(tmp_path):
     with pytest.raises(DataError) as err:
         read_layout(tmp_path / "seq")[0]
     assert victim.name in str(err.value) and "8-bit" in str(err.value)
+
+
+def _saturate(path, rows):
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    raw[:rows] = 65535
+    cv2.imwrite(str(path), raw)
+    return raw.size
+
+
+def test_saturated_depth_is_no_measurement_and_warned_once(tum):
+    # 65535 is the uint16 maximum a sensor writes when saturated, not a wall at 13.1 m.
+    root = tum["root"]
+    paths = sorted((root / "depth").glob("*.png"))
+    n = _saturate(paths[1], 12)  # 12 of 48 rows: 25 %
+    _saturate(paths[2], 24)
+    seq = read_tum(root)
+    with pytest.warns(DataWarning, match=r"25\.0 % of the depth pixels hold 65535") as caught:
+        frames = [seq[i] for i in range(len(seq))]
+    assert sum("65535" in str(w.message) for w in caught) == 1  # once per sequence
+    assert str(paths[1]) in str(caught[0].message)
+    assert np.all(frames[1].depth[:12] == 0) and np.all(frames[1].depth[12:] > 0)
+    assert not frames[1].valid_mask()[:12].any()
+    assert np.all(frames[2].depth[:24] == 0) and n == 48 * 64
+    # The stand-alone reader treats it the same way.
+    with pytest.warns(DataWarning, match="65535"):
+        assert read_depth_png(paths[2], 5000.0).max() < 65535 / 5000.0
+
+
+def test_depth_writer_never_writes_the_saturation_value():
+    from pdcmap.data.imageio import decode_depth, encode_depth
+
+    raw = encode_depth(np.array([[13.1069, 13.107, 65535 / 5000.0, 1.0]]), 5000.0)
+    assert raw.max() < 65535 and raw[0, 3] == 5000
+    assert decode_depth(np.array([[65535, 5000]], np.uint16), 5000.0).tolist() == [[0.0, 1.0]]

@@ -114,3 +114,17 @@ def test_options_another_reader_takes_are_a_clear_error(tmp_path):
     write_house(tmp_path)
     with pytest.raises(ConfigError, match="matterport reader does not take the option 'tolerance'"):
         open_sequence(tmp_path, tolerance=0.05)
+
+
+def test_saturated_depth_is_no_measurement(tmp_path):
+    house, _ = write_house(tmp_path)
+    for path in sorted((house / "undistorted_depth_images").glob("*.png")):
+        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        raw[H // 2: H // 2 + 64] = 65535  # a quarter of the image
+        cv2.imwrite(str(path), raw)
+    seq = open_sequence(tmp_path)
+    with pytest.warns(DataWarning, match=r"25\.0 % of the depth pixels hold 65535"):
+        frames = list(seq)
+    for frame in frames:
+        assert frame.valid_mask().mean() == pytest.approx(0.25)
+        assert frame.depth.max() < 10.0

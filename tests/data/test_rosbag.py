@@ -94,8 +94,10 @@ def _tf_message(store, t, parent, child, T, ros1):
     return TFMessage(transforms=[tf])
 
 
-def write_ros1_bag(path, n=4, skip_tf_after=None):
-    """ROS 1: rgb8 colour, 16UC1 depth (mm), camera info, /tf world->base and static base->camera."""
+def write_ros1_bag(path, n=4, skip_tf_after=None, saturated_rows=0):
+    """ROS 1: rgb8 colour, 16UC1 depth (mm), camera info, /tf world->base and static base->camera.
+
+    With ``saturated_rows``, the top rows of every depth image hold 65535 (saturated)."""
     from rosbags.rosbag1 import Writer
 
     store = get_typestore(Stores.ROS1_NOETIC)
@@ -125,6 +127,7 @@ def write_ros1_bag(path, n=4, skip_tf_after=None):
             w.write(c_rgb, int((t + 0.005) * 1e9),
                     ser(_image(store, t + 0.005, "camera_optical", True, rgb, "rgb8"), "sensor_msgs/msg/Image"))
             mm = np.rint(depth * 1000).astype(np.uint16)
+            mm[:saturated_rows] = 65535
             w.write(c_depth, int(t * 1e9), ser(_image(store, t, "camera_optical", True, mm, "16UC1"),
                                                "sensor_msgs/msg/Image"))
 
@@ -226,3 +229,16 @@ def test_topic_errors(tmp_path):
     (tmp_path / "broken.bag").write_bytes(b"#ROSBAG V2.0\nnot really")
     with pytest.raises(DataError, match="cannot open ROS bag"):
         read_rosbag(tmp_path / "broken.bag")
+
+
+def test_saturated_16bit_depth_is_no_measurement(tmp_path):
+    bag = tmp_path / "saturated.bag"
+    write_ros1_bag(bag, n=3, saturated_rows=6)  # 6 of 24 rows: 25 %
+    seq = open_sequence(bag)
+    with pytest.warns(DataWarning, match=r"25\.0 % of the depth pixels hold 65535") as caught:
+        frames = list(seq)
+    assert sum("65535" in str(w.message) for w in caught) == 1
+    for frame in frames:
+        assert np.all(frame.depth[:6] == 0) and np.all(frame.depth[6:, 1:] > 0)
+    assert seq.saturation.frames == 3
+    seq.close()
