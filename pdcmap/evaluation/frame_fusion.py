@@ -5,7 +5,9 @@ one *track* -- a fusion strategy of :mod:`pdcmap.evaluation.fusion`, or
 :data:`GROUND_TRUTH` for the reference map built from ground-truth depth;
 :func:`integrate_fused` integrates them, first stopping free-space-only rays at the
 surfaces the map already holds; :func:`check_frame_pose` validates the frame's pose and
-:func:`outside_map` tells whether the frame's measurements miss the map cube.
+:func:`outside_map` tells whether the frame's measurements miss the map cube and
+:func:`raw_depth_problem` whether it has too little raw depth for its completion to be
+trusted.
 The sequence mapper (:mod:`pdcmap.evaluation.runner`) and the rerun view
 (:mod:`pdcmap.evaluation.view`) both map frame by frame through these.
 """
@@ -18,7 +20,8 @@ from skimage.measure import block_reduce
 from pdcmap.completion.sources import CompletionSource
 from pdcmap.data.frame import Frame, Intrinsics, Sequence, validate_pose
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusedFrame, FusionConfig, fuse, fuse_raw, stop_at_surfaces
+from pdcmap.evaluation.fusion import (MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusedFrame, FusionConfig, fuse,
+                                      fuse_raw, stop_at_surfaces, valid_depth_mask)
 from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
 from pdcmap.mapping.camera import intrinsics_tuple
 
@@ -30,6 +33,20 @@ GROUND_TRUTH = "GT"
 MIN_SHARE_INSIDE = 0.1
 # Every this many pixels (in both directions) are tested by outside_map.
 _POINT_STRIDE = 8
+
+
+def raw_depth_problem(depth: np.ndarray) -> str | None:
+    """Why a frame's completion is not to be trusted, or None: it has no valid raw depth
+    (then every strategy integrates it as ``R``, :func:`~pdcmap.evaluation.fusion.fuse`),
+    or less than :data:`~pdcmap.evaluation.fusion.MIN_TRUSTED_VALID_SHARE` of its pixels
+    hold one."""
+    share = float(valid_depth_mask(depth).mean())
+    if share == 0:
+        return "has no valid raw depth; it is integrated as R (not at all), its completion skipped"
+    if share < MIN_TRUSTED_VALID_SHARE:
+        return (f"has valid raw depth in only {100 * share:.1f} % of its pixels (< "
+                f"{100 * MIN_TRUSTED_VALID_SHARE:g} %): its completion has too little to go on to be trusted")
+    return None
 
 
 def describe_cube(map_config: MapConfig) -> str:
@@ -98,6 +115,9 @@ def fused_inputs(track: str, frame: Frame, index: int, sensor: SensorConfig | No
                  sequence: Sequence | None = None) -> FusedFrame:
     """The ``integrate`` inputs of one frame for one track (a strategy or ``"GT"``).
 
+    A frame without any valid raw depth is integrated as ``R`` by every strategy (not
+    at all), and its completion is not asked for (see :mod:`pdcmap.evaluation.fusion`).
+
     Parameters
     ----------
     track : str
@@ -120,6 +140,8 @@ def fused_inputs(track: str, frame: Frame, index: int, sensor: SensorConfig | No
                             "reference map needs a synthetic sequence")
         return fuse_raw(frame.depth_gt, sensor=sensor, config=fusion)
     if track in NEEDS_COMPLETION:
+        if not valid_depth_mask(frame.depth).any():  # nothing measured: integrated as R, nothing completed
+            return fuse_raw(frame.depth, sensor=sensor, config=fusion)
         if completion is None:
             raise ConfigError(f"strategy {track} needs a completion (a model, a baseline or a "
                               "`pdcmap complete` folder)")

@@ -37,6 +37,14 @@ The map integrates by projecting voxels into the image, so without it a completi
 guesses a wall metres too far (a wall closer than the sensor's minimum range reads as
 a hole, and the network fills it with the room behind) carves free space through the
 wall into the next room.
+
+A frame without any valid raw depth (a covered lens, a sensor dropout: all zero or NaN)
+is integrated as ``R`` by every strategy, that is not at all: with no measurement, a
+completion (or the max-depth fill) would create free space and surfaces from nothing,
+and a user expects a frame that measured nothing to add nothing. A frame with some
+valid depth but less than :data:`MIN_TRUSTED_VALID_SHARE` (5 %) of its pixels is fused
+as usual, but the completion has too little to go on to be trusted, and the sequence
+mapper warns about it (:func:`pdcmap.evaluation.frame_fusion.raw_depth_problem`).
 """
 
 from __future__ import annotations
@@ -55,6 +63,10 @@ STRATEGIES: tuple[str, ...] = ("R", "C", "RC-quadratic", "RC-maxdepth", "RC")
 
 #: Strategies that need a completion (depth + sigma) of every frame.
 NEEDS_COMPLETION: frozenset[str] = frozenset({"C", "RC-quadratic", "RC"})
+
+#: Below this share of pixels with valid raw depth a frame's completion (or fill) is not
+#: trusted: such frames are warned about; frames with no valid depth integrate as ``R``.
+MIN_TRUSTED_VALID_SHARE = 0.05
 
 #: Human-readable labels (the paper's names) for tables and plots.
 LABELS: dict[str, str] = {
@@ -407,10 +419,14 @@ def fuse(strategy: str, raw_depth: np.ndarray, completed_depth: np.ndarray | Non
     Returns
     -------
     FusedFrame
-        ``depth``, ``sigma`` and ``free_only`` for ``OccupancyMap.integrate``.
+        ``depth``, ``sigma`` and ``free_only`` for ``OccupancyMap.integrate``. A frame
+        without any valid raw depth gives ``R``'s (no update) whatever the strategy:
+        nothing measured, nothing invented.
     """
     fuser = _FUSERS[check_strategy(strategy)]
     config = config or FusionConfig()
+    if strategy != "R" and not valid_depth_mask(raw_depth).any():
+        return fuse_raw(raw_depth, sensor=sensor, config=config)
     if strategy in ("R", "RC-maxdepth"):
         return fuser(raw_depth, sensor=sensor, config=config)
     return fuser(raw_depth, completed_depth, network_sigma, sensor, config)

@@ -17,10 +17,12 @@ for the reference map); a resume re-reads those frames and refuses a sequence th
 changed since.
 
 Frames whose measurements miss the map cube (a wrong pose, a misplaced ``--origin``;
-:func:`~pdcmap.evaluation.frame_fusion.outside_map`) are warned about as they come
-(:class:`~pdcmap.data.imageio.DataWarning`, once per frame, the first
-:data:`MAX_FRAME_WARNINGS` frames), in a summary at the end, and before mapping when
-most camera positions lie outside the cube.
+:func:`~pdcmap.evaluation.frame_fusion.outside_map`), and, when a strategy other than
+``R`` is mapped, frames with too little raw depth for their completion to be trusted
+(:func:`~pdcmap.evaluation.frame_fusion.raw_depth_problem`), are warned about as they
+come (:class:`~pdcmap.data.imageio.DataWarning`, once per frame, the first
+:data:`MAX_FRAME_WARNINGS` frames of each kind) and in a summary at the end; a cube
+that misses most camera positions is also warned about before mapping starts.
 
 Completions come from a :class:`~pdcmap.completion.sources.CompletionSource`; each frame
 goes into each map through :mod:`pdcmap.evaluation.frame_fusion`.
@@ -45,8 +47,8 @@ from pdcmap.data.imageio import DataWarning
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, prob_to_log_odds
 from pdcmap.evaluation.frame_fusion import (GROUND_TRUTH, check_frame_pose, describe_cube, fused_inputs,
-                                            integrate_fused, outside_map)
-from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusionConfig, check_strategy
+                                            integrate_fused, outside_map, raw_depth_problem)
+from pdcmap.evaluation.fusion import MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusionConfig, check_strategy
 from pdcmap.evaluation.outputs import write_records_csv
 from pdcmap.evaluation.results import FrameRecord
 from pdcmap.io_utils import atomic_write_text, to_plain
@@ -57,9 +59,35 @@ __all__ = ["GROUND_TRUTH", "FrameRecord", "MapperResult", "SequenceMapper", "map
 STATE_FILE = "state.json"
 CHECKPOINT_DIR = "checkpoint"
 STATE_VERSION = 2
-#: Frames outside the map cube are warned about one by one up to this many (then only
-#: counted, and listed in the summary at the end).
+#: Frames with a problem (outside the map cube, too little raw depth) are warned about
+#: one by one up to this many of each kind (then only counted, and listed in the
+#: summary at the end).
 MAX_FRAME_WARNINGS = 10
+
+
+class _FrameWarnings:
+    """The frames of a run with one kind of problem: each warned about as it comes (the
+    first :data:`MAX_FRAME_WARNINGS`), all of them in a summary at the end."""
+
+    def __init__(self, location: Any, frames: Iterable[int] = ()):
+        self.location = location
+        self.frames = [int(k) for k in frames]
+
+    def note(self, index: int, frame: Frame, problem: str) -> None:
+        self.frames.append(int(index))
+        if len(self.frames) > MAX_FRAME_WARNINGS:
+            return
+        more = (" (further such frames are counted in the summary at the end)"
+                if len(self.frames) == MAX_FRAME_WARNINGS else "")
+        warnings.warn(f"{self.location}: frame {index} (timestamp {float(frame.timestamp):.6f}) {problem}{more}",
+                      DataWarning, stacklevel=4)
+
+    def summarise(self, n: int, what: str) -> None:
+        if not self.frames:
+            return
+        shown = ", ".join(str(k) for k in self.frames[:10]) + (", ..." if len(self.frames) > 10 else "")
+        warnings.warn(f"{self.location}: {len(self.frames)} of {n} frames {what.format(frames=shown)}",
+                      DataWarning, stacklevel=4)
 
 
 @dataclass
@@ -67,7 +95,10 @@ class MapperResult:
     """Maps and per-frame records of a finished run.
 
     ``frames_outside`` lists the frames whose measurements missed the map cube
-    (:func:`~pdcmap.evaluation.frame_fusion.outside_map`).
+    (:func:`~pdcmap.evaluation.frame_fusion.outside_map`), ``frames_sparse_depth``
+    those with too little raw depth for their completion to be trusted
+    (:func:`~pdcmap.evaluation.frame_fusion.raw_depth_problem`; only checked when a
+    strategy other than ``R`` is mapped).
     """
 
     maps: dict[str, OccupancyMap]
@@ -77,6 +108,7 @@ class MapperResult:
     elapsed_s: float = 0.0
     resumed_from: int = 0
     frames_outside: list[int] = field(default_factory=list)
+    frames_sparse_depth: list[int] = field(default_factory=list)
 
 
 #: ``on_step(index, frame, maps, extra)``: called after each frame (see :class:`SequenceMapper`).
@@ -204,12 +236,14 @@ class SequenceMapper:
 
     def save_checkpoint(self, next_frame: int, maps: dict[str, OccupancyMap], records: list[FrameRecord],
                         extra: dict[str, Any], frame_digests: list[str],
-                        frames_outside: list[int] | None = None) -> None:
+                        frames_outside: list[int] | None = None,
+                        frames_sparse_depth: list[int] | None = None) -> None:
         """Save every map, then atomically point ``state.json`` at them.
 
         ``frame_digests`` are the :func:`~pdcmap.data.frame.frame_digest` of frames
         ``0 .. next_frame - 1`` (of :attr:`digest_parts`), checked on resume;
-        ``frames_outside`` the frames so far that missed the map cube.
+        ``frames_outside`` and ``frames_sparse_depth`` the frames so far that missed
+        the map cube or had too little raw depth.
         """
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         old = self.read_state_files()
@@ -226,6 +260,7 @@ class SequenceMapper:
             "extra": extra,
             "frame_digests": list(frame_digests[:next_frame]),
             "frames_outside": [int(k) for k in frames_outside or [] if k < next_frame],
+            "frames_sparse_depth": [int(k) for k in frames_sparse_depth or [] if k < next_frame],
         }
         atomic_write_text(self._state_path(), json.dumps(to_plain(state)))
         for fname in old:
@@ -290,23 +325,6 @@ class SequenceMapper:
                           f"{describe_cube(self.map_config)}: their frames will be lost; check the poses, "
                           "--origin and --map-size", DataWarning, stacklevel=3)
 
-    def _warn_frame_outside(self, index: int, frame: Frame, reason: str, n_outside: int) -> None:
-        if n_outside > MAX_FRAME_WARNINGS:
-            return
-        more = (f" (further frames outside the map are counted in the summary at the end)"
-                if n_outside == MAX_FRAME_WARNINGS else "")
-        warnings.warn(f"{self.sequence.location}: frame {index} (timestamp {float(frame.timestamp):.6f}): {reason} "
-                      f"{describe_cube(self.map_config)}; its measurements are lost{more}", DataWarning,
-                      stacklevel=3)
-
-    def _warn_summary(self, outside: list[int], n: int) -> None:
-        if not outside:
-            return
-        shown = ", ".join(str(k) for k in outside[:10]) + (", ..." if len(outside) > 10 else "")
-        warnings.warn(f"{self.sequence.location}: {len(outside)} of {n} frames fell outside the map cube "
-                      f"{describe_cube(self.map_config)} (frames {shown}); their measurements are missing from "
-                      "the map: check the poses, --origin and --map-size", DataWarning, stacklevel=3)
-
     # ---------------------------------------------------------------- the loop
     def run(self, resume: bool = False) -> MapperResult:
         """Integrate the remaining frames; returns the final maps.
@@ -323,17 +341,21 @@ class SequenceMapper:
             raise DataError(seq.location, "the sequence has no frames")
         if self.completion is not None:
             self.completion.check(seq)
-        start, records, extra, digests, outside = 0, [], {}, [], []
+        start, records, extra, digests = 0, [], {}, []
+        outside, sparse = _FrameWarnings(seq.location), _FrameWarnings(seq.location)
         state = self.read_state() if resume else None
         if state is not None:
             digests = self.check_integrated_frames(state)
             start = int(state["next_frame"])
-            outside = [int(k) for k in state.get("frames_outside", [])]
+            outside = _FrameWarnings(seq.location, state.get("frames_outside", []))
+            sparse = _FrameWarnings(seq.location, state.get("frames_sparse_depth", []))
             maps = {name: self.map_loader(self.checkpoint_dir / state["maps"][name]) for name in self.tracks}
             records = [FrameRecord(**r) for r in state["records"]]
             extra = state.get("extra", {})
         else:
             maps = {name: self.map_factory() for name in self.tracks}
+        cube = describe_cube(self.map_config)
+        check_depth = any(t not in ("R", GROUND_TRUTH) for t in self.tracks)  # a completion or fill is used
         if start < n:
             self.warn_if_cube_misplaced()
         t0 = time.perf_counter()
@@ -348,8 +370,10 @@ class SequenceMapper:
                 intr = frame.intrinsics
                 reason = outside_map(self.map_config, frame.depth, T, intr)
                 if reason is not None:
-                    outside.append(i)
-                    self._warn_frame_outside(i, frame, reason, len(outside))
+                    outside.note(i, frame, f"is outside the map ({reason} {cube}): its measurements are lost")
+                reason = raw_depth_problem(frame.depth) if check_depth else None
+                if reason is not None:
+                    sparse.note(i, frame, reason)
                 record_volume = self.volume_every > 0 and ((i + 1) % self.volume_every == 0 or i == n - 1)
                 for name in self.tracks:
                     fused = fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq)
@@ -368,14 +392,19 @@ class SequenceMapper:
                     bar.update(1)
                 done = i + 1
                 if done < n and self.save_every and done % self.save_every == 0:
-                    self.save_checkpoint(done, maps, records, extra, digests, outside)
-            self.save_checkpoint(n, maps, records, extra, digests, outside)
+                    self.save_checkpoint(done, maps, records, extra, digests, outside.frames, sparse.frames)
+            self.save_checkpoint(n, maps, records, extra, digests, outside.frames, sparse.frames)
         finally:
             if bar is not None:
                 bar.close()
-        self._warn_summary(outside, n)
+        outside.summarise(n, f"fell outside the map cube {cube} (frames {{frames}}): their measurements are "
+                             "missing from the map; check the poses, --origin and --map-size")
+        sparse.summarise(n, "had too little valid raw depth for their completion to be trusted (frames {frames}; "
+                            f"< {100 * MIN_TRUSTED_VALID_SHARE:g} % of their pixels, or none: those are integrated "
+                            "as R, not at all)")
         return MapperResult(maps=maps, records=records, extra=extra, frames=n,
-                            elapsed_s=time.perf_counter() - t0, resumed_from=start, frames_outside=outside)
+                            elapsed_s=time.perf_counter() - t0, resumed_from=start, frames_outside=outside.frames,
+                            frames_sparse_depth=sparse.frames)
 
 
 def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_dir: str | Path,

@@ -29,6 +29,7 @@ def test_free_only_rays_stop_at_walls_the_map_already_holds():
     intr = Intrinsics(fx=20.0, fy=20.0, cx=7.5, cy=5.5, width=16, height=12)
     wall = np.full((12, 16), 2.0, np.float32)
     no_raw = np.zeros((12, 16), np.float32)
+    no_raw[0, 0] = 2.0  # one pixel of the wall (a frame with no raw depth at all is not completed)
     completed = np.full((12, 16), 6.0, np.float32)
     sigma = np.full((12, 16), 0.8, np.float32)
     behind_wall = np.array([[0.0, 0.0, 2.6], [0.0, 0.0, 3.5]])

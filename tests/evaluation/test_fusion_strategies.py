@@ -181,7 +181,8 @@ def test_default_margin_stops_a_repeated_overshoot_carving_through_a_wall():
     from pdcmap.mapping.config import MapConfig
 
     intr = Intrinsics(fx=20.0, fy=20.0, cx=7.5, cy=5.5, width=16, height=12)
-    raw = np.zeros((12, 16), np.float32)  # the sensor sees nothing (e.g. beyond its range)
+    raw = np.zeros((12, 16), np.float32)  # the sensor sees almost nothing (e.g. beyond its range) ...
+    raw[0, 0] = 2.0  # ... but a corner (a frame with no raw depth at all is not completed)
     completed = np.full((12, 16), 2.3, np.float32)  # the wall is really at z = 2.0 m
     sigma = np.full((12, 16), 0.5, np.float32)
     behind_wall = np.array([[0.0, 0.0, 2.15]])
@@ -192,7 +193,7 @@ def test_default_margin_stops_a_repeated_overshoot_carving_through_a_wall():
                                    sensor=SENSOR))
         for _ in range(25):
             f = fuse("RC", raw, completed, sigma, sensor=SENSOR, config=config)
-            assert f.free_only is not None and f.free_only.all()
+            assert f.free_only is not None and f.free_only.sum() == raw.size - 1
             m.integrate(f.depth, np.eye(4), intr, sigma=f.sigma, free_only=f.free_only)
         return m
 
@@ -223,3 +224,16 @@ def test_stop_at_surfaces_pulls_free_only_pixels_in_front_of_known_surfaces():
     out = stop_at_surfaces(FusedFrame(depth, sigma, free_only), np.full((1, 4), 0.01, np.float32),
                            SENSOR, voxel_size=0.05)
     assert out.depth[0, 0] == 0 and not out.free_only[0, 0]
+
+
+@pytest.mark.parametrize("strategy", ["C", "RC-quadratic", "RC-maxdepth", "RC"])
+def test_a_frame_without_raw_depth_is_integrated_as_R(strategy):
+    # No measurement at all: no completion or fill is trusted, nothing is integrated.
+    from pdcmap.evaluation.fusion import fuse
+
+    raw = np.zeros((6, 8), np.float32)
+    raw[0, 0] = np.nan
+    completed = np.full((6, 8), 2.0, np.float32)
+    sigma = np.full((6, 8), 0.01, np.float32)
+    fused = fuse(strategy, raw, completed, sigma, sensor=interiornet())
+    assert not np.any(fused.depth > 0)

@@ -254,3 +254,31 @@ def test_frames_inside_the_map_give_no_warning(tmp_path, room):
         warnings.simplefilter("error")
         result = map_sequence(room, "R", map_config(), tmp_path, progress=False)
     assert result.frames_outside == []
+
+
+def test_frames_without_raw_depth_invent_no_free_space(tmp_path, room):
+    from pdcmap.data.imageio import DataWarning
+
+    # Two frames with no valid raw depth (a covered lens), one with 2 % valid pixels.
+    frames = [room[i] for i in range(len(room))]
+    for k in (2, 5):
+        frames[k] = replace(frames[k], depth=np.zeros_like(frames[k].depth))
+    sparse = np.zeros_like(frames[6].depth)
+    sparse[:, :1] = frames[6].depth[:, :1]  # one column of 40: 2.5 %
+    frames[6] = replace(frames[6], depth=sparse)
+    seq = InMemorySequence(frames, name="room")
+    completion = OracleCompletion()
+    with pytest.warns(DataWarning) as caught:
+        result = map_sequence(seq, "RC", map_config(), tmp_path / "rc", completion=completion, progress=False)
+    messages = [str(w.message) for w in caught]
+    assert sum("frame 2 " in m and "no valid raw depth" in m for m in messages) == 1
+    assert any("frame 6 " in m and "2.5 % of its pixels" in m for m in messages)
+    assert any("3 of 8 frames" in m for m in messages)
+    assert result.frames_sparse_depth == [2, 5, 6]
+    assert completion.calls == 6  # not asked for the frames without depth
+    # The frames without depth add nothing: the map equals one built without them.
+    kept = InMemorySequence([frames[i] for i in range(8) if i not in (2, 5)], name="room")
+    with pytest.warns(DataWarning):
+        alone = map_sequence(kept, "RC", map_config(), tmp_path / "kept", completion=OracleCompletion(),
+                             progress=False)
+    assert result.maps["RC"].free_volume(0.0004) == pytest.approx(alone.maps["RC"].free_volume(0.0004))
