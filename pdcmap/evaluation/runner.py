@@ -65,6 +65,11 @@ STATE_VERSION = 2
 MAX_FRAME_WARNINGS = 10
 
 
+# The frame parts of the resume check, in words.
+_PART_WORDS = {"depth": "depth", "T_WC": "pose", "timestamp": "timestamp", "rgb": "colour",
+               "depth_gt": "ground-truth depth"}
+
+
 class _FrameWarnings:
     """The frames of a run with one kind of problem: each warned about as it comes (the
     first :data:`MAX_FRAME_WARNINGS`), all of them in a summary at the end."""
@@ -303,10 +308,12 @@ class SequenceMapper:
         for k in frames:
             frame = seq[k]
             if frame_digest(frame, self.digest_parts) != digests[k]:
+                words = [_PART_WORDS.get(p, p) for p in self.digest_parts]
                 raise DataError(seq.location,
                                 f"frame {k} (timestamp {float(frame.timestamp):.6f}) is not the frame the checkpoint "
-                                f"in {self.checkpoint_dir} integrated (its {', '.join(self.digest_parts)} changed "
-                                "since the run was interrupted); run without --resume to start over")
+                                f"in {self.checkpoint_dir} integrated (its {', '.join(words[:-1])} or {words[-1]} "
+                                "changed: the sequence was changed since the run was interrupted); run without "
+                                "--resume to start over")
         return list(digests)
 
     # ------------------------------------------------------- frames outside the map
