@@ -164,7 +164,8 @@ class SequenceMapper:
     def __init__(self, sequence: Sequence, tracks: Iterable[str], map_config: MapConfig, out_dir: str | Path,
                  completion: CompletionSource | None = None, fusion: FusionConfig | None = None,
                  save_every: int = 50, volume_every: int = 1, free_prob: float = FREE_PROB_EVALUATED,
-                 progress: bool = True, on_step: StepHook | None = None, map_factory: Callable[[], OccupancyMap] | None = None,
+                 progress: bool = True, on_step: StepHook | None = None,
+                 map_factory: Callable[[], OccupancyMap] | None = None,
                  map_loader: Callable[[Path], OccupancyMap] | None = None, fingerprint: dict | None = None):
         self.sequence = sequence
         self.tracks = list(tracks)
