@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 import yaml
 
 from pdcmap.errors import ConfigError
-from pdcmap.io_utils import atomic_write_text
+from pdcmap.io_utils import atomic_write_text, read_text
 
 T = TypeVar("T")
 
@@ -115,7 +115,7 @@ def load_yaml(cls: type[T], path: str | Path) -> T:
     if not path.is_file():
         raise ConfigError(f"{path}: configuration file not found")
     try:
-        values = yaml.safe_load(path.read_text())
+        values = yaml.safe_load(read_text(path, "configuration file"))
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from None
     return from_dict(cls, values, where=str(path))

@@ -85,6 +85,31 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def read_text(path: str | Path, what: str = "file") -> str:
+    """The text (UTF-8) of the file ``path``, ``what`` naming it in errors.
+
+    Raises
+    ------
+    DataError
+        Naming the file and why it cannot be read: it does not exist, is a folder,
+        permission is denied (on the file or a folder above it), any other operating
+        system error, or it is not text.
+    """
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DataError(path, f"{what} does not exist") from None
+    except IsADirectoryError:
+        raise DataError(path, f"expected the {what}, found a folder") from None
+    except PermissionError:
+        raise DataError(path, f"permission denied: cannot read the {what}") from None
+    except OSError as exc:
+        raise DataError(path, f"cannot read the {what} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(path, f"{what} is not text (byte {exc.start} is not UTF-8)") from None
+
+
 def read_optional_yaml_dict(path: str | Path) -> dict:
     """The mapping an optional YAML file holds; ``{}`` if the file is absent or holds no mapping.
 
@@ -97,7 +122,7 @@ def read_optional_yaml_dict(path: str | Path) -> dict:
     if not path.is_file():
         return {}
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(read_text(path, "YAML file"))
     except yaml.YAMLError as exc:
         raise DataError(path, f"not valid YAML ({exc})") from None
     return data if isinstance(data, dict) else {}

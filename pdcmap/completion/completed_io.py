@@ -42,14 +42,14 @@ import yaml
 from tqdm import tqdm
 
 from pdcmap.completion.methods import Completer, complete_many
-from pdcmap.data.frame import Frame, Intrinsics, Sequence
+from pdcmap.data.frame import Frame, Intrinsics, Sequence, path_name
 from pdcmap.data.imageio import read_depth_png, read_uint16_png, write_depth_png, write_png
 from pdcmap.data.layout import LayoutWriter, read_layout
 from pdcmap.data.open import open_sequence
 from pdcmap.data.poses import format_timestamp
 from pdcmap.data.tum import read_index
 from pdcmap.errors import DataError
-from pdcmap.io_utils import atomic_write_bytes, atomic_write_text
+from pdcmap.io_utils import atomic_write_bytes, atomic_write_text, read_text
 
 FORMAT = "pdcmap-completion"
 VERSION = 1
@@ -117,8 +117,8 @@ def _read_meta(path: Path) -> dict[str, Any]:
     if not meta_path.is_file():
         raise DataError(path, f"not a completion folder (no {META_FILE}; it is written by `pdcmap complete`)")
     try:
-        meta = yaml.safe_load(meta_path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        meta = yaml.safe_load(read_text(meta_path, "completion description"))
+    except yaml.YAMLError as exc:
         raise DataError(meta_path, f"not valid YAML ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise DataError(meta_path, f"not a pdcmap completion description (format is not {FORMAT!r})")
@@ -220,8 +220,8 @@ class CompletionWriter:
         different = [k for k in self._MATCH_KEYS if old.get(k) != self.meta.get(k)]
         if different:
             shown = ", ".join(f"{k}: {old.get(k)!r} -> {self.meta.get(k)!r}" for k in different[:3])
-            raise DataError(out, f"holds a completion made differently ({shown}); pass overwrite "
-                                 "(--overwrite) to replace it, or choose another output folder")
+            raise DataError(out, f"holds a completion made differently ({shown}); use --overwrite "
+                                 "(overwrite=True) to replace it, or choose another output folder")
 
     def _clear(self) -> None:
         # Only called on a folder holding our completion.yaml: everything of the
@@ -453,7 +453,7 @@ class CompletionSequence(Sequence):
     def __init__(self, path: str | Path, source: Sequence | None = None, check_files: bool = True):
         self.path = Path(path)
         self.meta = _read_meta(self.path)
-        self.name = self.path.name
+        self.name = path_name(self.path)
         meta = self.meta
         n_expected = int(meta["n_frames"])
         if not meta["complete"]:

@@ -175,6 +175,14 @@ def validate_pose(T: np.ndarray, where: str = "pose", tol: float = 1e-3) -> np.n
     return T
 
 
+def path_name(path: str | Path) -> str:
+    """What a sequence read from ``path`` is called: the name of the resolved path, so
+    that ``"."`` or ``"seq/.."`` name the folder they stand for (a file's name keeps
+    its suffix)."""
+    resolved = Path(path).resolve()
+    return resolved.name or str(resolved)
+
+
 class Sequence(ABC):
     """A lazy, indexable sequence of frames.
 

@@ -64,6 +64,8 @@ def read_image(path: str | Path) -> np.ndarray:
         raise DataError(path, "image file does not exist") from None
     except IsADirectoryError:
         raise DataError(path, "expected an image file, found a directory") from None
+    except PermissionError:
+        raise DataError(path, "permission denied: cannot read the image file") from None
     except OSError as exc:
         raise DataError(path, f"cannot read image file ({exc.strerror or exc})") from None
     return decode_image(data, path)

@@ -22,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pdcmap.data.frame import Intrinsics
+from pdcmap.data.frame import Intrinsics, path_name
 from pdcmap.data.imageio import read_image
 from pdcmap.data.poses import Trajectory, matrix_to_quat, quat_to_matrix, validate_quaternion
 from pdcmap.data.tum import DEFAULT_TOLERANCE, FileSequence, FrameRecord
 from pdcmap.errors import DataError
+from pdcmap.io_utils import read_text
 
 INTERIORNET_DEPTH_SCALE = 1000.0
 INTERIORNET_INTRINSICS = Intrinsics(600.0, 600.0, 320.0, 240.0, 640, 480)
@@ -54,10 +55,7 @@ def is_interiornet(path: str | Path) -> bool:
 def read_visim(path: str | Path) -> Trajectory:
     """Read ``cam0_gt.visim`` as a trajectory of OpenCV camera-to-world poses (seconds)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise DataError(path, "InteriorNet pose file does not exist") from None
+    text = read_text(path, "InteriorNet pose file")
     stamps, pos, quats = [], [], []
     for lineno, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
@@ -88,7 +86,7 @@ def read_visim(path: str | Path) -> Trajectory:
 def read_ccam(path: str | Path, shape_default: Intrinsics = INTERIORNET_INTRINSICS) -> Intrinsics:
     """Intrinsics from the first camera line of a ViSim ``cam0.ccam`` file."""
     path = Path(path)
-    for line in path.read_text().splitlines():
+    for line in read_text(path, "camera file").splitlines():
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -141,7 +139,7 @@ class InteriorNetSequence(FileSequence):
                 found = ", ".join(p.name for p in _trajectory_dirs(path)) or "none"
                 raise DataError(path, f"no {chosen.name}/depth0/data in this InteriorNet scene (found: {found})")
             path = chosen
-        super().__init__(path, f"{path.parent.name}/{path.name}")
+        super().__init__(path, f"{path_name(path.resolve().parent)}/{path_name(path)}")
         self.tolerance = float(tolerance)
         self.depth_scale = INTERIORNET_DEPTH_SCALE
         self.depth_is_ray_length = depth_is_ray_length

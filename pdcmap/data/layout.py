@@ -28,7 +28,7 @@ from typing import Iterable
 import numpy as np
 import yaml
 
-from pdcmap.data.frame import Frame, Intrinsics, validate_pose
+from pdcmap.data.frame import Frame, Intrinsics, path_name, validate_pose
 from pdcmap.data.imageio import (
     decode_normals,
     read_depth_png,
@@ -101,7 +101,7 @@ class LayoutWriter:
         if existing:
             if not overwrite:
                 raise DataError(self.out_dir, f"already holds a sequence ({', '.join(existing[:3])} ...); "
-                                              "pass overwrite=True to replace it")
+                                              "use --overwrite (overwrite=True) to replace it")
             self._clear()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.out_dir / "intrinsics.txt", format_intrinsics(intrinsics, self.depth_scale))
@@ -293,7 +293,7 @@ class LayoutSequence(FileSequence):
         if not path.is_dir():
             raise DataError(path, "layout folder does not exist" if not path.exists() else
                             "expected a layout folder, found a file")
-        super().__init__(path, path.name)
+        super().__init__(path, path_name(path))
         self.tolerance = float(tolerance)
         intr, self.depth_scale, dist = read_intrinsics_file(path / "intrinsics.txt")
         if any(dist):

@@ -29,9 +29,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pdcmap.data.frame import Frame, Intrinsics, Sequence
+from pdcmap.data.frame import Frame, Intrinsics, Sequence, path_name
 from pdcmap.data.imageio import DataWarning, check_depth_scale, read_depth_png, read_rgb
 from pdcmap.errors import DataError
+from pdcmap.io_utils import read_text
 
 MATTERPORT_DEPTH_SCALE = 4000.0
 MATTERPORT_FULL_SIZE = (1280, 1024)  # width, height of the undistorted originals
@@ -73,7 +74,7 @@ def read_conf(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     path = Path(path)
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     K = None
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path, "camera parameter file").splitlines(), start=1):
         fields = line.split()
         if not fields:
             continue
@@ -121,7 +122,7 @@ class MatterportSequence(Sequence):
         self.path = Path(path)
         if not self.path.is_dir():
             raise DataError(self.path, "Matterport folder does not exist")
-        self.name = self.path.name
+        self.name = path_name(self.path)
         self.depth_scale = MATTERPORT_DEPTH_SCALE
         self.size = None if size is None else (int(size[0]), int(size[1]))
         self.skipped_no_pose = 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Callable
 
@@ -38,11 +39,20 @@ def detect_kind(path: str | Path) -> str:
     Raises
     ------
     DataError
-        If the path does not exist or matches no layout.
+        If the path does not exist, may not be read, or matches no layout.
     """
     path = Path(path)
     if not path.exists():
         raise DataError(path, "sequence path does not exist")
+    if not os.access(path, os.R_OK | (os.X_OK if path.is_dir() else 0)):
+        raise DataError(path, f"permission denied: cannot read this {'folder' if path.is_dir() else 'file'}")
+    try:
+        return _detect_kind(path)
+    except PermissionError as exc:  # a file or folder inside it may not be read
+        raise DataError(exc.filename or path, "permission denied") from None
+
+
+def _detect_kind(path: Path) -> str:
     if is_rosbag(path):
         return "rosbag"
     if path.is_file():
@@ -80,7 +90,7 @@ def open_sequence(path: str | Path, kind: str | None = None, **kwargs) -> Sequen
     Raises
     ------
     DataError
-        The path is missing, matches no layout, or its data are bad.
+        The path is missing, may not be read, matches no layout, or its data are bad.
     ConfigError
         An option the chosen reader does not take.
     """
@@ -90,6 +100,8 @@ def open_sequence(path: str | Path, kind: str | None = None, **kwargs) -> Sequen
     cls = READERS[kind]
     try:
         return cls(path, **kwargs)
+    except PermissionError as exc:  # the readers name the files they read; this is for the rest
+        raise DataError(exc.filename or path, "permission denied") from None
     except TypeError as exc:
         # An option another reader takes (e.g. camera= for a ROS bag): say so plainly.
         if "unexpected keyword argument" in str(exc):

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pdcmap.errors import DataError
-from pdcmap.io_utils import atomic_write_text
+from pdcmap.io_utils import atomic_write_text, read_text
 
 # How far a stored quaternion's norm may be from 1 before the file is rejected. TUM
 # files print 4 decimals, so their norms are off by up to ~2e-4.
@@ -283,12 +283,7 @@ def read_tum_trajectory(path: str | Path, quaternion_tolerance: float = QUATERNI
         quaternions (naming the file and the line).
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise DataError(path, "trajectory file does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(path, f"cannot read trajectory file ({exc})") from None
+    text = read_text(path, "trajectory file")
     stamps, positions, quats = [], [], []
     for lineno, line in enumerate(text.splitlines(), start=1):
         line = line.strip()

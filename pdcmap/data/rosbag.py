@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdcmap.data.frame import Frame, Intrinsics, Sequence
+from pdcmap.data.frame import Frame, Intrinsics, Sequence, path_name
 from pdcmap.data.imageio import DataWarning, Undistorter, check_depth_scale, decode_image
 from pdcmap.data.poses import Trajectory, pose_from_tq, read_tum_trajectory, validate_quaternion
 from pdcmap.data.tum import DEFAULT_TOLERANCE, associate
@@ -119,7 +119,7 @@ class RosbagSequence(Sequence):
         self.path = Path(path)
         if not self.path.exists():
             raise DataError(self.path, "ROS bag does not exist")
-        self.name = self.path.stem if self.path.is_file() else self.path.name
+        self.name = Path(path_name(self.path)).stem if self.path.is_file() else path_name(self.path)
         self.tolerance = float(tolerance)
         self.depth_scale = float(depth_scale) if depth_scale is not None else MILLIMETRE_DEPTH_SCALE
         self.skipped_no_pose = 0

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdcmap.data.frame import Frame, Intrinsics, Sequence
+from pdcmap.data.frame import Frame, Intrinsics, Sequence, path_name
 from pdcmap.data.imageio import (
     DataWarning,
     Undistorter,
@@ -38,6 +38,7 @@ from pdcmap.data.imageio import (
 )
 from pdcmap.data.poses import Trajectory, read_tum_trajectory
 from pdcmap.errors import DataError
+from pdcmap.io_utils import read_text
 
 TUM_DEPTH_SCALE = 5000.0
 DEFAULT_TOLERANCE = 0.02
@@ -95,12 +96,7 @@ def read_index(index_path: str | Path, check_files: bool = True) -> list[IndexEn
         timestamps that are not increasing.
     """
     index_path = Path(index_path)
-    try:
-        text = index_path.read_text()
-    except FileNotFoundError:
-        raise DataError(index_path, "index file does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(index_path, f"cannot read index file ({exc})") from None
+    text = read_text(index_path, "index file")
     root = index_path.parent
     entries: list[IndexEntry] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -117,13 +113,21 @@ def read_index(index_path: str | Path, check_files: bool = True) -> list[IndexEn
         if not np.isfinite(t):
             raise DataError(index_path, f"line {lineno}: timestamp is not finite")
         path = root / fields[1]
-        if check_files and not path.is_file():
+        if check_files and not _is_file(path):
             raise DataError(path, f"listed in {index_path.name} (line {lineno}) but the file does not exist")
         if entries and t <= entries[-1].timestamp:
             raise DataError(index_path, f"line {lineno}: timestamp {fields[0]} is not greater than the "
                                         f"previous one ({entries[-1].stamp})")
         entries.append(IndexEntry(t, path, lineno, fields[0]))
     return entries
+
+
+def _is_file(path: Path) -> bool:
+    """``path.is_file()``, with a DataError when a folder above it may not be read."""
+    try:
+        return path.is_file()
+    except PermissionError:
+        raise DataError(path.parent, f"permission denied: cannot look into the folder of {path.name}") from None
 
 
 def associate(query: np.ndarray, reference: np.ndarray, tolerance: float) -> np.ndarray:
@@ -163,10 +167,7 @@ def read_intrinsics_file(path: str | Path) -> tuple[Intrinsics, float, tuple[flo
     distortion : tuple of 5 floats (zeros when absent)
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise DataError(path, "intrinsics file does not exist") from None
+    text = read_text(path, "intrinsics file")
     lines = [ln.split("#", 1)[0].strip() for ln in text.splitlines()]
     lines = [ln for ln in lines if ln]
     if len(lines) != 1:
@@ -270,11 +271,14 @@ class FileSequence(Sequence):
 
     def load(self, index: int) -> Frame:
         rec = self._records[index]
-        rgb, depth = self._read_rgbd(rec)
-        frame = Frame(rgb=rgb, depth=depth, T_WC=rec.T_WC.copy(), timestamp=rec.timestamp,
-                      intrinsics=self.intrinsics, index=index)
-        frame.extras["depth_path"] = str(rec.depth_path)
-        self._extra(index, rec, frame)
+        try:
+            rgb, depth = self._read_rgbd(rec)
+            frame = Frame(rgb=rgb, depth=depth, T_WC=rec.T_WC.copy(), timestamp=rec.timestamp,
+                          intrinsics=self.intrinsics, index=index)
+            frame.extras["depth_path"] = str(rec.depth_path)
+            self._extra(index, rec, frame)
+        except PermissionError as exc:  # e.g. looking for a ground-truth image in a folder we may not read
+            raise DataError(exc.filename or rec.depth_path, "permission denied") from None
         return frame
 
     def _pair_records(self, depth_entries: list[IndexEntry], rgb_entries: list[IndexEntry],
@@ -356,7 +360,7 @@ class TumSequence(FileSequence):
         if not path.is_dir():
             raise DataError(path, "TUM sequence folder does not exist" if not path.exists()
                             else "expected a TUM sequence folder, found a file")
-        super().__init__(path, path.name)
+        super().__init__(path, path_name(path))
         self.tolerance = float(tolerance)
         self.camera = self._camera_model(camera, intrinsics)
         if depth_scale is not None:
@@ -378,8 +382,8 @@ class TumSequence(FileSequence):
         rgb_entries = read_index(path / "rgb.txt", check_files)
         traj_path = Path(trajectory) if trajectory is not None else path / "groundtruth.txt"
         if not traj_path.is_file():
-            raise DataError(traj_path, "no trajectory file: TUM frames need poses (groundtruth.txt, or pass "
-                                       "trajectory=FILE)")
+            raise DataError(traj_path, "no trajectory file: TUM frames need poses (groundtruth.txt, or a "
+                                       "trajectory file given to the reader as trajectory=FILE)")
         self.trajectory: Trajectory = read_tum_trajectory(traj_path)
         self._build_records(depth_entries, rgb_entries)
 
@@ -391,7 +395,7 @@ class TumSequence(FileSequence):
             intr, scale, dist = read_intrinsics_file(file)
             self.depth_scale = scale
             return CameraModel(intr, dist)
-        key = camera or detect_tum_camera(self.path.name)
+        key = camera or detect_tum_camera(self.name)
         if key is None:
             warnings.warn(f"{self.path}: unknown TUM camera (name mentions no freiburg1/2/3 and there is "
                           f"no intrinsics.txt); using the default 525/525/319.5/239.5", DataWarning, stacklevel=3)

@@ -115,6 +115,19 @@ def test_intrinsics_from_file_argument_and_name(tmp_path):
     assert detect_tum_camera("office") is None
 
 
+def test_a_sequence_opened_as_dot_is_named_and_its_camera_found_from_the_resolved_path(tmp_path, monkeypatch):
+    import warnings
+
+    info = write_tum_folder(tmp_path / "rgbd_dataset_freiburg3_x", n=2, intrinsics_line=None)
+    monkeypatch.chdir(info["root"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DataWarning)  # no "unknown TUM camera"
+        seq = open_sequence(".")
+    assert seq.name == "rgbd_dataset_freiburg3_x" and seq.intrinsics == TUM_CAMERAS["fr3"].intrinsics
+    monkeypatch.chdir(info["root"] / "depth")
+    assert open_sequence("..").name == "rgbd_dataset_freiburg3_x"
+
+
 def test_unknown_camera_warns_and_uses_default(tmp_path):
     info = write_tum_folder(tmp_path / "mystery", n=2, intrinsics_line=None)
     with pytest.warns(DataWarning, match="unknown TUM camera"):
