@@ -1,5 +1,5 @@
-"""Small file helpers shared by every part: atomic writes, PNG images and figures, optional
-YAML files, JSON-plain values.
+"""Small file helpers shared by every part: atomic writes, PNG images, PNG or JPEG figures,
+text files read with errors that name the file, optional YAML files, JSON-plain values.
 
 Writing to a temporary file in the destination folder and renaming it means a crash or
 kill mid-write never leaves a half-written file where a good one was.
@@ -61,6 +61,37 @@ def write_figure_png(path: str | Path, fig, **savefig_kwargs) -> Path:
     leaves any earlier file as it was); ``savefig_kwargs`` go to ``Figure.savefig``."""
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", **savefig_kwargs)
+    atomic_write_bytes(path, buffer.getvalue())
+    return Path(path)
+
+
+#: The image formats :func:`write_figure` writes, by file suffix (lower case).
+FIGURE_FORMATS = {".png": "png", ".jpg": "jpeg", ".jpeg": "jpeg"}
+
+
+def figure_format(path: str | Path) -> str:
+    """The format :func:`write_figure` writes ``path`` in, from its suffix: ``"png"``
+    or ``"jpeg"``.
+
+    Raises
+    ------
+    DataError
+        For any other suffix.
+    """
+    path = Path(path)
+    try:
+        return FIGURE_FORMATS[path.suffix.lower()]
+    except KeyError:
+        raise DataError(path, f"cannot write a figure as {path.suffix or 'a file without suffix'!r}: "
+                              f"name it {', '.join(FIGURE_FORMATS)}") from None
+
+
+def write_figure(path: str | Path, fig, **savefig_kwargs) -> Path:
+    """Save a matplotlib figure at ``path`` atomically, as PNG or JPEG according to the
+    suffix (:func:`figure_format`); ``savefig_kwargs`` go to ``Figure.savefig``."""
+    fmt = figure_format(path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=fmt, **savefig_kwargs)
     atomic_write_bytes(path, buffer.getvalue())
     return Path(path)
 

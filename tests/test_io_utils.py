@@ -1,4 +1,4 @@
-"""File helpers: PNG images, JSON-plain values."""
+"""File helpers: PNG images, figures, text files, JSON-plain values."""
 
 from __future__ import annotations
 
@@ -6,9 +6,11 @@ import json
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 from PIL import Image
 
-from pdcmap.io_utils import to_plain, write_image_png
+from pdcmap.errors import DataError
+from pdcmap.io_utils import read_text, to_plain, write_figure, write_image_png
 
 
 def test_write_image_png_round_trips_and_leaves_no_temporary(tmp_path):
@@ -27,3 +29,31 @@ def test_to_plain_gives_json_values():
     plain = to_plain({"a": Inner(), 3: np.arange(3), "b": np.float32(0.5), "n": [np.int64(4), None]})
     assert plain == {"a": {"t": [1, 2], "x": "inf"}, "3": [0, 1, 2], "b": 0.5, "n": [4, None]}
     assert json.loads(json.dumps(plain)) == plain
+
+
+def test_write_figure_picks_the_format_from_the_suffix(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2, 1))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    for name, fmt in (("a.png", "PNG"), ("b.jpg", "JPEG"), ("c.JPEG", "JPEG")):
+        with Image.open(write_figure(tmp_path / name, fig)) as image:
+            assert image.format == fmt
+    with pytest.raises(DataError, match=r"cannot write a figure as '.gif': name it .png, .jpg, .jpeg"):
+        write_figure(tmp_path / "d.gif", fig)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.jpg", "c.JPEG"]
+
+
+def test_read_text_names_the_file_and_the_problem(tmp_path):
+    (tmp_path / "ok.txt").write_text("fine\n")
+    assert read_text(tmp_path / "ok.txt") == "fine\n"
+    (tmp_path / "binary.txt").write_bytes(b"abc\xff\xfe")
+    for path, problem in ((tmp_path / "missing.txt", "index file does not exist"),
+                          (tmp_path, "expected the index file, found a folder"),
+                          (tmp_path / "binary.txt", "index file is not text (byte 3 is not UTF-8)")):
+        with pytest.raises(DataError) as err:
+            read_text(path, "index file")
+        assert str(err.value) == f"{path}: {problem}"

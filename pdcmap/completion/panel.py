@@ -16,7 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from pdcmap.completion.metrics import valid_depth
-from pdcmap.io_utils import write_figure_png
+from pdcmap.io_utils import write_figure
 
 
 def _masked(image: np.ndarray, valid: np.ndarray) -> np.ma.MaskedArray:
@@ -56,7 +56,8 @@ def completion_panel(
         Figure title (e.g. sequence, frame and method); hole-pixel RMSE is appended
         when there is ground truth.
     path : str or Path, optional
-        Also write the figure as PNG there (atomically).
+        Also write the figure there (atomically), as PNG or JPEG by its suffix
+        (``.png``, ``.jpg``, ``.jpeg``).
     dpi : int
 
     Returns
@@ -136,7 +137,7 @@ def completion_panel(
         fig.suptitle((title or "") + suffix, fontsize=10)
     fig.tight_layout()
     if path is not None:
-        write_figure_png(path, fig)
+        write_figure(path, fig)
     return fig
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pdcmap.data.frame import BOUNDARY_CREASE, BOUNDARY_OCCLUSION, HOLE_CAUSES, Frame
-from pdcmap.io_utils import write_figure_png
+from pdcmap.io_utils import write_figure
 
 # Colours of the hole causes (RGB 0..1), keyed by HOLE_* code.
 HOLE_COLOURS = {
@@ -160,12 +160,13 @@ def _finite_percentile(a: np.ndarray, q: float) -> float:
 
 def draw_panel(tiles: list[Tile], path: str | Path | None = None, title: str | None = None,
                ncols: int | None = None, tile_width_in: float = 3.4, dpi: int = 100):
-    """Draw tiles side by side (rows of ``ncols``); optionally save as PNG (atomically).
+    """Draw tiles side by side (rows of ``ncols``); optionally save it (atomically).
 
     Parameters
     ----------
     tiles : list of Tile
     path : str or Path, optional
+        Where to save it: PNG or JPEG by its suffix (``.png``, ``.jpg``, ``.jpeg``).
     title : str, optional
     ncols : int, optional
         Tiles per row (default: up to 4).
@@ -224,5 +225,5 @@ def draw_panel(tiles: list[Tile], path: str | Path | None = None, title: str | N
     if title:
         fig.suptitle(title, fontsize=10)
     if path is not None:
-        write_figure_png(path, fig, dpi=dpi)
+        write_figure(path, fig, dpi=dpi)
     return fig
