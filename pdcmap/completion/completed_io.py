@@ -523,9 +523,13 @@ class CompletionSequence(Sequence):
     def poses(self) -> np.ndarray:
         return self.source.poses
 
-    def check_matches(self, sequence: Sequence) -> None:
-        """Raise :class:`DataError` unless this completion covers exactly ``sequence``:
-        the same image size, frame count and frame timestamps."""
+    def check_covers(self, sequence: Sequence) -> None:
+        """Raise :class:`DataError` unless this completion covers ``sequence``: the same
+        image size, and its first ``len(sequence)`` frames at the sequence's timestamps.
+
+        A completion of a whole sequence so covers the view of its first frames
+        (``sequence.first(n)``, ``--frames N``).
+        """
         if sequence.intrinsics.shape != self._shape:
             h, w = sequence.intrinsics.shape
             raise DataError(self.path, f"completed images are {self._shape[1]}x{self._shape[0]} but the sequence's "
@@ -533,14 +537,20 @@ class CompletionSequence(Sequence):
         if len(self) < len(sequence):
             raise DataError(self.path, f"holds {len(self)} completed frames but the sequence has {len(sequence)}; "
                                        "run `pdcmap complete` on the whole sequence")
+        theirs = [format_timestamp(float(t)) for t in sequence.timestamps]
+        ours = self.stamps[:len(theirs)]
+        if theirs != ours:
+            k = next(i for i, (a, b) in enumerate(zip(theirs, ours)) if a != b)
+            raise DataError(self.path, f"frame {k} is completed at timestamp {ours[k]} but the sequence's "
+                                       f"frame {k} is at {theirs[k]}: this completion belongs to another sequence")
+
+    def check_matches(self, sequence: Sequence) -> None:
+        """Raise :class:`DataError` unless this completion covers exactly ``sequence``
+        (:meth:`check_covers`, and no more frames): what its own source must be."""
+        self.check_covers(sequence)
         if len(sequence) != len(self):
             raise DataError(self.path, f"holds {len(self)} completed frames but the sequence "
                                        f"{sequence.location} has {len(sequence)}")
-        theirs = [format_timestamp(float(t)) for t in sequence.timestamps]
-        if theirs != self.stamps:
-            k = next(i for i, (a, b) in enumerate(zip(theirs, self.stamps)) if a != b)
-            raise DataError(self.path, f"frame {k} is completed at timestamp {self.stamps[k]} but the sequence's "
-                                       f"frame {k} is at {theirs[k]}: this completion belongs to another sequence")
 
     def load_completion(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """Completed depth and sigma of frame ``index`` (float32 metres, sigma inf where no depth).

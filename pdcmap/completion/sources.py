@@ -74,9 +74,10 @@ class CompletedFolder(CompletionSource):
         return len(self._completed)
 
     def check(self, sequence: Sequence) -> None:
-        """Same resolution, frame count and timestamps as ``sequence``, else DataError
-        (:meth:`~pdcmap.completion.completed_io.CompletionSequence.check_matches`)."""
-        self._completed.check_matches(sequence)
+        """Same resolution as ``sequence`` and its frames' timestamps in its first
+        frames (a completion of a whole sequence serves the first N frames of it), else
+        DataError (:meth:`~pdcmap.completion.completed_io.CompletionSequence.check_covers`)."""
+        self._completed.check_covers(sequence)
 
     def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         depth, sigma = self._completed.load_completion(index)

@@ -148,3 +148,24 @@ def test_rerun_of_a_finished_folder_reads_no_frame(tmp_path, holey_sequence):
     summary = cio.complete_sequence(seq, get_baseline("ipbasic"), out, info={"method": "ipbasic"}, progress=False)
     assert (summary.n_resumed, CountingSequence.loads) == (4, 4)
     assert len(read_layout(out)) == 4 and cio.read_completion(out).meta["copied_source"]
+
+
+def test_a_completion_covers_the_first_frames_of_its_sequence(tmp_path, holey_sequence):
+    import conftest
+
+    out = tmp_path / "c"
+    cio.complete_sequence(holey_sequence, get_baseline("ipbasic"), out, info={"method": "ipbasic"},
+                          copy_source=False, progress=False)
+    comp = cio.read_completion(out)
+    comp.check_covers(holey_sequence.first(2))  # a view of its first frames: served
+    comp.check_covers(holey_sequence)
+    with pytest.raises(DataError, match="holds 4 completed frames but the sequence .* has 2"):
+        comp.check_matches(holey_sequence.first(2))  # its own source must be all of it
+    later = conftest.make_holey_sequence()
+    for f in later._frames[1:]:
+        f.timestamp += 1.0
+    comp.check_covers(later.first(1))  # the first frame is the same
+    with pytest.raises(DataError, match="frame 1 is completed at timestamp .* belongs to another sequence"):
+        comp.check_covers(later.first(2))
+    with pytest.raises(DataError, match="holds 4 completed frames but the sequence has 5"):
+        comp.check_covers(conftest.make_holey_sequence(n_frames=5))
