@@ -248,6 +248,27 @@ _CSS = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222
         "img{max-width:100%}.pass{color:#1a7f37}.fail{color:#c62828}")
 
 
+def free_only_rule(fusion: dict[str, Any]) -> str | None:
+    """The report's line on the free-space-only rule, from the ``fusion`` settings of
+    ``results.json``; None when they do not say.
+
+    The rule is off when the factor is 0 (or less) or infinite; earlier versions of
+    ``pdcmap evaluate --free-only-factor 0`` wrote it as the string ``"inf"``.
+    """
+    if fusion.get("free_only_factor") is None:
+        return None
+    try:
+        factor = float(fusion["free_only_factor"])
+    except (TypeError, ValueError):
+        return None
+    if not (math.isfinite(factor) and factor > 0):
+        return "free-space-only rule: off"
+    return (f"free-space-only rule: network sigma > {factor:g} x quadratic sigma, carving up to "
+            f"{float(fusion.get('free_only_margin_sigmas', 0.0)):g} sigma in front of the completed depth"
+            + (" and stopping in front of surfaces already in the map" if fusion.get("stop_at_known_surfaces")
+               else ""))
+
+
 def write_report(out_dir: str | Path, results: Results | None = None, title: str | None = None) -> dict[str, Path]:
     """Write ``report.md``, ``report.html`` and the figures for an output folder.
 
@@ -282,13 +303,9 @@ def write_report(out_dir: str | Path, results: Results | None = None, title: str
         info.append(f"voxel size: {voxel:g} m")
     if settings.get("completion"):
         info.append(f"completion: {settings['completion']}")
-    fusion = settings.get("evaluation", {}).get("fusion") or {}
-    if fusion.get("free_only_factor") is not None:
-        info.append(f"free-space-only rule: network sigma > {fusion['free_only_factor']:g} x quadratic "
-                    f"sigma, carving up to {fusion.get('free_only_margin_sigmas', 0.0):g} sigma in front "
-                    "of the completed depth"
-                    + (" and stopping in front of surfaces already in the map"
-                       if fusion.get("stop_at_known_surfaces") else ""))
+    rule = free_only_rule(settings.get("evaluation", {}).get("fusion") or {})
+    if rule:
+        info.append(rule)
     if results.get("elapsed_s") is not None:
         info.append(f"mapping time: {results['elapsed_s']:.0f} s")
     intro = ("Free space: p < 0.04 % in a strategy's map, p < 3 % in the reference map built from "

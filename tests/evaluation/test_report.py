@@ -99,3 +99,28 @@ def test_figure_written_whole_or_not_at_all(tmp_path, monkeypatch):
         plot_free_space_curves(results, path)
     assert path.read_bytes() == before
     assert [p.name for p in path.parent.iterdir()] == ["curves.png"]  # no temporary left
+
+
+def test_the_report_states_the_free_space_only_rule_or_that_it_is_off():
+    from pdcmap.evaluation.report import free_only_rule
+
+    on = free_only_rule({"free_only_factor": 2.0, "free_only_margin_sigmas": 1.0, "stop_at_known_surfaces": True})
+    assert on == ("free-space-only rule: network sigma > 2 x quadratic sigma, carving up to 1 sigma in front of "
+                  "the completed depth and stopping in front of surfaces already in the map")
+    # 0 is off; results.json of earlier versions hold "inf" (a string) for off.
+    for off in (0, 0.0, -1.0, "inf", float("inf")):
+        assert free_only_rule({"free_only_factor": off}) == "free-space-only rule: off"
+    assert free_only_rule({}) is None
+
+
+def test_a_report_of_results_with_the_rule_off_is_written(tmp_path):
+    from pdcmap.evaluation.fusion import FusionConfig
+
+    seq, cfg = room_sequence(4), map_config()
+    discover(seq, cfg, tmp_path, completion=OracleCompletion(),
+             config=EvaluationConfig(strategies=["R", "RC"], curve_every=2, fusion=FusionConfig(free_only_factor=0)),
+             progress=False)
+    results = json.loads((tmp_path / "results.json").read_text())
+    results["settings"]["evaluation"]["fusion"]["free_only_factor"] = "inf"  # as earlier versions wrote it
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    assert "free-space-only rule: off" in write_report(tmp_path)["markdown"].read_text()
