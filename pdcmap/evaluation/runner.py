@@ -156,12 +156,16 @@ class SequenceMapper:
         except (OSError, json.JSONDecodeError) as exc:
             raise DataError(path, f"checkpoint state is unreadable ({exc}); delete "
                                   f"{self.checkpoint_dir} to start over") from None
-        if state.get("fingerprint") != json.loads(json.dumps(self.fingerprint)):
-            old = state.get("fingerprint", {})
-            diff = sorted(k for k in set(old) | set(self.fingerprint)
-                          if json.dumps(old.get(k)) != json.dumps(to_plain(self.fingerprint.get(k))))
+        problem = state_problem(state, self.tracks, len(self.sequence))
+        fingerprint = state.get("fingerprint") if isinstance(state, dict) else None
+        if isinstance(fingerprint, dict) and fingerprint != json.loads(json.dumps(self.fingerprint)):
+            diff = sorted(k for k in set(fingerprint) | set(self.fingerprint)
+                          if json.dumps(fingerprint.get(k)) != json.dumps(to_plain(self.fingerprint.get(k))))
             raise ConfigError(f"{path}: the checkpoint was made with other settings ({', '.join(diff)}); "
                               "run without --resume to start over")
+        if problem is not None:
+            raise DataError(path, f"checkpoint state is not one pdcmap wrote ({problem}); delete "
+                                  f"{self.checkpoint_dir} to start over")
         return state
 
     def save_checkpoint(self, next_frame: int, maps: dict[str, OccupancyMap], records: list[FrameRecord],
@@ -259,6 +263,57 @@ class SequenceMapper:
                 bar.close()
         return MapperResult(maps=maps, records=records, extra=extra, frames=n,
                             elapsed_s=time.perf_counter() - t0, resumed_from=start)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+#: The type check of each :class:`FrameRecord` field as ``state.json`` holds it.
+_RECORD_FIELDS: dict[str, Callable[[Any], bool]] = {
+    "frame": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+    "timestamp": _is_number, "track": lambda v: isinstance(v, str),
+    "free_m3": _is_number, "occupied_m3": _is_number, "integrate_ms": _is_number,
+}
+
+
+def state_problem(state: Any, tracks: list[str], n_frames: int) -> str | None:
+    """What is wrong with a checkpoint's ``state.json`` content for a run of ``tracks``
+    over ``n_frames`` frames, in words; None when nothing is.
+
+    A state names the next frame to integrate (0..``n_frames``), one map file per
+    track, the per-frame records so far (each a :class:`FrameRecord` of a frame before
+    the next one, of one of the tracks) and an ``extra`` dict.
+    """
+    if not isinstance(state, dict):
+        return f"a JSON {type(state).__name__}, not an object"
+    missing = [k for k in ("fingerprint", "next_frame", "maps", "records") if k not in state]
+    if missing:
+        return f"no {', '.join(repr(k) for k in missing)}"
+    if not isinstance(state["fingerprint"], dict):
+        return "'fingerprint' is not an object"
+    nxt = state["next_frame"]
+    if not (isinstance(nxt, int) and not isinstance(nxt, bool) and 0 <= nxt <= n_frames):
+        return f"'next_frame' is {nxt!r}, not a frame number from 0 to {n_frames}"
+    maps = state["maps"]
+    if not isinstance(maps, dict):
+        return "'maps' is not an object"
+    for track in tracks:
+        if not isinstance(maps.get(track), str) or not maps[track]:
+            return f"'maps' names no file for {track!r}"
+    if not isinstance(state["records"], list):
+        return "'records' is not a list"
+    for k, record in enumerate(state["records"]):
+        if not isinstance(record, dict) or set(record) != set(_RECORD_FIELDS):
+            return f"record {k} does not have the fields {', '.join(_RECORD_FIELDS)}"
+        bad = [name for name, ok in _RECORD_FIELDS.items() if not ok(record[name])]
+        if bad:
+            return f"record {k} has a bad {', '.join(bad)}"
+        if record["frame"] >= nxt or record["track"] not in tracks:
+            return f"record {k} is of frame {record['frame']}, track {record['track']!r}: not of this run so far"
+    if not isinstance(state.get("extra", {}), dict):
+        return "'extra' is not an object"
+    return None
 
 
 def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_dir: str | Path,

@@ -182,3 +182,46 @@ def test_completion_folder_of_another_resolution_is_a_data_error(tmp_path, room)
     cfg = map_config()
     with pytest.raises(DataError, match="20x15.*40x30"):
         map_sequence(room, "C", cfg, tmp_path / "out", completion=folder, progress=False)
+
+
+# ----------------------------------------------------------------- hand-edited checkpoint state
+def _killed_run(tmp_path, room):
+    """A run killed after frame 4 of 8, its checkpoint (after frame 3) left in ``tmp_path``."""
+    def kill_at_5(i, frame, maps, extra):
+        if i == 4:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        map_sequence(room, "R", map_config(), tmp_path, save_every=3, progress=False, on_step=kill_at_5)
+    return tmp_path / "checkpoint" / "state.json"
+
+
+@pytest.mark.parametrize("edit, problem", [
+    (lambda s: s.pop("records"), "no 'records'"),
+    (lambda s: s.pop("maps"), "no 'maps'"),
+    (lambda s: s.update(next_frame="3"), "'next_frame' is '3'"),
+    (lambda s: s.update(next_frame=99), "not a frame number from 0 to 8"),
+    (lambda s: s.update(maps={"RC": "map0_000003.pdcmap"}), "names no file for 'R'"),
+    (lambda s: s.update(records={}), "'records' is not a list"),
+    (lambda s: s["records"][1].pop("free_m3"), "record 1 does not have the fields"),
+    (lambda s: s["records"][2].update(occupied_m3="lots"), "record 2 has a bad occupied_m3"),
+    (lambda s: s["records"][0].update(frame=7), "record 0 is of frame 7"),
+    (lambda s: s.update(extra=[]), "'extra' is not an object"),
+])
+def test_a_hand_edited_state_is_a_data_error(tmp_path, room, edit, problem):
+    import json
+
+    path = _killed_run(tmp_path, room)
+    state = json.loads(path.read_text())
+    edit(state)
+    path.write_text(json.dumps(state))
+    with pytest.raises(DataError, match="checkpoint state is not one pdcmap wrote") as err:
+        map_sequence(room, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
+    assert problem in str(err.value) and str(path) in str(err.value) and "to start over" in str(err.value)
+
+
+def test_a_state_that_is_no_object_is_a_data_error(tmp_path, room):
+    path = _killed_run(tmp_path, room)
+    path.write_text("[1, 2, 3]")
+    with pytest.raises(DataError, match="a JSON list, not an object"):
+        map_sequence(room, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
