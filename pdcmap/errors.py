@@ -40,3 +40,8 @@ class CheckpointError(DataError):
 
 class ConfigError(PdcmapError, ValueError):
     """A configuration file or value is invalid."""
+
+
+class ConfigWarning(UserWarning):
+    """A setting is valid but most likely not what was meant (a map cube much larger
+    than asked for, a map left empty by its voxel size)."""

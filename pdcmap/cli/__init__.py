@@ -3,9 +3,13 @@
 Each sub-command lives in its own module of this package, exposing
 ``add_parser(subparsers)`` (which registers the command and sets ``func``) and calls
 into the library. Errors pdcmap raises on purpose are printed as one line, without a
-traceback, and exit with status 2. Options and set-up shared by several commands live
-in the private helper modules (``_common_args``, ``_mapping_args``, ``_tables``), never
-in another command's module.
+traceback, and exit with status 2; so are the operating system's errors about a file
+(missing, permission denied, ...), naming it. Warnings are printed as one line each
+too. Before a command runs, the outputs it declared
+(:func:`~pdcmap.cli._common_args.declare_outputs`) are checked, and folders it creates
+for them are removed again if it fails leaving them empty. Options and set-up shared by
+several commands live in the private helper modules (``_common_args``,
+``_mapping_args``, ``_tables``), never in another command's module.
 
 Unlike the library, the command modules import the library inside their ``run``
 functions (and the helpers they call), not at the top: building the parser imports
@@ -17,10 +21,13 @@ second.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
+import warnings
 
 from pdcmap import __version__
+from pdcmap.cli._common_args import guarded_outputs
 from pdcmap.errors import PdcmapError
 
 # Sub-command modules, in the order ``pdcmap --help`` lists them.
@@ -55,22 +62,43 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def os_error_message(exc: OSError) -> str | None:
+    """``"PATH: permission denied"`` for an operating-system error about a file, or None
+    for one that names no file (then it is a bug to show with its traceback)."""
+    if exc.filename is None:
+        return None
+    problem = (exc.strerror or errno.errorcode.get(exc.errno or 0, "error")).lower()
+    target = f" -> {exc.filename2}" if exc.filename2 is not None else ""
+    return f"{exc.filename}{target}: {problem}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
+    prefix = f"pdcmap {args.command}"
+
+    def show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"{prefix}: warning: {message}", file=sys.stderr)
+
     try:
-        result = args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = show_warning
+            with guarded_outputs(args):
+                result = args.func(args)
     except PdcmapError as exc:
-        print(f"pdcmap {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prefix}: error: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
-        print(f"pdcmap {args.command}: error: {exc}", file=sys.stderr)
+    except OSError as exc:
+        message = os_error_message(exc)
+        if message is None:
+            raise
+        print(f"{prefix}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"pdcmap {args.command}: interrupted", file=sys.stderr)
+        print(f"{prefix}: interrupted", file=sys.stderr)
         return 130
     return int(result or 0)
 

@@ -10,11 +10,12 @@ top (see :mod:`pdcmap.cli`).
 from __future__ import annotations
 
 import argparse
-
+import warnings
 from typing import TYPE_CHECKING
 
-from pdcmap.cli._common_args import add_progress_option
-from pdcmap.errors import ConfigError
+from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, finite_real, non_negative_int,
+                                     non_negative_real, positive_int, positive_real)
+from pdcmap.errors import ConfigError, ConfigWarning
 
 if TYPE_CHECKING:  # the library is imported where it is used (see pdcmap.cli)
     from pdcmap.completion.sources import CompletionSource
@@ -30,11 +31,11 @@ def add_map_options(parser: argparse.ArgumentParser, default_preset: str = "inte
     g.add_argument("--preset", choices=("interiornet", "tum"), default=default_preset,
                    help="the paper's sensor model for synthetic (interiornet) or TUM data "
                         f"(default {default_preset})")
-    g.add_argument("--voxel-size", type=float, default=None, metavar="M",
+    g.add_argument("--voxel-size", type=positive_real, default=None, metavar="M",
                    help="finest voxel edge in metres (default 0.0146, the paper's)")
-    g.add_argument("--map-size", type=float, default=None, metavar="M",
+    g.add_argument("--map-size", type=positive_real, default=None, metavar="M",
                    help="edge of the map cube in metres (default 15)")
-    g.add_argument("--origin", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+    g.add_argument("--origin", type=finite_real, nargs=3, default=None, metavar=("X", "Y", "Z"),
                    help="world min corner of the cube (default: centred on the scene)")
 
 
@@ -51,10 +52,10 @@ def add_completion_options(parser: argparse.ArgumentParser) -> None:
 
 def add_fusion_options(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("fusion")
-    g.add_argument("--free-only-factor", type=float, default=2.0, metavar="F",
+    g.add_argument("--free-only-factor", type=non_negative_real, default=2.0, metavar="F",
                    help="completed pixels with network sigma > F x quadratic sigma are free space "
                         "only (default 2; 0 disables)")
-    g.add_argument("--free-only-margin", type=float, default=1.0, metavar="K",
+    g.add_argument("--free-only-margin", type=non_negative_real, default=1.0, metavar="K",
                    help="integrate free-space-only pixels only up to K sigma in front of the "
                         "completed depth (default 1; 0 = the paper's rule)")
     g.add_argument("--no-stop-at-surfaces", dest="stop_at_surfaces", action="store_false",
@@ -83,17 +84,18 @@ def add_evaluation_options(parser: argparse.ArgumentParser, default_strategies: 
     p.add_argument("--strategies", default=default_strategies,
                    help=f"comma-separated fusion strategies (default {default_strategies})")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--curve-every", type=int, default=10, metavar="N",
+    p.add_argument("--curve-every", type=positive_int, default=10, metavar="N",
                    help="measure the curves every N frames (default 10)")
-    p.add_argument("--every", type=int, default=50, metavar="N", help="checkpoint every N frames")
+    p.add_argument("--every", type=non_negative_int, default=50, metavar="N", help="checkpoint every N frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
-    p.add_argument("--frames", type=int, default=None, metavar="N", help="use only the first N frames")
+    p.add_argument("--frames", type=positive_int, default=None, metavar="N", help="use only the first N frames")
     p.add_argument("--section-axis", choices=("x", "y", "z"), default="z")
-    p.add_argument("--section-value", type=float, default=None, metavar="M",
+    p.add_argument("--section-value", type=finite_real, default=None, metavar="M",
                    help="cross-section position (default: mean camera position on that axis)")
-    p.add_argument("--section-frame", type=int, default=None, metavar="K",
+    p.add_argument("--section-frame", type=non_negative_int, default=None, metavar="K",
                    help="take the cross-sections after frame K (0-based; default the last)")
     add_progress_option(p)
+    declare_outputs(p, out=("--out", FOLDER))
 
 
 def single_strategy_inputs(args: argparse.Namespace) -> tuple[str, Sequence, MapConfig, CompletionSource | None]:
@@ -127,19 +129,42 @@ def evaluation_config(args: argparse.Namespace) -> EvaluationConfig:
 
 
 def map_config_from_args(args: argparse.Namespace, sequence: Sequence) -> MapConfig:
-    """The map configuration of :func:`add_map_options`, centred on ``sequence``."""
+    """The map configuration of :func:`add_map_options`, centred on ``sequence``.
+
+    Warns (:class:`~pdcmap.errors.ConfigWarning`) when the cube is more than twice the
+    ``--map-size`` asked for: the map has at least 16 voxels on a side, so a map size
+    below 16 voxel sizes gives a larger cube than asked for.
+    """
     from pdcmap.evaluation.map_setup import build_map_config
 
-    return build_map_config(sequence, preset=args.preset, voxel_size=args.voxel_size,
-                            map_size=args.map_size, origin=args.origin)
+    config = build_map_config(sequence, preset=args.preset, voxel_size=args.voxel_size,
+                              map_size=args.map_size, origin=args.origin)
+    if config.cube_size > 2 * config.map_size:
+        warnings.warn(f"the map cube is {config.cube_size:g} m on a side, not {config.map_size:g} m (--map-size): "
+                      f"a map has at least {config.size_voxels} voxels of {config.voxel_size:g} m (--voxel-size) "
+                      "on a side", ConfigWarning, stacklevel=2)
+    return config
+
+
+def warn_if_empty(strategy: str, free_m3: float, occupied_m3: float, frames: int, config: MapConfig) -> None:
+    """Warn (:class:`~pdcmap.errors.ConfigWarning`) when the ``strategy`` map holds
+    neither free nor occupied space after ``frames`` frames: the settings, not the
+    data, are then most likely wrong."""
+    if free_m3 > 0 or occupied_m3 > 0:
+        return
+    warnings.warn(f"the {strategy} map is empty after {frames} frames (no free and no occupied space): "
+                  f"are voxels of {config.voxel_size:g} m (--voxel-size) too coarse for the scene, or is the "
+                  f"{config.cube_size:g} m map cube (--origin, --map-size) away from the cameras?",
+                  ConfigWarning, stacklevel=2)
 
 
 def fusion_config_from_args(args: argparse.Namespace) -> FusionConfig:
     """The fusion settings of :func:`add_fusion_options`."""
     from pdcmap.evaluation.fusion import FusionConfig
 
-    factor = args.free_only_factor
-    return FusionConfig(free_only_factor=float("inf") if factor <= 0 else factor,
+    # 0 (off) stays 0: FusionConfig reads any factor <= 0 as off, and results.json
+    # then holds a number (inf would be written as the string "inf").
+    return FusionConfig(free_only_factor=args.free_only_factor,
                         free_only_margin_sigmas=args.free_only_margin,
                         stop_at_known_surfaces=getattr(args, "stop_at_surfaces", True))
 

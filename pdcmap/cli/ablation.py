@@ -7,7 +7,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from pdcmap.cli._common_args import split_size
+from pdcmap.cli._common_args import FOLDER, declare_outputs, positive_int, positive_real, split_size
 
 
 def _crop(text: str) -> list[int]:
@@ -38,17 +38,22 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default=None, metavar="DIR",
                    help="parent of the run folders (default: the configurations' out_dir, runs/ablation_*)")
     p.add_argument("--data-root", default=None, metavar="DIR", help="override data.root of every run")
-    p.add_argument("--width-scale", type=float, default=1.0, metavar="F",
+    p.add_argument("--width-scale", type=positive_real, default=1.0, metavar="F",
                    help="multiply every base width c by F (e.g. 0.25: c=64/48 -> 16/12)")
-    p.add_argument("--train-frames", type=int, default=None, metavar="N", help="override data.max_train_frames")
-    p.add_argument("--val-frames", type=int, default=None, metavar="N", help="override data.max_val_frames")
-    p.add_argument("--epochs", type=int, default=None, metavar="N", help="override completion.epochs")
+    p.add_argument("--train-frames", type=positive_int, default=None, metavar="N",
+                   help="override data.max_train_frames")
+    p.add_argument("--val-frames", type=positive_int, default=None, metavar="N",
+                   help="override data.max_val_frames")
+    p.add_argument("--epochs", type=positive_int, default=None, metavar="N", help="override completion.epochs")
     p.add_argument("--crop", type=_crop, default=None, metavar="HxW", help="override completion.size")
-    p.add_argument("--batch-size", type=int, default=None, metavar="N", help="override batch_size")
-    p.add_argument("--stride", type=int, default=5, metavar="N", help="evaluate every N-th test frame (default 5)")
-    p.add_argument("--max-frames", type=int, default=None, metavar="N", help="at most N test frames per sequence")
+    p.add_argument("--batch-size", type=positive_int, default=None, metavar="N", help="override batch_size")
+    p.add_argument("--stride", type=positive_int, default=5, metavar="N",
+                   help="evaluate every N-th test frame (default 5)")
+    p.add_argument("--max-frames", type=positive_int, default=None, metavar="N",
+                   help="at most N test frames per sequence")
     p.add_argument("--plots", action="store_true", help="also write the sparsification plots into DIR/eval")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    declare_outputs(p, out=("--out", FOLDER), runs_dir=("--runs-dir", FOLDER))
     p.set_defaults(func=run)
     return p
 

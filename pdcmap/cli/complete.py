@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._common_args import add_checkpoint_option, add_progress_option, check_at_least
+from pdcmap.cli._common_args import FOLDER, add_checkpoint_option, add_progress_option, declare_outputs, positive_int
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -22,13 +22,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_checkpoint_option(p)
     p.add_argument("--method", default="network", metavar="NAME",
                    help="'network' (default) or a classical baseline: ipbasic, telea")
-    p.add_argument("--batch-size", type=int, default=4, metavar="N", help="frames per network call (default 4)")
+    p.add_argument("--batch-size", type=positive_int, default=4, metavar="N",
+                   help="frames per network call (default 4)")
     p.add_argument("--kind", default=None, choices=["layout", "tum", "rosbag", "interiornet", "matterport"],
                    help="force a reader instead of autodetecting")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier completion in DIR")
     p.add_argument("--no-copy", action="store_true",
                    help="do not copy the source frames into DIR (it then refers to SEQ by path)")
     add_progress_option(p)
+    declare_outputs(p, out=("--out", FOLDER))
     p.set_defaults(func=run)
     return p
 
@@ -38,7 +40,6 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.sources import completion_method
     from pdcmap.data.open import open_sequence
 
-    check_at_least(args.batch_size, "--batch-size", 1)
     source = completion_method(args.method.strip().lower(), args.checkpoint)
     sequence = open_sequence(args.sequence, kind=args.kind)
     summary = complete_sequence(

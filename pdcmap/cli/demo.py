@@ -14,8 +14,9 @@ import argparse
 import time
 from pathlib import Path
 
+from pdcmap.cli._common_args import FOLDER, declare_outputs, frame_count, positive_real, seed_int, size_type
 from pdcmap.cli._tables import print_claims, print_evaluation_table
-from pdcmap.errors import CheckpointError, ConfigError
+from pdcmap.errors import CheckpointError
 
 DEMO_FAMILY = "hall"
 DEMO_SEED = 7
@@ -28,13 +29,15 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("demo", help="generate, complete, map and evaluate a synthetic hall",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--frames", type=int, default=DEMO_FRAMES, help=f"sequence length (default {DEMO_FRAMES})")
+    p.add_argument("--frames", type=frame_count, default=DEMO_FRAMES, help=f"sequence length (default {DEMO_FRAMES})")
     p.add_argument("--family", default=DEMO_FAMILY, help=f"scene family (default {DEMO_FAMILY})")
-    p.add_argument("--seed", type=int, default=DEMO_SEED, help=f"scene seed (default {DEMO_SEED})")
-    p.add_argument("--size", default=f"{DEMO_SIZE[0]}x{DEMO_SIZE[1]}", help="image size WxH")
-    p.add_argument("--voxel-size", type=float, default=DEMO_VOXEL, help=f"map voxel (default {DEMO_VOXEL} m)")
+    p.add_argument("--seed", type=seed_int, default=DEMO_SEED, help=f"scene seed (default {DEMO_SEED})")
+    p.add_argument("--size", type=size_type("320x240", minimum=16), default=DEMO_SIZE, metavar="WxH",
+                   help=f"image size (default {DEMO_SIZE[0]}x{DEMO_SIZE[1]})")
+    p.add_argument("--voxel-size", type=positive_real, default=DEMO_VOXEL, help=f"map voxel (default {DEMO_VOXEL} m)")
     p.add_argument("--checkpoint", default=None, help="completion model (default: the shipped model)")
     p.add_argument("--no-progress", action="store_true")
+    declare_outputs(p, out=("--out", FOLDER))
     p.set_defaults(func=run)
 
 
@@ -45,17 +48,13 @@ def default_model_path() -> Path:
 def run(args: argparse.Namespace) -> int:
     from pdcmap.evaluation.demo import run_demo
 
-    try:
-        width, height = (int(v) for v in args.size.lower().split("x"))
-    except ValueError:
-        raise ConfigError(f"--size must look like 320x240, got {args.size!r}") from None
     checkpoint = Path(args.checkpoint) if args.checkpoint else default_model_path()
     if not checkpoint.is_file():
         raise CheckpointError(checkpoint, "the shipped default completion model is missing; train one with "
                                           "`pdcmap train` (see pdcmap/models/) or pass --checkpoint")
     t0 = time.perf_counter()
     summary = run_demo(Path(args.out), family=args.family, seed=args.seed, n_frames=args.frames,
-                       size=(width, height), voxel_size=args.voxel_size,
+                       size=tuple(args.size), voxel_size=args.voxel_size,
                        checkpoint=None if args.checkpoint is None else checkpoint,
                        progress=not args.no_progress)
     elapsed = time.perf_counter() - t0

@@ -10,7 +10,8 @@ from __future__ import annotations
 import argparse
 
 from pdcmap.cli._mapping_args import (add_evaluation_options, add_mapping_options, completion_from_args,
-                                      evaluation_config, map_config_from_args, open_for_evaluation)
+                                      evaluation_config, map_config_from_args, open_for_evaluation,
+                                      warn_if_empty)
 from pdcmap.cli._tables import print_discover_table
 
 
@@ -32,6 +33,8 @@ def run(args: argparse.Namespace) -> int:
     completion = completion_from_args(args, config.strategies)
     results = discover(sequence, map_config, args.out, completion=completion, config=config,
                        resume=args.resume, progress=not args.no_progress)
+    for name, found in results.strategies.items():
+        warn_if_empty(name, found.free_m3_at["100"], found.occupied_m3, results.frames, map_config)
     written = write_report(args.out, results)
     print_discover_table(results)
     print(f"report: {written['html']} and {written['markdown']}; numbers in {args.out}/results.json")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pdcmap.cli._common_args import add_progress_option
+from pdcmap.cli._common_args import FOLDER, add_progress_option, declare_outputs, positive_int, seed_int
 from pdcmap.errors import ConfigError
 
 
@@ -26,14 +26,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-network", action="store_true", help="evaluate the baselines only")
     p.add_argument("--baselines", default="ipbasic,telea", metavar="LIST",
                    help="comma-separated classical baselines (default ipbasic,telea; 'none' for none)")
-    p.add_argument("--max-frames", type=int, default=None, metavar="N", help="at most N frames per sequence")
-    p.add_argument("--stride", type=int, default=1, metavar="N", help="every N-th frame (default 1)")
-    p.add_argument("--batch-size", type=int, default=4, metavar="N", help="frames per network call (default 4)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random sparsification order")
-    p.add_argument("--max-pixels", type=int, default=5_000_000, metavar="N",
+    p.add_argument("--max-frames", type=positive_int, default=None, metavar="N", help="at most N frames per sequence")
+    p.add_argument("--stride", type=positive_int, default=1, metavar="N", help="every N-th frame (default 1)")
+    p.add_argument("--batch-size", type=positive_int, default=4, metavar="N",
+                   help="frames per network call (default 4)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the random sparsification order")
+    p.add_argument("--max-pixels", type=positive_int, default=5_000_000, metavar="N",
                    help="pixels kept per method and region for AUSE (uniform subsample beyond)")
     p.add_argument("--no-plots", action="store_true", help="skip the sparsification plots")
     add_progress_option(p)
+    declare_outputs(p, out=("--out", FOLDER))
     p.set_defaults(func=run)
     return p
 

@@ -11,18 +11,23 @@ from __future__ import annotations
 
 import argparse
 
+from pdcmap.cli._common_args import integer, seed_int
 from pdcmap.cli._mapping_args import (add_evaluation_options, add_mapping_options, completion_from_args,
-                                      evaluation_config, map_config_from_args, open_for_evaluation)
+                                      evaluation_config, map_config_from_args, open_for_evaluation,
+                                      warn_if_empty)
 from pdcmap.cli._tables import print_claims, print_evaluation_table
+
+#: More points than this on the reference mesh would take gigabytes and add no precision.
+MAX_MESH_SAMPLES = 10_000_000
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="the paper's evaluation against ground-truth depth",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_evaluation_options(p, "R,C,RC-quadratic,RC-maxdepth,RC")
-    p.add_argument("--mesh-samples", type=int, default=100_000, metavar="N",
-                   help="points sampled on the reference mesh (default 100000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the mesh sampling")
+    p.add_argument("--mesh-samples", type=integer(at_least=1, at_most=MAX_MESH_SAMPLES), default=100_000,
+                   metavar="N", help="points sampled on the reference mesh (default 100000)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the mesh sampling")
     add_mapping_options(p)
     p.set_defaults(func=run)
 
@@ -37,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
     completion = completion_from_args(args, config.strategies)
     results = evaluate(sequence, map_config, args.out, completion=completion, config=config,
                        scene_mesh=sequence.scene_mesh_path, resume=args.resume, progress=not args.no_progress)
+    for name, scores in results.strategies.items():
+        warn_if_empty(name, scores.free_m3, scores.occupied_m3, results.frames, map_config)
     written = write_report(args.out, results)
     print_evaluation_table(results)
     print_claims(results)

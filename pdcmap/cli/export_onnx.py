@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._common_args import add_checkpoint_option, split_size
-from pdcmap.errors import ConfigError
+from pdcmap.cli._common_args import FILE, add_checkpoint_option, declare_outputs, integer, size_type
+
+#: The ONNX opsets torch's TorchScript exporter (``dynamo=False``) writes.
+OPSETS = (7, 20)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -21,9 +23,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_checkpoint_option(p)
     p.add_argument("--what", choices=("pipeline", "completion"), default="pipeline",
                    help="the full pipeline (default) or the completion network only")
-    p.add_argument("--frame-size", default="320x240", metavar="WxH",
+    p.add_argument("--frame-size", type=size_type("320x240", minimum=16), default=(320, 240), metavar="WxH",
                    help="frame size the graph is made for (default 320x240)")
-    p.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
+    p.add_argument("--opset", type=integer(*OPSETS), default=17,
+                   help=f"ONNX opset, {OPSETS[0]} to {OPSETS[1]} (default 17)")
+    declare_outputs(p, out=("--out", FILE))
     p.set_defaults(func=run)
     return p
 
@@ -31,10 +35,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.export import export_onnx
 
-    try:
-        w, h = split_size(args.frame_size)
-    except ValueError:
-        raise ConfigError(f"--frame-size must look like 320x240, got {args.frame_size!r}") from None
-    path = export_onnx(args.out, args.checkpoint, args.what, (w, h), args.opset)
+    path = export_onnx(args.out, args.checkpoint, args.what, tuple(args.frame_size), args.opset)
     print(f"wrote {path}")
     return 0

@@ -7,6 +7,8 @@ import json
 import sys
 import warnings
 
+from pdcmap.cli._common_args import non_negative_real, positive_int
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -18,9 +20,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("path", metavar="DIR", help="sequence folder or bag")
     p.add_argument("--kind", choices=["layout", "tum", "rosbag", "interiornet", "matterport"],
                    help="force a reader instead of autodetecting")
-    p.add_argument("--stride", type=int, default=1, help="read every N-th frame for the statistics")
-    p.add_argument("--max-frames", type=int, default=None, help="read at most this many frames")
-    p.add_argument("--tolerance", type=float, default=None,
+    p.add_argument("--stride", type=positive_int, default=1, help="read every N-th frame for the statistics")
+    p.add_argument("--max-frames", type=positive_int, default=None, help="read at most this many frames")
+    p.add_argument("--tolerance", type=non_negative_real, default=None,
                    help="seconds for associating colour/depth/poses (default 0.02)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--progress", action="store_true", help="show a progress bar")

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._common_args import add_progress_option, check_at_least, size_type
+from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, frame_count, non_negative_int,
+                                     positive_int, seed_int, size_type)
 from pdcmap.data.scenes import SCENE_FAMILIES  # loaded for the parser anyway (synth --scene)
 from pdcmap.errors import ConfigError
 
@@ -19,18 +20,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "are kept.",
     )
     p.add_argument("out", metavar="OUT", help="data set folder")
-    p.add_argument("--train-scenes", type=int, default=40, metavar="N", help="training scenes (default 40)")
-    p.add_argument("--val-scenes", type=int, default=6, metavar="N", help="validation scenes (default 6)")
-    p.add_argument("--test-scenes", type=int, default=6, metavar="N", help="test scenes (default 6)")
-    p.add_argument("--frames", type=int, default=50, metavar="N", help="frames per scene (default 50)")
+    p.add_argument("--train-scenes", type=non_negative_int, default=40, metavar="N",
+                   help="training scenes (default 40)")
+    p.add_argument("--val-scenes", type=non_negative_int, default=6, metavar="N", help="validation scenes (default 6)")
+    p.add_argument("--test-scenes", type=non_negative_int, default=6, metavar="N", help="test scenes (default 6)")
+    p.add_argument("--frames", type=frame_count, default=50, metavar="N", help="frames per scene (default 50)")
     p.add_argument("--size", type=size_type("320x240", minimum=16), default=(320, 240), metavar="WxH",
                    help="image size (default 320x240)")
-    p.add_argument("--seed", type=int, default=0, help="base scene seed (default 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="base scene seed (default 0)")
     p.add_argument("--families", default=None, metavar="A,B",
                    help="comma-separated scene families (default: all)")
-    p.add_argument("--workers", type=int, default=1, metavar="N",
+    p.add_argument("--workers", type=positive_int, default=1, metavar="N",
                    help="sequences generated in parallel processes (default 1)")
     add_progress_option(p)
+    declare_outputs(p, out=("OUT", FOLDER))
     p.set_defaults(func=run)
     return p
 
@@ -38,9 +41,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.dataset import make_dataset
 
-    for name in ("train_scenes", "val_scenes", "test_scenes"):
-        check_at_least(getattr(args, name), f"--{name.replace('_', '-')}", 0)
-    check_at_least(args.frames, "--frames", 1)
     families = [f.strip() for f in args.families.split(",") if f.strip()] if args.families else None
     if families:
         unknown = sorted(set(families) - set(SCENE_FAMILIES))
@@ -48,6 +48,6 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"unknown scene families {unknown}; known: {list(SCENE_FAMILIES)}")
     out = make_dataset(args.out, args.train_scenes, args.val_scenes, args.test_scenes, args.frames,
                        size=args.size, seed=args.seed, families=families, progress=not args.no_progress,
-                       workers=max(1, args.workers))
+                       workers=args.workers)
     print(f"data set written to {out}")
     return 0

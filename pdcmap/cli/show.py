@@ -6,7 +6,11 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pdcmap.cli._common_args import FILE, declare_outputs, integer, positive_int, positive_real
 from pdcmap.errors import DataError
+
+#: Panels at more dots per inch than this take gigabytes (a panel is about 14 x 7 inches).
+MAX_DPI = 1000
 
 if TYPE_CHECKING:  # the library is imported where it is used (see pdcmap.cli)
     from pdcmap.completion.completed_io import CompletionSequence
@@ -17,32 +21,38 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "show",
         help="draw one frame as a panel (RGB, raw and ground-truth depth, normals, boundaries)",
-        description="Draw one frame of a sequence as a PNG panel: RGB, raw depth, ground-truth depth, "
+        description="Draw one frame of a sequence as a panel (PNG or JPEG): RGB, raw depth, ground-truth depth, "
                     "normals, boundaries and hole causes (as far as the sequence has them), depth "
                     "colour-mapped with a scale bar in metres. For a folder written by `pdcmap complete` "
                     "the panel shows the completion: raw, completed and ground-truth depth, sigma, "
                     "|error| and |error| / sigma.",
     )
     p.add_argument("path", metavar="DIR", help="sequence folder (any supported layout) or completion folder")
-    p.add_argument("--frame", type=int, default=0, help="frame index (negative counts from the end)")
-    p.add_argument("--out", default="panel.png", help="output PNG (default panel.png)")
+    p.add_argument("--frame", type=integer(), default=0,
+                   help="frame index (negative counts from the end; checked against the sequence)")
+    p.add_argument("--out", default="panel.png",
+                   help="output image, PNG or JPEG by its suffix (.png, .jpg, .jpeg; default panel.png)")
     p.add_argument("--kind", choices=["layout", "tum", "rosbag", "interiornet", "matterport"],
                    help="force a reader instead of autodetecting")
-    p.add_argument("--max-depth", type=float, default=None, help="upper end of the depth colour scale (m)")
-    p.add_argument("--cols", type=int, default=None, help="tiles per row")
-    p.add_argument("--dpi", type=int, default=100)
+    p.add_argument("--max-depth", type=positive_real, default=None, help="upper end of the depth colour scale (m)")
+    p.add_argument("--cols", type=positive_int, default=None, help="tiles per row")
+    p.add_argument("--dpi", type=integer(at_least=1, at_most=MAX_DPI), default=100,
+                   help="resolution in dots per inch (default 100)")
     p.add_argument("--method", default=None, metavar="NAME",
                    help="complete the frame on the fly and draw the completion panel: 'network' or a "
                         "baseline (ipbasic, telea)")
     p.add_argument("--checkpoint", default=None, metavar="PATH",
                    help="network checkpoint for the on-the-fly completion (implies --method network)")
+    declare_outputs(p, out=("--out", FILE))
     p.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     from pdcmap.data.visualize import draw_panel, frame_tiles
+    from pdcmap.io_utils import figure_format
 
+    figure_format(args.out)  # an unknown suffix fails before any work
     path = Path(args.path)
     if not path.exists():
         raise DataError(path, "no such file or folder")

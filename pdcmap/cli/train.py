@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from pdcmap.cli._common_args import add_progress_option
+from pdcmap.cli._common_args import FOLDER, add_progress_option, guard_output, positive_int
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -21,7 +21,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in out_dir from last.pt")
     p.add_argument("--out-dir", default=None, metavar="DIR", help="override the configuration's out_dir")
     p.add_argument("--data-root", default=None, metavar="DIR", help="override data.root")
-    p.add_argument("--stop-after-steps", type=int, default=None, metavar="N", help=argparse.SUPPRESS)
+    p.add_argument("--stop-after-steps", type=positive_int, default=None, metavar="N", help=argparse.SUPPRESS)
     add_progress_option(p)
     p.set_defaults(func=run)
     return p
@@ -40,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     if args.data_root:
         cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, root=args.data_root))
     try:
-        model = train(cfg, resume=args.resume, stop_after_steps=args.stop_after_steps)
+        with guard_output(cfg.out_dir, "out_dir (--out-dir)", FOLDER):
+            model = train(cfg, resume=args.resume, stop_after_steps=args.stop_after_steps)
     except TrainingInterrupted as exc:
         print(f"pdcmap train: {exc}")
         return 130

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._common_args import add_progress_option
+from pdcmap.cli._common_args import FILE, add_progress_option, declare_outputs, finite_real, positive_int
 from pdcmap.cli._mapping_args import (add_mapping_options, add_single_strategy_arguments, fusion_config_from_args,
                                       single_strategy_inputs)
 
@@ -20,13 +20,14 @@ def add_parser(subparsers) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_single_strategy_arguments(p)
     p.add_argument("--save", default=None, metavar="FILE.rrd", help="write a recording instead of spawning a viewer")
-    p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
-    p.add_argument("--map-every", type=int, default=5, metavar="N",
+    p.add_argument("--frames", type=positive_int, default=None, metavar="N", help="only the first N frames")
+    p.add_argument("--map-every", type=positive_int, default=5, metavar="N",
                    help="log occupied voxels and the free-space slice every N frames (default 5)")
     p.add_argument("--section-axis", choices=("x", "y", "z"), default="z")
-    p.add_argument("--section-value", type=float, default=None, metavar="M")
+    p.add_argument("--section-value", type=finite_real, default=None, metavar="M")
     add_progress_option(p)
     add_mapping_options(p)
+    declare_outputs(p, save=("--save", FILE))
     p.set_defaults(func=run)
 
 

@@ -7,8 +7,7 @@ import argparse
 import pytest
 
 from pdcmap import cli
-from pdcmap.cli._common_args import check_at_least, size_type, split_size
-from pdcmap.errors import ConfigError
+from pdcmap.cli._common_args import integer, real, size_type, split_size
 
 
 def test_size_type_reads_and_checks_sizes():
@@ -22,10 +21,20 @@ def test_size_type_reads_and_checks_sizes():
         split_size("1x2x3")
 
 
-def test_check_at_least_names_the_option():
-    check_at_least(1, "--frames", 1)
-    with pytest.raises(ConfigError, match="--frames must be at least 1, got 0"):
-        check_at_least(0, "--frames", 1)
+def test_number_types_refuse_values_out_of_range():
+    count = integer(at_least=1, at_most=1000)
+    assert count("7") == 7
+    for text, problem in (("0", "at least 1"), ("-3", "at least 1"), ("1001", "at most 1,000"),
+                          ("2.5", "whole number"), ("many", "whole number")):
+        with pytest.raises(argparse.ArgumentTypeError, match=problem):
+            count(text)
+    length = real(above=0.0, at_most=100.0)
+    assert length("0.25") == 0.25
+    for text, problem in (("0", "greater than 0"), ("-1", "greater than 0"), ("nan", "finite"),
+                          ("inf", "finite"), ("-inf", "finite"), ("1e3", "at most 100"), ("x", "a number")):
+        with pytest.raises(argparse.ArgumentTypeError, match=problem):
+            length(text)
+    assert real(at_least=0.0)("0") == 0.0
 
 
 def test_commands_share_the_options_with_their_defaults():

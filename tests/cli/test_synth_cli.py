@@ -62,5 +62,8 @@ def test_synth_rejects_bad_arguments(tmp_path, args):
 
 
 def test_synth_rejects_zero_frames(tmp_path, capsys):
-    assert main(["synth", "--scene", "kitchen", "--frames", "0", "--out", str(tmp_path / "o")]) == 2
-    assert "--frames" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # refused by the parser
+        main(["synth", "--scene", "kitchen", "--frames", "0", "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    assert "argument --frames: must be at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
