@@ -162,6 +162,16 @@ def test_every_numeric_option_is_range_checked():
     assert bare == []
 
 
+def test_every_output_option_is_declared():
+    """Each command's output folders and files are checked and guarded by main()."""
+    parser = cli.build_parser()
+    [sub] = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    undeclared = [f"{name} {action.dest}" for name, command in sub.choices.items() for action in command._actions
+                  if action.dest in ("out", "save", "runs_dir", "out_dir")
+                  and action.dest not in (command.get_default("outputs") or {})]
+    assert undeclared == ["train out_dir"]  # train checks its configuration's out_dir itself
+
+
 def test_free_only_factor_zero_turns_the_rule_off_and_the_report_says_so(tmp_path, room, capsys):
     out = tmp_path / "eval"
     rc = cli.main(["evaluate", str(room), "--strategies", "R,RC", "--method", "ipbasic", "--free-only-factor", "0",
