@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from pdcmap.cli._common_args import add_progress_option, check_at_least, size_type
+from pdcmap.cli._common_args import FOLDER, add_progress_option, declare_outputs, frame_count, seed_int, size_type
 from pdcmap.data.synth import DEFAULT_STYLE, STYLES
 
 #: ``"640x480"`` -> ``(640, 480)``, each side at least 8 pixels.
@@ -33,8 +33,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "heldout: an independent style, never for training or model selection)")
     p.add_argument("--scene", required=True, choices=_ALL_FAMILIES, metavar="FAMILY",
                    help=f"scene family of the style ({families})")
-    p.add_argument("--seed", type=int, default=0, help="scene / trajectory / noise seed")
-    p.add_argument("--frames", type=int, default=300, help="number of frames (default 300, 10 s at 30 Hz)")
+    p.add_argument("--seed", type=seed_int, default=0, help="scene / trajectory / noise seed")
+    p.add_argument("--frames", type=frame_count, default=300, help="number of frames (default 300, 10 s at 30 Hz)")
     p.add_argument("--size", type=parse_size, default=(640, 480), help="image size WxH (default 640x480)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--mode", choices=_ALL_MODES, default=None,
@@ -45,6 +45,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "training style's)")
     p.add_argument("--overwrite", action="store_true", help="replace a sequence already in --out")
     add_progress_option(p)
+    declare_outputs(p, out=("--out", FOLDER))
     p.set_defaults(func=run)
     return p
 
@@ -54,7 +55,6 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.data.synth import SynthConfig, get_style, write_synthetic_sequence
     from pdcmap.errors import ConfigError
 
-    check_at_least(args.frames, "--frames", 1)
     style = get_style(args.style)
     if args.scene not in style.families:
         raise ConfigError(f"--scene {args.scene} is not a family of the {style.name} style; "

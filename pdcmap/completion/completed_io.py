@@ -53,7 +53,7 @@ import yaml
 from tqdm import tqdm
 
 from pdcmap.completion.methods import Completer, complete_many
-from pdcmap.data.frame import FRAME_PARTS, Frame, Intrinsics, Sequence, frame_digest
+from pdcmap.data.frame import FRAME_PARTS, Frame, Intrinsics, Sequence, frame_digest, path_name
 from pdcmap.data.imageio import (SATURATED_DEPTH, decode_depth, encode_depth, read_depth_png, read_uint16_png,
                                  write_depth_png, write_png)
 from pdcmap.data.layout import LayoutWriter, read_layout
@@ -61,7 +61,7 @@ from pdcmap.data.open import open_sequence
 from pdcmap.data.poses import format_timestamp
 from pdcmap.data.tum import read_index
 from pdcmap.errors import DataError
-from pdcmap.io_utils import atomic_write_bytes, atomic_write_text
+from pdcmap.io_utils import atomic_write_bytes, atomic_write_text, read_text
 
 FORMAT = "pdcmap-completion"
 VERSION = 1
@@ -132,8 +132,8 @@ def _read_meta(path: Path) -> dict[str, Any]:
     if not meta_path.is_file():
         raise DataError(path, f"not a completion folder (no {META_FILE}; it is written by `pdcmap complete`)")
     try:
-        meta = yaml.safe_load(meta_path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        meta = yaml.safe_load(read_text(meta_path, "completion description"))
+    except yaml.YAMLError as exc:
         raise DataError(meta_path, f"not valid YAML ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise DataError(meta_path, f"not a pdcmap completion description (format is not {FORMAT!r})")
@@ -322,8 +322,8 @@ class CompletionWriter:
         different = [k for k in self._MATCH_KEYS if old.get(k) != self.meta.get(k)]
         if different:
             shown = ", ".join(f"{k}: {old.get(k)!r} -> {self.meta.get(k)!r}" for k in different[:3])
-            raise DataError(out, f"holds a completion made differently ({shown}); pass overwrite "
-                                 "(--overwrite) to replace it, or choose another output folder")
+            raise DataError(out, f"holds a completion made differently ({shown}); use --overwrite "
+                                 "(overwrite=True) to replace it, or choose another output folder")
 
     def _clear(self) -> None:
         # Only called on a folder holding our completion.yaml: everything of the
@@ -639,7 +639,7 @@ class CompletionSequence(Sequence):
     def __init__(self, path: str | Path, source: Sequence | None = None, check_files: bool = True):
         self.path = Path(path)
         self.meta = _read_meta(self.path)
-        self.name = self.path.name
+        self.name = path_name(self.path)
         meta = self.meta
         n_expected = int(meta["n_frames"])
         if not meta["complete"]:
@@ -711,9 +711,13 @@ class CompletionSequence(Sequence):
     def poses(self) -> np.ndarray:
         return self.source.poses
 
-    def check_matches(self, sequence: Sequence) -> None:
-        """Raise :class:`DataError` unless this completion covers exactly ``sequence``:
-        the same image size, frame count and frame timestamps."""
+    def check_covers(self, sequence: Sequence) -> None:
+        """Raise :class:`DataError` unless this completion covers ``sequence``: the same
+        image size, and its first ``len(sequence)`` frames at the sequence's timestamps.
+
+        A completion of a whole sequence so covers the view of its first frames
+        (``sequence.first(n)``, ``--frames N``).
+        """
         if sequence.intrinsics.shape != self._shape:
             h, w = sequence.intrinsics.shape
             raise DataError(self.path, f"completed images are {self._shape[1]}x{self._shape[0]} but the sequence's "
@@ -721,14 +725,20 @@ class CompletionSequence(Sequence):
         if len(self) < len(sequence):
             raise DataError(self.path, f"holds {len(self)} completed frames but the sequence has {len(sequence)}; "
                                        "run `pdcmap complete` on the whole sequence")
+        theirs = [format_timestamp(float(t)) for t in sequence.timestamps]
+        ours = self.stamps[:len(theirs)]
+        if theirs != ours:
+            k = next(i for i, (a, b) in enumerate(zip(theirs, ours)) if a != b)
+            raise DataError(self.path, f"frame {k} is completed at timestamp {ours[k]} but the sequence's "
+                                       f"frame {k} is at {theirs[k]}: this completion belongs to another sequence")
+
+    def check_matches(self, sequence: Sequence) -> None:
+        """Raise :class:`DataError` unless this completion covers exactly ``sequence``
+        (:meth:`check_covers`, and no more frames): what its own source must be."""
+        self.check_covers(sequence)
         if len(sequence) != len(self):
             raise DataError(self.path, f"holds {len(self)} completed frames but the sequence "
                                        f"{sequence.location} has {len(sequence)}")
-        theirs = [format_timestamp(float(t)) for t in sequence.timestamps]
-        if theirs != self.stamps:
-            k = next(i for i, (a, b) in enumerate(zip(theirs, self.stamps)) if a != b)
-            raise DataError(self.path, f"frame {k} is completed at timestamp {self.stamps[k]} but the sequence's "
-                                       f"frame {k} is at {theirs[k]}: this completion belongs to another sequence")
 
     def check_source(self, index: int, frame: Frame) -> None:
         """Raise :class:`DataError` unless ``frame`` has the colour and depth frame

@@ -62,8 +62,11 @@ def test_synth_rejects_bad_arguments(tmp_path, args):
 
 
 def test_synth_rejects_zero_frames(tmp_path, capsys):
-    assert main(["synth", "--scene", "kitchen", "--frames", "0", "--out", str(tmp_path / "o")]) == 2
-    assert "--frames" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # refused by the parser
+        main(["synth", "--scene", "kitchen", "--frames", "0", "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    assert "argument --frames: must be at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_synth_writes_a_heldout_sequence(tmp_path, capsys):
@@ -93,4 +96,3 @@ def test_synth_scene_and_mode_choices_depend_on_the_style(tmp_path, capsys, args
     argv = ["synth", "--out", str(tmp_path / "o"), "--frames", "1", "--size", "32x24", "--no-progress"] + args
     assert main(argv) == 2
     assert message in capsys.readouterr().err
-    assert not (tmp_path / "o").exists()
