@@ -1,0 +1,447 @@
+"""Post-hoc calibration of the completion network's sigma, and calibrated lower bounds.
+
+The network's sigma is fitted by a Gaussian likelihood on its training crops; on whole
+frames it is too wide on some pixels and too narrow on others, and the errors are
+heavy-tailed and one-sided. A :class:`Calibration` is fitted after training, on
+validation frames with ground truth, from the *signed normalised error* of every pixel
+
+.. math::
+
+    u = \\log(z / z_{true}) \\, z / \\sigma        \\quad (\\text{space} = \\text{"log"}),
+    \\qquad u = (z - z_{true}) / \\sigma           \\quad (\\text{space} = \\text{"linear"}),
+
+(``z`` the completed depth, ``sigma`` the predicted one; ``u > 0`` is an overshoot,
+the direction that creates false free space). Pixels are split into *regimes* by what
+is known at inference time: measured or hole, and for holes bins of the distance to the
+nearest measured pixel (in image widths, so independent of the resolution) and of the
+predicted depth. Per regime the calibration keeps
+
+- the empirical quantiles of ``u`` (split-conformal: the true depth lies below
+  :meth:`Calibration.lower_bound` ``(q)`` with probability ``q`` on frames like those
+  it was fitted on), and
+- a sigma scale ``s``, so that ``s * sigma`` holds about 68 % of the errors within one
+  sigma and 95 % within two (for heavy tails both cannot hold; ``s`` minimises the
+  squared misses of the two).
+
+Regimes with fewer than ``min_count`` fit pixels take the values of all hole pixels
+pooled. The calibration is a small plain dict (:meth:`Calibration.to_dict`) stored in
+a checkpoint's metadata under ``"calibration"`` (``pdcmap calibrate``).
+
+>>> samples = CalibrationSamples()                                # doctest: +SKIP
+>>> samples.add(raw_depth, completed, sigma, true_depth)           # doctest: +SKIP
+>>> cal = fit_calibration(samples)                                 # doctest: +SKIP
+>>> sigma_c = cal.calibrated_sigma(raw_depth, completed, sigma)    # doctest: +SKIP
+>>> lower = cal.lower_bound(raw_depth, completed, sigma, q=0.1)    # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+from scipy import ndimage
+
+from pdcmap.errors import CheckpointError
+
+FORMAT = "pdcmap-calibration"
+VERSION = 1
+SPACES = ("log", "linear")
+#: Features a hole regime may be binned by (see :func:`hole_features`).
+FEATURES = ("dist", "depth")
+#: Quantile levels stored per regime (0.5 % steps in the tails, 1 % between).
+LEVELS = tuple(float(v) for v in np.round(np.concatenate([
+    [0.0025, 0.005, 0.01, 0.015, 0.02, 0.03, 0.04], np.arange(0.05, 0.951, 0.01),
+    [0.96, 0.97, 0.98, 0.985, 0.99, 0.995, 0.9975]]), 4))
+#: Gaussian shares within one and two sigma, what :attr:`Calibration.scales` aim at.
+GAUSS_1SIGMA = 0.6827
+GAUSS_2SIGMA = 0.9545
+DEFAULT_BINS: dict[str, tuple[float, ...]] = {"dist": (0.01, 0.03, 0.08), "depth": (3.0, 6.0)}
+
+
+def valid_depth(depth: np.ndarray) -> np.ndarray:
+    """Pixels with a measurement (finite and positive)."""
+    depth = np.asarray(depth)
+    return np.isfinite(depth) & (depth > 0)
+
+
+def hole_distance(raw: np.ndarray) -> np.ndarray:
+    """Distance of every pixel to the nearest measured pixel, in image widths.
+
+    Parameters
+    ----------
+    raw : ndarray, (H, W)
+        Raw depth (0 or NaN = no measurement).
+
+    Returns
+    -------
+    ndarray, (H, W) float32
+        0 on measured pixels; ``inf`` everywhere when nothing is measured.
+    """
+    measured = valid_depth(raw)
+    if not measured.any():
+        return np.full(measured.shape, np.inf, np.float32)
+    return (ndimage.distance_transform_edt(~measured) / measured.shape[1]).astype(np.float32)
+
+
+def hole_features(raw: np.ndarray, depth: np.ndarray) -> dict[str, np.ndarray]:
+    """What a regime is decided by: ``measured`` (bool), ``dist`` (image widths to the
+    nearest measurement) and ``depth`` (the completed depth, metres); all (H, W)."""
+    return {"measured": valid_depth(raw), "dist": hole_distance(raw), "depth": np.asarray(depth, np.float32)}
+
+
+def normalised_error(depth: np.ndarray, sigma: np.ndarray, true: np.ndarray, space: str = "log") -> np.ndarray:
+    """Signed normalised error ``u`` (positive = completed depth beyond the true one).
+
+    ``space="log"``: ``log(depth / true) * depth / sigma`` (the log error over the
+    relative sigma: scale-free, and a lower bound built from it stays positive);
+    ``"linear"``: ``(depth - true) / sigma``. Both agree for small errors.
+    """
+    depth = np.asarray(depth, np.float64)
+    sigma = np.asarray(sigma, np.float64)
+    true = np.asarray(true, np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):  # invalid pixels become NaN / inf
+        if space == "log":
+            return np.log(depth / true) * depth / sigma
+        if space == "linear":
+            return (depth - true) / sigma
+    raise ValueError(f"space must be one of {SPACES}, got {space!r}")
+
+
+def depth_at_error(depth: np.ndarray, sigma: np.ndarray, u: np.ndarray, space: str = "log") -> np.ndarray:
+    """The true depth whose normalised error would be ``u`` (inverse of :func:`normalised_error`)."""
+    depth = np.asarray(depth, np.float64)
+    sigma = np.asarray(sigma, np.float64)
+    if space == "log":
+        rel = sigma / np.maximum(depth, 1e-9)
+        return depth * np.exp(-np.asarray(u) * rel)
+    if space == "linear":
+        return np.maximum(depth - np.asarray(u) * sigma, 0.0)
+    raise ValueError(f"space must be one of {SPACES}, got {space!r}")
+
+
+def sigma_scale(abs_u: np.ndarray) -> float:
+    """The factor ``s`` minimising ``(P(|u| <= s) - 0.683)^2 + (P(|u| <= 2 s) - 0.954)^2``.
+
+    ``abs_u`` are ``|error| / sigma`` of the fit pixels; for Gaussian errors whose
+    true standard deviation is ``k`` times the predicted one, ``s = k``.
+    """
+    a = np.sort(np.asarray(abs_u, np.float64)[np.isfinite(abs_u)])
+    if a.size == 0:
+        return 1.0
+    # Candidates: where either share changes, i.e. the order statistics and their halves.
+    cands = np.unique(np.concatenate([np.quantile(a, np.linspace(0.3, 0.9, 241)),
+                                      0.5 * np.quantile(a, np.linspace(0.7, 0.995, 241))]))
+    cands = cands[cands > 0]
+    if cands.size == 0:
+        return 1.0
+    p1 = np.searchsorted(a, cands, side="right") / a.size
+    p2 = np.searchsorted(a, 2 * cands, side="right") / a.size
+    loss = (p1 - GAUSS_1SIGMA) ** 2 + (p2 - GAUSS_2SIGMA) ** 2
+    return float(cands[int(np.argmin(loss))])
+
+
+@dataclass
+class CalibrationSamples:
+    """Fit pixels gathered frame by frame (:meth:`add`), bounded in memory.
+
+    Parameters
+    ----------
+    keep_measured : float
+        Share of measured pixels kept (they are many and alike).
+    max_per_frame : int
+        At most this many hole pixels kept per frame (uniform subsample beyond it).
+    seed : int
+        Seed of the subsampling.
+    """
+
+    keep_measured: float = 0.05
+    max_per_frame: int = 40_000
+    seed: int = 0
+    n_frames: int = 0
+    _parts: dict[str, list[np.ndarray]] = field(default_factory=dict, repr=False)
+    _rng: np.random.Generator | None = field(default=None, repr=False)
+
+    KEYS = ("depth", "sigma", "true", "measured", "dist")
+
+    def add(self, raw: np.ndarray, depth: np.ndarray, sigma: np.ndarray, true: np.ndarray,
+            features: Mapping[str, np.ndarray] | None = None) -> int:
+        """Add one frame: raw depth (input), completed depth, sigma, true depth; all (H, W).
+
+        Pixels without a valid true depth, completed depth or sigma are skipped.
+        Returns the number of pixels kept.
+        """
+        if self._rng is None:
+            self._rng = np.random.default_rng(self.seed)
+        shapes = {np.shape(a) for a in (raw, depth, sigma, true)}
+        if len(shapes) != 1:
+            raise ValueError(f"raw, completed depth, sigma and true depth differ in shape: {sorted(shapes)}")
+        f = dict(features) if features is not None else hole_features(raw, depth)
+        ok = valid_depth(true) & valid_depth(depth) & valid_depth(sigma) & np.isfinite(f["dist"])
+        holes = np.flatnonzero(ok & ~f["measured"])
+        if holes.size > self.max_per_frame:
+            holes = np.sort(self._rng.choice(holes, self.max_per_frame, replace=False))
+        meas = np.flatnonzero(ok & f["measured"])
+        meas = meas[self._rng.random(meas.size) < self.keep_measured]
+        idx = np.concatenate([holes, meas])
+        values = {"depth": depth, "sigma": sigma, "true": true, "measured": f["measured"], "dist": f["dist"]}
+        for key in self.KEYS:
+            self._parts.setdefault(key, []).append(np.asarray(values[key]).ravel()[idx])
+        self.n_frames += 1
+        return int(idx.size)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """All kept pixels: ``depth``, ``sigma``, ``true``, ``measured``, ``dist`` (1-D)."""
+        if not self._parts:
+            return {"depth": np.zeros(0, np.float32), "sigma": np.zeros(0, np.float32),
+                    "true": np.zeros(0, np.float32), "measured": np.zeros(0, bool), "dist": np.zeros(0, np.float32)}
+        return {k: np.concatenate(v) for k, v in self._parts.items()}
+
+    def __len__(self) -> int:
+        return int(sum(p.size for p in self._parts.get("depth", [])))
+
+
+def regime_index(measured: np.ndarray, features: Mapping[str, np.ndarray],
+                 bins: Mapping[str, tuple[float, ...]]) -> np.ndarray:
+    """Regime of every pixel: 0 measured, ``1 + flat bin index`` for holes.
+
+    Hole bins are the product of the bins of each feature in ``bins`` (in the order
+    given), e.g. ``{"dist": (0.01, 0.03), "depth": (6.0,)}`` makes 3 x 2 hole regimes.
+    """
+    measured = np.asarray(measured, bool)
+    flat = np.zeros(measured.shape, np.int64)
+    for name, edges in bins.items():
+        b = np.searchsorted(np.asarray(edges, np.float64), np.asarray(features[name], np.float64), side="right")
+        flat = flat * (len(edges) + 1) + b
+    return np.where(measured, 0, 1 + flat)
+
+
+def n_regimes(bins: Mapping[str, tuple[float, ...]]) -> int:
+    """Number of regimes (measured + every hole bin)."""
+    return 1 + int(np.prod([len(e) + 1 for e in bins.values()], dtype=np.int64))
+
+
+@dataclass
+class Calibration:
+    """Per-regime sigma scales and quantiles of the signed normalised error.
+
+    Attributes
+    ----------
+    bins : dict feature -> tuple of float
+        Bin edges of the hole regimes (features of :data:`FEATURES`).
+    space : {"log", "linear"}
+        How the error is normalised (:func:`normalised_error`).
+    levels : ndarray, (L,)
+        Quantile levels.
+    quantiles : ndarray, (R, L)
+        Quantiles of ``u`` per regime (non-decreasing along L).
+    scales : ndarray, (R,)
+        Sigma factor per regime.
+    counts : ndarray, (R,)
+        Fit pixels per regime (those below ``min_count`` hold the pooled hole values).
+    info : dict
+        What it was fitted on and its coverage there (free-form, plain types).
+    """
+
+    bins: dict[str, tuple[float, ...]]
+    space: str
+    levels: np.ndarray
+    quantiles: np.ndarray
+    scales: np.ndarray
+    counts: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    def regimes(self, raw: np.ndarray, depth: np.ndarray, features: Mapping[str, np.ndarray] | None = None
+                ) -> np.ndarray:
+        """Regime index of every pixel of a frame (``raw`` input depth, ``depth`` completed)."""
+        f = features if features is not None else hole_features(raw, depth)
+        return regime_index(f["measured"], f, self.bins)
+
+    def calibrated_sigma(self, raw: np.ndarray, depth: np.ndarray, sigma: np.ndarray,
+                         features: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+        """``sigma`` times its regime's scale, (H, W) float32 metres."""
+        r = self.regimes(raw, depth, features)
+        return (np.asarray(sigma, np.float32) * self.scales[r].astype(np.float32)).astype(np.float32)
+
+    def error_quantile(self, regime: np.ndarray, level: float) -> np.ndarray:
+        """Quantile ``level`` of the normalised error in each pixel's regime."""
+        lv = self.levels
+        if not (lv[0] <= level <= lv[-1]):
+            raise ValueError(f"quantile level must lie in [{lv[0]}, {lv[-1]}], got {level}")
+        per_regime = np.array([np.interp(level, lv, self.quantiles[i]) for i in range(len(self.scales))])
+        return per_regime[np.asarray(regime)]
+
+    def lower_bound(self, raw: np.ndarray, depth: np.ndarray, sigma: np.ndarray, q: float = 0.1,
+                    features: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+        """Depth below which the true depth lies with probability ``q``, (H, W) float32 metres.
+
+        ``sigma`` is the network's (uncalibrated) sigma: the quantiles were fitted on it.
+        """
+        q = float(q)
+        if not 0.0 < q < 1.0:
+            raise ValueError(f"q must lie in (0, 1), got {q}")
+        u = self.error_quantile(self.regimes(raw, depth, features), 1.0 - q)
+        lb = depth_at_error(depth, sigma, u, self.space)
+        return np.where(np.isfinite(lb), lb, 0.0).astype(np.float32)
+
+    # -- storage --------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Plain types only (what a checkpoint's metadata holds)."""
+        return {
+            "format": FORMAT, "version": VERSION, "space": self.space,
+            "bins": {k: [float(v) for v in e] for k, e in self.bins.items()},
+            "levels": [float(v) for v in self.levels],
+            "quantiles": [[float(v) for v in row] for row in self.quantiles],
+            "scales": [float(v) for v in self.scales],
+            "counts": [int(v) for v in self.counts],
+            "info": self.info,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str | Path | None = None) -> "Calibration":
+        """Rebuild from :meth:`to_dict`; every field is checked.
+
+        Raises
+        ------
+        CheckpointError
+            Naming ``where``, for a missing, truncated or inconsistent field.
+        """
+        def bad(problem: str) -> CheckpointError:
+            return CheckpointError(where, f"its calibration is corrupt: {problem}; fit it again with "
+                                          "`pdcmap calibrate`")
+
+        if not isinstance(data, Mapping):
+            raise bad(f"expected a dict, got {type(data).__name__}")
+        if data.get("format") != FORMAT:
+            raise bad(f"format is {data.get('format')!r}, not {FORMAT!r}")
+        if data.get("version") != VERSION:
+            raise CheckpointError(where, f"calibration version {data.get('version')!r} is not supported "
+                                         f"(this pdcmap reads version {VERSION})")
+        missing = [k for k in ("space", "bins", "levels", "quantiles", "scales", "counts") if k not in data]
+        if missing:
+            raise bad(f"lacks {', '.join(missing)}")
+        if data["space"] not in SPACES:
+            raise bad(f"unknown space {data['space']!r}")
+        bins = data["bins"]
+        if not isinstance(bins, Mapping) or any(k not in FEATURES for k in bins):
+            raise bad(f"bins must be a dict over {FEATURES}, got {bins!r}")
+        try:
+            bins = {str(k): tuple(float(v) for v in e) for k, e in bins.items()}
+            levels = np.asarray(data["levels"], np.float64)
+            quantiles = np.asarray(data["quantiles"], np.float64)
+            scales = np.asarray(data["scales"], np.float64)
+            counts = np.asarray(data["counts"], np.int64)
+        except (TypeError, ValueError) as exc:
+            raise bad(f"non-numeric entries ({exc})") from None
+        for name, edges in bins.items():
+            if not all(math.isfinite(v) for v in edges) or list(edges) != sorted(set(edges)):
+                raise bad(f"bin edges of {name!r} are not finite and increasing: {edges}")
+        r = n_regimes(bins)
+        if levels.ndim != 1 or levels.size < 2 or np.any(np.diff(levels) <= 0) or levels[0] <= 0 or levels[-1] >= 1:
+            raise bad("quantile levels are not increasing within (0, 1)")
+        if quantiles.shape != (r, levels.size):
+            raise bad(f"quantiles have shape {quantiles.shape}, expected {(r, levels.size)} "
+                      f"({r} regimes x {levels.size} levels)")
+        if scales.shape != (r,) or counts.shape != (r,):
+            raise bad(f"scales / counts have shapes {scales.shape} / {counts.shape}, expected ({r},)")
+        if not np.all(np.isfinite(quantiles)) or np.any(np.diff(quantiles, axis=1) < 0):
+            raise bad("quantiles are not finite and non-decreasing")
+        if not np.all(np.isfinite(scales)) or np.any(scales <= 0):
+            raise bad("sigma scales must be finite and positive")
+        info = data.get("info", {})
+        return cls(bins, str(data["space"]), levels, quantiles, scales, counts,
+                   dict(info) if isinstance(info, Mapping) else {})
+
+    def summary(self) -> str:
+        """One line per regime: name, fit pixels, sigma scale, 10 / 50 / 90 % of ``u``."""
+        lines = [f"calibration ({self.space} space), bins {self.bins}"]
+        for i, name in enumerate(regime_names(self.bins)):
+            q = [np.interp(p, self.levels, self.quantiles[i]) for p in (0.1, 0.5, 0.9)]
+            lines.append(f"  {name:<40} n={int(self.counts[i]):>9}  scale={self.scales[i]:6.3f}  "
+                         f"u10/50/90={q[0]:+.2f}/{q[1]:+.2f}/{q[2]:+.2f}")
+        return "\n".join(lines)
+
+
+def regime_names(bins: Mapping[str, tuple[float, ...]]) -> list[str]:
+    """Readable names of the regimes of :func:`regime_index`, in index order."""
+    def ranges(edges):
+        e = [-math.inf, *edges, math.inf]
+        return [f"[{a:g}, {b:g})" for a, b in zip(e[:-1], e[1:])]
+
+    names = [""]
+    for name, edges in bins.items():
+        names = [f"{prefix}{' ' if prefix else ''}{name} {r}" for prefix in names for r in ranges(edges)]
+    return ["measured", *[f"hole {n}" for n in names]]
+
+
+def fit_calibration(samples: CalibrationSamples | Mapping[str, np.ndarray],
+                    bins: Mapping[str, tuple[float, ...]] | None = None, space: str = "log",
+                    min_count: int = 2000, info: Mapping[str, Any] | None = None) -> Calibration:
+    """Fit a :class:`Calibration` to validation pixels.
+
+    Parameters
+    ----------
+    samples : CalibrationSamples or dict of 1-D arrays
+        ``depth`` (completed), ``sigma``, ``true`` (metres), ``measured`` (bool),
+        ``dist`` (image widths to the nearest measurement), and any other binned feature.
+    bins : dict, optional
+        Hole regimes (:func:`regime_index`); default :data:`DEFAULT_BINS`.
+    space : {"log", "linear"}
+    min_count : int
+        Regimes with fewer fit pixels take the pooled hole values.
+    info : dict, optional
+        Stored with the calibration (what it was fitted on).
+
+    Raises
+    ------
+    ValueError
+        No hole pixel to fit, an unknown feature or space.
+    """
+    bins = {k: tuple(float(v) for v in e) for k, e in (DEFAULT_BINS if bins is None else bins).items()}
+    for name in bins:
+        if name not in FEATURES:
+            raise ValueError(f"unknown regime feature {name!r}; known: {FEATURES}")
+    if space not in SPACES:
+        raise ValueError(f"space must be one of {SPACES}, got {space!r}")
+    a = samples.arrays() if isinstance(samples, CalibrationSamples) else dict(samples)
+    measured = np.asarray(a["measured"], bool)
+    if not (~measured).any():
+        raise ValueError("no hole pixel to fit the calibration on")
+    u = normalised_error(a["depth"], a["sigma"], a["true"], space)
+    abs_lin = np.abs(normalised_error(a["depth"], a["sigma"], a["true"], "linear"))
+    ok = np.isfinite(u) & np.isfinite(abs_lin)
+    regime = regime_index(measured, a, bins)
+    levels = np.asarray(LEVELS)
+    r = n_regimes(bins)
+    pooled_sel = ok & ~measured
+    pooled_q = np.quantile(u[pooled_sel], levels)
+    pooled_s = sigma_scale(abs_lin[pooled_sel])
+    quantiles = np.tile(pooled_q, (r, 1))
+    scales = np.full(r, pooled_s)
+    counts = np.bincount(regime[ok], minlength=r)[:r]
+    for i in range(r):
+        if counts[i] >= min_count:
+            sel = ok & (regime == i)
+            quantiles[i] = np.quantile(u[sel], levels)
+            scales[i] = sigma_scale(abs_lin[sel])
+    if counts[0] < min_count:  # measured pixels never borrow the holes' (far wider) errors
+        scales[0], quantiles[0] = 1.0, np.quantile(u[ok & measured], levels) if (ok & measured).any() else pooled_q
+    quantiles = np.maximum.accumulate(quantiles, axis=1)
+    return Calibration(bins, space, levels, quantiles, scales, counts, dict(info or {}))
+
+
+def coverage(depth: np.ndarray, sigma: np.ndarray, true: np.ndarray, lower: Mapping[float, np.ndarray] | None = None,
+             ks: tuple[float, ...] = (1.0, 2.0)) -> dict[str, float]:
+    """Shares of pixels within ``k`` sigma (``within_1sigma``, ...), and, for each lower
+    bound ``lower[q]``, the share of true depths at or above it (``above_lb_q0.1``;
+    nominal ``1 - q``). All arrays are 1-D over the same pixels."""
+    err = np.abs(np.asarray(depth, np.float64) - np.asarray(true, np.float64))
+    sigma = np.asarray(sigma, np.float64)
+    out: dict[str, float] = {"n_pixels": int(err.size)}
+    for k in ks:
+        out[f"within_{k:g}sigma"] = float(np.mean(err <= k * sigma)) if err.size else float("nan")
+    for q, lb in (lower or {}).items():
+        out[f"above_lb_q{q:g}"] = float(np.mean(np.asarray(true) >= np.asarray(lb))) if err.size else float("nan")
+    return out
