@@ -38,6 +38,7 @@ COMMANDS = [
     "make-dataset",
     "train",
     "export-onnx",
+    "calibrate",
     "complete",
     "eval-completion",
     "ablation",

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._common_args import FOLDER, add_checkpoint_option, add_progress_option, declare_outputs, positive_int
+from pdcmap.cli._common_args import (FOLDER, add_checkpoint_option, add_progress_option, declare_outputs,
+                                     positive_int, real)
+from pdcmap.errors import ConfigError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -26,6 +28,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="frames per network call (default 4)")
     p.add_argument("--kind", default=None, choices=["layout", "tum", "rosbag", "interiornet", "matterport"],
                    help="force a reader instead of autodetecting")
+    p.add_argument("--uncalibrated", action="store_true",
+                   help="write the network's own sigma even if the checkpoint carries a calibration "
+                        "(`pdcmap calibrate`)")
+    p.add_argument("--lower-bound", type=real(above=0.0, at_most=0.5), default=None, metavar="Q",
+                   help="also write lower_bound/: the depth below which the true depth lies with probability "
+                        "Q (e.g. 0.1); needs a calibrated checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier completion in DIR")
     p.add_argument("--no-copy", action="store_true",
                    help="do not copy the source frames into DIR (it then refers to SEQ by path)")
@@ -40,13 +48,19 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.sources import completion_method
     from pdcmap.data.open import open_sequence
 
-    source = completion_method(args.method.strip().lower(), args.checkpoint)
+    source = completion_method(args.method.strip().lower(), args.checkpoint, calibrated=not args.uncalibrated)
+    calibration = getattr(source.completer, "calibration", None)
+    if args.lower_bound is not None and calibration is None:
+        raise ConfigError("--lower-bound needs the network of a calibrated checkpoint (`pdcmap calibrate`)"
+                          + (", not --uncalibrated" if args.uncalibrated else ""))
     sequence = open_sequence(args.sequence, kind=args.kind)
+    info = {"method": source.method, "checkpoint": source.checkpoint}
+    if calibration is not None:
+        info["calibration"] = calibration.fingerprint()
     summary = complete_sequence(
-        sequence, source.completer, args.out,
-        info={"method": source.method, "checkpoint": source.checkpoint},
+        sequence, source.completer, args.out, info=info,
         batch_size=args.batch_size, overwrite=args.overwrite, copy_source=not args.no_copy,
-        progress=not args.no_progress,
+        progress=not args.no_progress, lower_bound_q=args.lower_bound,
     )
     per_frame = (f", {1000 * summary.seconds_per_frame:.0f} ms per frame"
                  if summary.n_computed else "")
@@ -57,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         why = ", ".join(f"{reason}: {n}" for reason, n in sorted(summary.redone.items()))
         earlier.append(f"{sum(summary.redone.values())} redone ({why})")
     resumed = f" ({'; '.join(earlier)})" if earlier else ""
-    print(f"completed {summary.n_frames} frames with {source.method}{resumed} into {summary.out_dir}"
+    sigma = (f", calibrated sigma{f' and lower bound at q = {args.lower_bound:g}' if args.lower_bound else ''}"
+             if calibration is not None else "")
+    print(f"completed {summary.n_frames} frames with {source.method}{sigma}{resumed} into {summary.out_dir}"
           f" in {summary.seconds:.1f} s{per_frame}")
     return 0

@@ -36,6 +36,8 @@ a checkpoint's metadata under ``"calibration"`` (``pdcmap calibrate``).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,14 +45,15 @@ from typing import Any, Mapping
 
 import numpy as np
 from scipy import ndimage
+from tqdm import tqdm
 
-from pdcmap.errors import CheckpointError
+from pdcmap.errors import CheckpointError, DataError
 
 FORMAT = "pdcmap-calibration"
 VERSION = 1
 SPACES = ("log", "linear")
 #: Features a hole regime may be binned by (see :func:`hole_features`).
-FEATURES = ("dist", "depth")
+FEATURES = ("dist", "depth", "rel_sigma", "ratio")
 #: Quantile levels stored per regime (0.5 % steps in the tails, 1 % between).
 LEVELS = tuple(float(v) for v in np.round(np.concatenate([
     [0.0025, 0.005, 0.01, 0.015, 0.02, 0.03, 0.04], np.arange(0.05, 0.951, 0.01),
@@ -58,7 +61,10 @@ LEVELS = tuple(float(v) for v in np.round(np.concatenate([
 #: Gaussian shares within one and two sigma, what :attr:`Calibration.scales` aim at.
 GAUSS_1SIGMA = 0.6827
 GAUSS_2SIGMA = 0.9545
-DEFAULT_BINS: dict[str, tuple[float, ...]] = {"dist": (0.01, 0.03, 0.08), "depth": (3.0, 6.0)}
+#: Hole regimes by distance to the nearest measurement only: chosen on the held-out
+#: style's dev split (README, model card); the completed depth and its ratio to the
+#: nearest measured depth did not transfer better (their bins are scene-scale bound).
+DEFAULT_BINS: dict[str, tuple[float, ...]] = {"dist": (0.01, 0.03, 0.08)}
 
 
 def valid_depth(depth: np.ndarray) -> np.ndarray:
@@ -67,8 +73,9 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
-def hole_distance(raw: np.ndarray) -> np.ndarray:
-    """Distance of every pixel to the nearest measured pixel, in image widths.
+def nearest_measurement(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of every pixel to the nearest measured pixel, in image widths, and
+    that pixel's depth.
 
     Parameters
     ----------
@@ -77,19 +84,45 @@ def hole_distance(raw: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    ndarray, (H, W) float32
-        0 on measured pixels; ``inf`` everywhere when nothing is measured.
+    dist, depth : ndarray, (H, W) float32
+        ``dist`` 0 on measured pixels; ``inf`` (and depth NaN) everywhere when nothing
+        is measured.
     """
+    raw = np.asarray(raw, np.float32)
     measured = valid_depth(raw)
     if not measured.any():
-        return np.full(measured.shape, np.inf, np.float32)
-    return (ndimage.distance_transform_edt(~measured) / measured.shape[1]).astype(np.float32)
+        return np.full(measured.shape, np.inf, np.float32), np.full(measured.shape, np.nan, np.float32)
+    dist, (iy, ix) = ndimage.distance_transform_edt(~measured, return_indices=True)
+    return (dist / measured.shape[1]).astype(np.float32), raw[iy, ix]
 
 
-def hole_features(raw: np.ndarray, depth: np.ndarray) -> dict[str, np.ndarray]:
-    """What a regime is decided by: ``measured`` (bool), ``dist`` (image widths to the
-    nearest measurement) and ``depth`` (the completed depth, metres); all (H, W)."""
-    return {"measured": valid_depth(raw), "dist": hole_distance(raw), "depth": np.asarray(depth, np.float32)}
+def hole_distance(raw: np.ndarray) -> np.ndarray:
+    """Distance of every pixel to the nearest measured pixel, in image widths
+    (:func:`nearest_measurement`)."""
+    return nearest_measurement(raw)[0]
+
+
+def hole_features(raw: np.ndarray, depth: np.ndarray, sigma: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """What a regime is decided by, all (H, W): ``measured`` (bool), ``dist`` (image
+    widths to the nearest measurement), ``depth`` (the completed depth, metres),
+    ``ratio`` (the completed depth over the nearest measured depth: how far the network
+    extrapolates beyond what is measured, scale-free) and, with ``sigma``,
+    ``rel_sigma`` (the network's sigma over the completed depth)."""
+    dist, near = nearest_measurement(raw)
+    depth = np.asarray(depth, np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(np.isfinite(near) & (near > 0), depth / near, np.inf).astype(np.float32)
+    out = {"measured": valid_depth(raw), "dist": dist, "depth": depth, "ratio": ratio}
+    if sigma is not None:
+        out["rel_sigma"] = relative_sigma(depth, sigma)
+    return out
+
+
+def relative_sigma(depth: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``sigma / depth`` (inf where the completed depth is not positive)."""
+    depth = np.asarray(depth, np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(depth > 0, np.asarray(sigma, np.float32) / depth, np.inf).astype(np.float32)
 
 
 def normalised_error(depth: np.ndarray, sigma: np.ndarray, true: np.ndarray, space: str = "log") -> np.ndarray:
@@ -122,23 +155,46 @@ def depth_at_error(depth: np.ndarray, sigma: np.ndarray, u: np.ndarray, space: s
     raise ValueError(f"space must be one of {SPACES}, got {space!r}")
 
 
-def sigma_scale(abs_u: np.ndarray) -> float:
+def weighted_quantile(values: np.ndarray, levels: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Quantiles of ``values`` at ``levels`` (in [0, 1]), each value counting ``weights``
+    (None: equally; then this is ``np.quantile``). Weighted: the inverse of the
+    weighted empirical CDF, linear between the mid-points of the sorted values."""
+    values = np.asarray(values, np.float64)
+    if weights is None:
+        return np.quantile(values, levels)
+    order = np.argsort(values)
+    v, w = values[order], np.asarray(weights, np.float64)[order]
+    cdf = (np.cumsum(w) - 0.5 * w) / w.sum()
+    return np.interp(levels, cdf, v)
+
+
+def _weighted_cdf(sorted_values: np.ndarray, sorted_weights: np.ndarray, at: np.ndarray) -> np.ndarray:
+    cum = np.concatenate([[0.0], np.cumsum(sorted_weights)]) / sorted_weights.sum()
+    return cum[np.searchsorted(sorted_values, at, side="right")]
+
+
+def sigma_scale(abs_u: np.ndarray, weights: np.ndarray | None = None) -> float:
     """The factor ``s`` minimising ``(P(|u| <= s) - 0.683)^2 + (P(|u| <= 2 s) - 0.954)^2``.
 
-    ``abs_u`` are ``|error| / sigma`` of the fit pixels; for Gaussian errors whose
-    true standard deviation is ``k`` times the predicted one, ``s = k``.
+    ``abs_u`` are ``|error| / sigma`` of the fit pixels (each counting ``weights``,
+    default equally); for Gaussian errors whose true standard deviation is ``k`` times
+    the predicted one, ``s = k``.
     """
-    a = np.sort(np.asarray(abs_u, np.float64)[np.isfinite(abs_u)])
-    if a.size == 0:
+    abs_u = np.asarray(abs_u, np.float64)
+    w = np.ones_like(abs_u) if weights is None else np.asarray(weights, np.float64)
+    keep = np.isfinite(abs_u) & (w > 0)
+    if not keep.any():
         return 1.0
-    # Candidates: where either share changes, i.e. the order statistics and their halves.
-    cands = np.unique(np.concatenate([np.quantile(a, np.linspace(0.3, 0.9, 241)),
-                                      0.5 * np.quantile(a, np.linspace(0.7, 0.995, 241))]))
+    order = np.argsort(abs_u[keep])
+    a, w = abs_u[keep][order], w[keep][order]
+    # Candidates: quantiles where either share changes (of |u| and of |u| / 2).
+    cands = np.unique(np.concatenate([weighted_quantile(a, np.linspace(0.3, 0.9, 241), w),
+                                      0.5 * weighted_quantile(a, np.linspace(0.7, 0.995, 241), w)]))
     cands = cands[cands > 0]
     if cands.size == 0:
         return 1.0
-    p1 = np.searchsorted(a, cands, side="right") / a.size
-    p2 = np.searchsorted(a, 2 * cands, side="right") / a.size
+    p1 = _weighted_cdf(a, w, cands)
+    p2 = _weighted_cdf(a, w, 2 * cands)
     loss = (p1 - GAUSS_1SIGMA) ** 2 + (p2 - GAUSS_2SIGMA) ** 2
     return float(cands[int(np.argmin(loss))])
 
@@ -164,13 +220,14 @@ class CalibrationSamples:
     _parts: dict[str, list[np.ndarray]] = field(default_factory=dict, repr=False)
     _rng: np.random.Generator | None = field(default=None, repr=False)
 
-    KEYS = ("depth", "sigma", "true", "measured", "dist")
+    KEYS = ("depth", "sigma", "true", "measured", "dist", "ratio", "group")
 
     def add(self, raw: np.ndarray, depth: np.ndarray, sigma: np.ndarray, true: np.ndarray,
-            features: Mapping[str, np.ndarray] | None = None) -> int:
+            features: Mapping[str, np.ndarray] | None = None, group: int = 0) -> int:
         """Add one frame: raw depth (input), completed depth, sigma, true depth; all (H, W).
 
         Pixels without a valid true depth, completed depth or sigma are skipped.
+        ``group`` names the frame's sequence (for ``fit_calibration(balance=True)``).
         Returns the number of pixels kept.
         """
         if self._rng is None:
@@ -186,17 +243,19 @@ class CalibrationSamples:
         meas = np.flatnonzero(ok & f["measured"])
         meas = meas[self._rng.random(meas.size) < self.keep_measured]
         idx = np.concatenate([holes, meas])
-        values = {"depth": depth, "sigma": sigma, "true": true, "measured": f["measured"], "dist": f["dist"]}
+        values = {"depth": depth, "sigma": sigma, "true": true, "measured": f["measured"], "dist": f["dist"],
+                  "ratio": f["ratio"], "group": np.full(np.shape(depth), group, np.int32)}
         for key in self.KEYS:
             self._parts.setdefault(key, []).append(np.asarray(values[key]).ravel()[idx])
         self.n_frames += 1
         return int(idx.size)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """All kept pixels: ``depth``, ``sigma``, ``true``, ``measured``, ``dist`` (1-D)."""
+        """All kept pixels: ``depth``, ``sigma``, ``true``, ``measured``, ``dist``,
+        ``ratio``, ``group`` (1-D)."""
         if not self._parts:
-            return {"depth": np.zeros(0, np.float32), "sigma": np.zeros(0, np.float32),
-                    "true": np.zeros(0, np.float32), "measured": np.zeros(0, bool), "dist": np.zeros(0, np.float32)}
+            empty = {"measured": bool, "group": np.int32}
+            return {k: np.zeros(0, empty.get(k, np.float32)) for k in self.KEYS}
         return {k: np.concatenate(v) for k, v in self._parts.items()}
 
     def __len__(self) -> int:
@@ -253,16 +312,20 @@ class Calibration:
     counts: np.ndarray
     info: dict = field(default_factory=dict)
 
-    def regimes(self, raw: np.ndarray, depth: np.ndarray, features: Mapping[str, np.ndarray] | None = None
-                ) -> np.ndarray:
-        """Regime index of every pixel of a frame (``raw`` input depth, ``depth`` completed)."""
-        f = features if features is not None else hole_features(raw, depth)
+    def regimes(self, raw: np.ndarray, depth: np.ndarray, sigma: np.ndarray,
+                features: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+        """Regime index of every pixel of a frame (``raw`` input depth, ``depth``
+        completed, ``sigma`` the network's); ``features`` of :func:`hole_features`
+        (computed when not given)."""
+        f = dict(features) if features is not None else hole_features(raw, depth, sigma)
+        if "rel_sigma" in self.bins and "rel_sigma" not in f:
+            f["rel_sigma"] = relative_sigma(depth, sigma)
         return regime_index(f["measured"], f, self.bins)
 
     def calibrated_sigma(self, raw: np.ndarray, depth: np.ndarray, sigma: np.ndarray,
                          features: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
         """``sigma`` times its regime's scale, (H, W) float32 metres."""
-        r = self.regimes(raw, depth, features)
+        r = self.regimes(raw, depth, sigma, features)
         return (np.asarray(sigma, np.float32) * self.scales[r].astype(np.float32)).astype(np.float32)
 
     def error_quantile(self, regime: np.ndarray, level: float) -> np.ndarray:
@@ -282,7 +345,7 @@ class Calibration:
         q = float(q)
         if not 0.0 < q < 1.0:
             raise ValueError(f"q must lie in (0, 1), got {q}")
-        u = self.error_quantile(self.regimes(raw, depth, features), 1.0 - q)
+        u = self.error_quantile(self.regimes(raw, depth, sigma, features), 1.0 - q)
         lb = depth_at_error(depth, sigma, u, self.space)
         return np.where(np.isfinite(lb), lb, 0.0).astype(np.float32)
 
@@ -354,6 +417,11 @@ class Calibration:
         return cls(bins, str(data["space"]), levels, quantiles, scales, counts,
                    dict(info) if isinstance(info, Mapping) else {})
 
+    def fingerprint(self) -> str:
+        """A short digest of the fitted values (what a completion folder records)."""
+        payload = json.dumps({k: v for k, v in self.to_dict().items() if k != "info"}, sort_keys=True)
+        return hashlib.sha1(payload.encode()).hexdigest()[:12]
+
     def summary(self) -> str:
         """One line per regime: name, fit pixels, sigma scale, 10 / 50 / 90 % of ``u``."""
         lines = [f"calibration ({self.space} space), bins {self.bins}"]
@@ -378,7 +446,8 @@ def regime_names(bins: Mapping[str, tuple[float, ...]]) -> list[str]:
 
 def fit_calibration(samples: CalibrationSamples | Mapping[str, np.ndarray],
                     bins: Mapping[str, tuple[float, ...]] | None = None, space: str = "log",
-                    min_count: int = 2000, info: Mapping[str, Any] | None = None) -> Calibration:
+                    min_count: int = 2000, info: Mapping[str, Any] | None = None,
+                    balance: bool = False) -> Calibration:
     """Fit a :class:`Calibration` to validation pixels.
 
     Parameters
@@ -393,6 +462,9 @@ def fit_calibration(samples: CalibrationSamples | Mapping[str, np.ndarray],
         Regimes with fewer fit pixels take the pooled hole values.
     info : dict, optional
         Stored with the calibration (what it was fitted on).
+    balance : bool
+        Weigh every ``group`` (sequence) the same within each regime, instead of every
+        pixel: a few sequences with many hole pixels then do not set the quantiles.
 
     Raises
     ------
@@ -406,6 +478,7 @@ def fit_calibration(samples: CalibrationSamples | Mapping[str, np.ndarray],
     if space not in SPACES:
         raise ValueError(f"space must be one of {SPACES}, got {space!r}")
     a = samples.arrays() if isinstance(samples, CalibrationSamples) else dict(samples)
+    a.setdefault("rel_sigma", relative_sigma(a["depth"], a["sigma"]))
     measured = np.asarray(a["measured"], bool)
     if not (~measured).any():
         raise ValueError("no hole pixel to fit the calibration on")
@@ -415,19 +488,24 @@ def fit_calibration(samples: CalibrationSamples | Mapping[str, np.ndarray],
     regime = regime_index(measured, a, bins)
     levels = np.asarray(LEVELS)
     r = n_regimes(bins)
-    pooled_sel = ok & ~measured
-    pooled_q = np.quantile(u[pooled_sel], levels)
-    pooled_s = sigma_scale(abs_lin[pooled_sel])
+    group = np.asarray(a["group"]) if balance and "group" in a else None
+
+    def fit(sel: np.ndarray) -> tuple[np.ndarray, float]:
+        w = None
+        if group is not None:  # each group weighs the same among the selected pixels
+            _, inverse, n = np.unique(group[sel], return_inverse=True, return_counts=True)
+            w = 1.0 / n[inverse]
+        return weighted_quantile(u[sel], levels, w), sigma_scale(abs_lin[sel], w)
+
+    pooled_q, pooled_s = fit(ok & ~measured)
     quantiles = np.tile(pooled_q, (r, 1))
     scales = np.full(r, pooled_s)
     counts = np.bincount(regime[ok], minlength=r)[:r]
     for i in range(r):
         if counts[i] >= min_count:
-            sel = ok & (regime == i)
-            quantiles[i] = np.quantile(u[sel], levels)
-            scales[i] = sigma_scale(abs_lin[sel])
+            quantiles[i], scales[i] = fit(ok & (regime == i))
     if counts[0] < min_count:  # measured pixels never borrow the holes' (far wider) errors
-        scales[0], quantiles[0] = 1.0, np.quantile(u[ok & measured], levels) if (ok & measured).any() else pooled_q
+        scales[0], quantiles[0] = 1.0, fit(ok & measured)[0] if (ok & measured).any() else pooled_q
     quantiles = np.maximum.accumulate(quantiles, axis=1)
     return Calibration(bins, space, levels, quantiles, scales, counts, dict(info or {}))
 
@@ -445,3 +523,54 @@ def coverage(depth: np.ndarray, sigma: np.ndarray, true: np.ndarray, lower: Mapp
     for q, lb in (lower or {}).items():
         out[f"above_lb_q{q:g}"] = float(np.mean(np.asarray(true) >= np.asarray(lb))) if err.size else float("nan")
     return out
+
+
+def hole_coverage(samples: CalibrationSamples | Mapping[str, np.ndarray], calibration: "Calibration | None" = None,
+                  qs: tuple[float, ...] = (0.05, 0.1, 0.2)) -> dict[str, float]:
+    """:func:`coverage` of the hole pixels of ``samples``: of the network's own sigma
+    (``calibration=None``, no lower bounds), or calibrated, with lower bounds at ``qs``."""
+    a = samples.arrays() if isinstance(samples, CalibrationSamples) else dict(samples)
+    holes = ~np.asarray(a["measured"], bool)
+    sub = {k: np.asarray(v)[holes] for k, v in a.items()}
+    if calibration is None:
+        return coverage(sub["depth"], sub["sigma"], sub["true"])
+    features = {k: sub[k] for k in ("measured", "dist", "depth", "ratio") if k in sub}
+    sigma = calibration.calibrated_sigma(None, sub["depth"], sub["sigma"], features)
+    lower = {q: calibration.lower_bound(None, sub["depth"], sub["sigma"], q, features) for q in qs}
+    return coverage(sub["depth"], sigma, sub["true"], lower)
+
+
+def collect_samples(method: Any, sequences: list, stride: int = 1, max_frames: int | None = None,
+                    batch_size: int = 4, samples: CalibrationSamples | None = None,
+                    progress: bool = True) -> CalibrationSamples:
+    """Run ``method`` (``complete_batch(rgbs, depths)`` with its *own* sigma, e.g. a
+    pipeline loaded with ``calibrated=False``) on frames with ground truth and gather
+    the fit pixels.
+
+    Raises
+    ------
+    DataError
+        A sequence or frame without ground-truth depth.
+    """
+    if getattr(method, "calibration", None) is not None:
+        raise ValueError("fit a calibration on the network's own sigma: load the pipeline with calibrated=False")
+    samples = samples if samples is not None else CalibrationSamples()
+    plan = []
+    for g, seq in enumerate(sequences):
+        if not seq.has_ground_truth:
+            raise DataError(seq.location, "has no ground-truth depth (depth_gt); a calibration is fitted on "
+                                          "frames with ground truth (e.g. `pdcmap make-dataset` validation scenes)")
+        idx = list(range(0, len(seq), stride))
+        plan += [(g, seq, i) for i in (idx[:max_frames] if max_frames is not None else idx)]
+    with tqdm(total=len(plan), desc="calibrate", unit="frame", disable=not progress) as bar:
+        for lo in range(0, len(plan), batch_size):
+            chunk = plan[lo:lo + batch_size]
+            frames = [seq[i] for _, seq, i in chunk]
+            for (_, seq, i), f in zip(chunk, frames):
+                if f.depth_gt is None:
+                    raise DataError(seq.location, f"frame {i} has no ground-truth depth")
+            outputs = method.complete_batch([f.rgb for f in frames], [f.depth for f in frames])
+            for (g, _, _), f, (depth, sigma) in zip(chunk, frames, outputs):
+                samples.add(f.depth, depth, sigma, f.depth_gt, group=g)
+            bar.update(len(chunk))
+    return samples

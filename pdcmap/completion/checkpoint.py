@@ -222,3 +222,19 @@ def load_network(net: nn.Module, checkpoint: dict[str, Any], name: str,
             parts.append(f"{len(unexpected)} unexpected (e.g. {unexpected[0]})")
         raise CheckpointError(path, f"network {name!r} is of another architecture: " + "; ".join(parts))
     net.load_state_dict(state)
+
+
+def save_with_metadata(path: str | Path, out: str | Path, updates: dict[str, Any]) -> Path:
+    """Copy the checkpoint ``path`` to ``out`` (atomically) with ``updates`` merged into
+    its metadata (e.g. ``{"calibration": ...}``); weights and everything else unchanged.
+
+    Raises
+    ------
+    CheckpointError
+        For an unreadable ``path`` (:func:`load_checkpoint`).
+    """
+    ckpt = load_checkpoint(path)
+    for key in ("model_config_obj", "path"):  # added by load_checkpoint, not stored
+        ckpt.pop(key, None)
+    ckpt["metadata"] = plain({**(ckpt.get("metadata") or {}), **updates})
+    return save_checkpoint(out, ckpt)

@@ -9,13 +9,18 @@ timestamp, written ``%.6f``):
 - ``sigma/<ts>.png``: the predicted standard deviation, uint16 at the same scale
   (0 where the completed depth is 0; saturated at 65535 for sigmas beyond the range);
 - ``depth_completed.txt``, ``sigma.txt``: TUM index files (``timestamp filename``);
+- with a lower bound (``pdcmap complete --lower-bound Q``, a calibrated model):
+  ``lower_bound/<ts>.png`` (uint16 at the same scale: the depth below which the true
+  depth lies with probability ``Q``, 0 where the completed depth is 0) and
+  ``lower_bound.txt``; ``completion.yaml`` then names ``lower_bound_q``;
 - ``completion.yaml``: format, version, method, checkpoint, source, depth scale,
   camera, frame count and a fingerprint of the source's timestamps, and whether the
   run finished;
 - ``frames.sha256``: one line per frame, ``timestamp inputs others depth sigma``: the
   SHA-256 of the source frame's colour and depth (what the completion is computed
   from), of the rest of the source frame (pose, timestamp, ground truth: what the copy
-  holds), and of the two PNG files as written (see :class:`SourceDigests`);
+  holds), and of the two PNG files as written (see :class:`SourceDigests`), plus that
+  of the lower-bound PNG where there is one;
 - unless written with ``copy_source=False``: the source frames themselves in the pdcmap
   layout (``rgb.txt``, ``depth.txt``, ``groundtruth.txt``, ``intrinsics.txt``, ground
   truth if any, ``scene.ply`` / ``meta.yaml`` if the source has them), so that
@@ -31,7 +36,7 @@ image). A finished copy of the source is kept only if no source frame changed. T
 index files and ``complete: true`` are written last, so an interrupted folder is never
 mistaken for a finished one. :func:`read_completion`
 returns a :class:`CompletionSequence` whose frames carry ``extras['depth_completed']``
-and ``extras['sigma']``; a folder that is unfinished, has fewer frames than its source,
+and ``extras['sigma']`` (and ``extras['lower_bound']`` where written); a folder that is unfinished, has fewer frames than its source,
 images of another resolution, or does not match the sequence it is used with (other
 timestamps, or a frame whose colour or depth differ from the recorded ones) is a
 :class:`~pdcmap.errors.DataError` that says so.
@@ -68,12 +73,15 @@ VERSION = 1
 META_FILE = "completion.yaml"
 DEPTH_DIR = "depth_completed"
 SIGMA_DIR = "sigma"
+LOWER_DIR = "lower_bound"
 DEPTH_INDEX = "depth_completed.txt"
 SIGMA_INDEX = "sigma.txt"
+LOWER_INDEX = "lower_bound.txt"
 RECORDS_FILE = "frames.sha256"
 TUM_DEPTH_SCALE = 5000.0
 _RECORDS_HEADER = ("# pdcmap completion records: SHA-256 of each frame's source and of its written images\n"
-                   "# timestamp inputs(rgb,depth) others(pose,timestamp,ground truth) depth_png sigma_png\n")
+                   "# timestamp inputs(rgb,depth) others(pose,timestamp,ground truth) depth_png sigma_png "
+                   "[lower_bound_png]\n")
 # Files of the copied source layout (pdcmap.data.layout) a completion folder may hold.
 _LAYOUT_ENTRIES = ("rgb.txt", "depth.txt", "depth_gt.txt", "groundtruth.txt", "intrinsics.txt", "scene.ply",
                    "meta.yaml", "rgb", "depth", "depth_gt", "normals_gt", "boundary_gt", "material", "hole_cause")
@@ -203,9 +211,11 @@ class _Record:
     source: SourceDigests
     depth_sha256: str
     sigma_sha256: str
+    lower_sha256: str | None = None
 
     def line(self, stamp: str) -> str:
-        return f"{stamp} {self.source.inputs} {self.source.others} {self.depth_sha256} {self.sigma_sha256}\n"
+        lower = f" {self.lower_sha256}" if self.lower_sha256 else ""
+        return f"{stamp} {self.source.inputs} {self.source.others} {self.depth_sha256} {self.sigma_sha256}{lower}\n"
 
 
 def _file_sha256(path: Path) -> str | None:
@@ -217,7 +227,7 @@ def _file_sha256(path: Path) -> str | None:
 
 def _read_records(path: Path) -> dict[str, _Record]:
     """The records of ``frames.sha256`` by timestamp (a later line wins; a line that is
-    not five fields, as a kill mid-append leaves, is ignored: its frame is redone)."""
+    not five or six fields, as a kill mid-append leaves, is ignored: its frame is redone)."""
     records: dict[str, _Record] = {}
     try:
         text = path.read_text(encoding="ascii", errors="replace")
@@ -227,10 +237,10 @@ def _read_records(path: Path) -> dict[str, _Record]:
         raise DataError(path, f"cannot read the completion records ({exc.strerror or exc})") from None
     for line in text.splitlines():
         fields = line.split()
-        if line.startswith("#") or len(fields) != 5 or not all(len(f) == 64 for f in fields[1:]):
+        if line.startswith("#") or len(fields) not in (5, 6) or not all(len(f) == 64 for f in fields[1:]):
             continue
-        stamp, inputs, others, depth, sigma = fields
-        records[stamp] = _Record(SourceDigests(inputs, others), depth, sigma)
+        stamp, inputs, others, depth, sigma = fields[:5]
+        records[stamp] = _Record(SourceDigests(inputs, others), depth, sigma, fields[5] if len(fields) == 6 else None)
     return records
 
 
@@ -258,13 +268,17 @@ class CompletionWriter:
         and ``source`` must match on resume.
     overwrite : bool
         Delete an earlier completion in ``out_dir`` first.
+    lower_bound_q : float, optional
+        Also write a lower-bound image per frame (:meth:`write`'s ``lower``) at this
+        level.
     """
 
-    _MATCH_KEYS = ("method", "checkpoint", "source", "depth_scale", "width", "height", "n_frames", "stamps_sha1")
+    _MATCH_KEYS = ("method", "checkpoint", "calibration", "lower_bound_q", "source", "depth_scale", "width",
+                   "height", "n_frames", "stamps_sha1")
 
     def __init__(self, out_dir: str | Path, stamps: list[str], intrinsics: Intrinsics,
                  depth_scale: float = TUM_DEPTH_SCALE, info: dict[str, Any] | None = None,
-                 overwrite: bool = False):
+                 overwrite: bool = False, lower_bound_q: float | None = None):
         self.out_dir = Path(out_dir)
         self.stamps = list(stamps)
         if len(set(self.stamps)) != len(self.stamps):
@@ -291,11 +305,16 @@ class CompletionWriter:
         }
         for key in ("method", "checkpoint", "source"):
             self.meta.setdefault(key, None)
+        self.lower_bound_q = None if lower_bound_q is None else float(lower_bound_q)
+        if self.lower_bound_q is not None:
+            self.meta["lower_bound_q"] = self.lower_bound_q
         #: The description found in ``out_dir`` when resuming (None for a fresh folder).
         self.previous: dict[str, Any] | None = None
         self._prepare(overwrite)
         (self.out_dir / DEPTH_DIR).mkdir(parents=True, exist_ok=True)
         (self.out_dir / SIGMA_DIR).mkdir(parents=True, exist_ok=True)
+        if self.lower_bound_q is not None:
+            (self.out_dir / LOWER_DIR).mkdir(parents=True, exist_ok=True)
         _write_meta(self.out_dir, self.meta)
         self._records_path = self.out_dir / RECORDS_FILE
         self._records = _read_records(self._records_path) if self.previous is not None else {}
@@ -329,16 +348,19 @@ class CompletionWriter:
         # Only called on a folder holding our completion.yaml: everything of the
         # completion and of its source copy goes, other files stay.
         out = self.out_dir
-        for name in (DEPTH_DIR, SIGMA_DIR, *_LAYOUT_ENTRIES):
+        for name in (DEPTH_DIR, SIGMA_DIR, LOWER_DIR, *_LAYOUT_ENTRIES):
             if (out / name).is_dir() and not (out / name).is_symlink():
                 shutil.rmtree(out / name)
-        for name in (DEPTH_INDEX, SIGMA_INDEX, RECORDS_FILE, META_FILE, *_LAYOUT_ENTRIES):
+        for name in (DEPTH_INDEX, SIGMA_INDEX, LOWER_INDEX, RECORDS_FILE, META_FILE, *_LAYOUT_ENTRIES):
             if (out / name).is_file() or (out / name).is_symlink():
                 (out / name).unlink()
 
     def _paths(self, index: int) -> tuple[Path, Path]:
         stamp = self.stamps[index]
         return self.out_dir / DEPTH_DIR / f"{stamp}.png", self.out_dir / SIGMA_DIR / f"{stamp}.png"
+
+    def _lower_path(self, index: int) -> Path:
+        return self.out_dir / LOWER_DIR / f"{self.stamps[index]}.png"
 
     def _start_records(self) -> None:
         # Appends go after a complete line: a line torn by a kill must not swallow the next.
@@ -357,7 +379,8 @@ class CompletionWriter:
         """Whether frame ``index`` has both images and a record (written by this run or
         an earlier one; :meth:`redo_reason` checks that they are still right)."""
         depth_path, sigma_path = self._paths(index)
-        return self.stamps[index] in self._records and depth_path.is_file() and sigma_path.is_file()
+        lower_ok = self.lower_bound_q is None or self._lower_path(index).is_file()
+        return self.stamps[index] in self._records and depth_path.is_file() and sigma_path.is_file() and lower_ok
 
     def n_done(self) -> int:
         """Number of frames written so far."""
@@ -397,28 +420,45 @@ class CompletionWriter:
             return SOURCE_CHANGED
         if _file_sha256(depth_path) != record.depth_sha256 or _file_sha256(sigma_path) != record.sigma_sha256:
             return OUTPUT_DAMAGED
+        if self.lower_bound_q is not None and (record.lower_sha256 is None
+                                               or _file_sha256(self._lower_path(index)) != record.lower_sha256):
+            return OUTPUT_DAMAGED
         return None
 
     def keep(self, index: int, source: SourceDigests) -> None:
         """Keep frame ``index``'s images (:meth:`redo_reason` gave None) and record
         ``source`` as its source (its pose or ground truth may have changed)."""
         stamp = self.stamps[index]
-        self._records[stamp] = _Record(source, self._records[stamp].depth_sha256, self._records[stamp].sigma_sha256)
+        old = self._records[stamp]
+        self._records[stamp] = _Record(source, old.depth_sha256, old.sigma_sha256, old.lower_sha256)
 
-    def write(self, index: int, depth: np.ndarray, sigma: np.ndarray, source: SourceDigests) -> None:
-        """Write frame ``index``'s completed depth and sigma (metres), each atomically,
-        then record them with ``source``, the digests of the frame they come from."""
+    def write(self, index: int, depth: np.ndarray, sigma: np.ndarray, source: SourceDigests,
+              lower: np.ndarray | None = None) -> None:
+        """Write frame ``index``'s completed depth and sigma (metres), and its lower
+        bound (metres; required when the writer has ``lower_bound_q``), each
+        atomically, then record them with ``source``, the digests of the frame they
+        come from."""
         depth = np.asarray(depth, dtype=np.float32)
         sigma = np.asarray(sigma, dtype=np.float32)
         if depth.shape != self.shape or sigma.shape != self.shape:
             raise ValueError(f"frame {index}: depth {depth.shape} / sigma {sigma.shape}, the camera is {self.shape}")
+        if (lower is None) != (self.lower_bound_q is None):
+            raise ValueError(f"frame {index}: a lower bound is " + ("missing" if lower is None else "not expected"))
+        if lower is not None and np.shape(lower) != self.shape:
+            raise ValueError(f"frame {index}: lower bound {np.shape(lower)}, the camera is {self.shape}")
         depth_path, sigma_path = self._paths(index)
         # The stored depth decides where sigma is meaningful (out-of-range depth -> 0).
         stored = np.where(np.isfinite(depth) & (depth > 0) & (depth * self.depth_scale < SATURATED_DEPTH - 0.5),
                           depth, 0.0)
         write_png(sigma_path, encode_sigma(sigma, stored, self.depth_scale))
         write_depth_png(depth_path, stored, self.depth_scale)
-        record = _Record(source, _file_sha256(depth_path), _file_sha256(sigma_path))
+        lower_sha = None
+        if lower is not None:
+            lower_path = self._lower_path(index)
+            lb = np.where(stored > 0, np.maximum(np.nan_to_num(np.asarray(lower, np.float32), nan=0.0), 0.0), 0.0)
+            write_depth_png(lower_path, lb, self.depth_scale)
+            lower_sha = _file_sha256(lower_path)
+        record = _Record(source, _file_sha256(depth_path), _file_sha256(sigma_path), lower_sha)
         stamp = self.stamps[index]
         self._records[stamp] = record
         with open(self._records_path, "a", encoding="ascii") as handle:
@@ -443,6 +483,9 @@ class CompletionWriter:
         _write_index(self.out_dir / DEPTH_INDEX, "completed depth maps", DEPTH_DIR, self.stamps, self.depth_scale)
         _write_index(self.out_dir / SIGMA_INDEX, "completion standard deviation (metres * depth_scale)",
                      SIGMA_DIR, self.stamps, self.depth_scale)
+        if self.lower_bound_q is not None:
+            _write_index(self.out_dir / LOWER_INDEX, f"lower bound at q = {self.lower_bound_q:g} (metres * depth_scale)",
+                         LOWER_DIR, self.stamps, self.depth_scale)
         self.meta["complete"] = True
         self.meta["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S")
         _write_meta(self.out_dir, self.meta)
@@ -493,6 +536,7 @@ def complete_sequence(
     overwrite: bool = False,
     copy_source: bool = True,
     progress: bool = True,
+    lower_bound_q: float | None = None,
 ) -> CompletionSummary:
     """Complete every frame of ``sequence`` with ``method`` and write a completion folder.
 
@@ -515,13 +559,24 @@ def complete_sequence(
         Also write the source frames as a pdcmap layout into ``out_dir``.
     progress : bool
         Show a progress bar.
+    lower_bound_q : float, optional
+        Also write the lower bound at this level; ``method`` must then have
+        ``complete_batch_with_bounds`` (a calibrated ``CompletionPipeline``).
 
     Returns
     -------
     CompletionSummary
+
+    Raises
+    ------
+    ValueError
+        A lower bound asked of a method that gives none.
     """
     if batch_size < 1:
         raise ValueError(f"batch size must be at least 1, got {batch_size}")
+    if lower_bound_q is not None and getattr(method, "calibration", None) is None:
+        raise ValueError("a lower bound needs the network with a calibration (a checkpoint written by "
+                         "`pdcmap calibrate`); this method has none")
     out_dir = Path(out_dir)
     source = _source_path(sequence)
     if source is not None and out_dir.resolve() == (source if source.is_dir() else source.parent):
@@ -536,7 +591,7 @@ def complete_sequence(
     copy_scale = float(source_scale or TUM_DEPTH_SCALE)
     info["source_depth_scale"] = copy_scale
     writer = CompletionWriter(out_dir, stamps, sequence.intrinsics, completion_depth_scale(source_scale),
-                              info=info, overwrite=overwrite)
+                              info=info, overwrite=overwrite, lower_bound_q=lower_bound_q)
     layout = None
     previous = writer.previous or {}
     checked: dict[int, tuple[SourceDigests, str | None]] = {}
@@ -563,10 +618,15 @@ def complete_sequence(
         if not pending:
             return
         t0 = time.perf_counter()
-        outputs = complete_many(method, [p[1].rgb for p in pending], [p[1].depth for p in pending], name)
+        rgbs, depths = [p[1].rgb for p in pending], [p[1].depth for p in pending]
+        if lower_bound_q is None:
+            outputs = [(d, s, None) for d, s in complete_many(method, rgbs, depths, name)]
+        else:
+            outputs = [(d, s, bounds[float(lower_bound_q)])
+                       for d, s, bounds in method.complete_batch_with_bounds(rgbs, depths, (lower_bound_q,))]
         spent += time.perf_counter() - t0
-        for (i, _, digests), (depth, sigma) in zip(pending, outputs):
-            writer.write(i, depth, sigma, digests)
+        for (i, _, digests), (depth, sigma, lower) in zip(pending, outputs):
+            writer.write(i, depth, sigma, digests, lower)
         computed += len(pending)
         bar.update(len(pending))
         pending.clear()
@@ -661,6 +721,15 @@ class CompletionSequence(Sequence):
                                                      f"({len(sigma_entries)} vs {len(depth_entries)} entries)")
         self._depth_paths = [e.path for e in depth_entries]
         self._sigma_paths = [e.path for e in sigma_entries]
+        #: Level of the lower-bound images, or None when the folder has none.
+        self.lower_bound_q = meta.get("lower_bound_q")
+        self._lower_paths = None
+        if self.lower_bound_q is not None:
+            lower_entries = read_index(self.path / LOWER_INDEX, check_files)
+            if [e.stamp for e in lower_entries] != self.stamps:
+                raise DataError(self.path / LOWER_INDEX, f"lists other frames than {DEPTH_INDEX} "
+                                                         f"({len(lower_entries)} vs {len(depth_entries)} entries)")
+            self._lower_paths = [e.path for e in lower_entries]
         self._records = _read_records(self.path / RECORDS_FILE)
         self._records_scale = meta.get("source_depth_scale")
         try:
@@ -771,12 +840,27 @@ class CompletionSequence(Sequence):
         sigma[depth <= 0] = np.inf
         return depth, sigma
 
+    def load_lower_bound(self, index: int) -> np.ndarray | None:
+        """Lower bound of frame ``index`` (float32 metres, 0 where none), or None when
+        the folder holds no lower bounds.
+
+        Raises
+        ------
+        DataError
+            Missing, corrupt or wrongly sized image.
+        """
+        if self._lower_paths is None:
+            return None
+        return read_depth_png(self._lower_paths[index], self.depth_scale, shape=self._shape)
+
     def load(self, index: int) -> Frame:
         frame = self.source[index]
         self.check_source(index, frame)  # a source named by path may have changed since
         depth, sigma = self.load_completion(index)
         frame.extras["depth_completed"] = depth
         frame.extras["sigma"] = sigma
+        if self._lower_paths is not None:
+            frame.extras["lower_bound"] = self.load_lower_bound(index)
         return frame
 
 

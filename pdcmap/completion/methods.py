@@ -35,7 +35,7 @@ def method_names() -> list[str]:
     return [NETWORK, *sorted(BASELINES)]
 
 
-def load_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> Completer:
+def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, calibrated: bool = True) -> Completer:
     """Build a completion method.
 
     Parameters
@@ -45,6 +45,8 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> 
         baseline name (``'ipbasic'``, ``'telea'``).
     checkpoint : str or Path, optional
         Checkpoint of the network; only with ``method='network'``.
+    calibrated : bool
+        Apply the checkpoint's sigma calibration, if it has one (network only).
 
     Raises
     ------
@@ -60,7 +62,7 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> 
         return get_baseline(key)
     if key != NETWORK:
         raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
-    return CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint))
+    return CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint), calibrated=calibrated)
 
 
 def _size(shape: tuple[int, ...]) -> str:

@@ -2,6 +2,13 @@
 
 >>> pipe = CompletionPipeline.from_checkpoint()            # doctest: +SKIP
 >>> depth_c, sigma = pipe.complete(rgb, depth)             # doctest: +SKIP
+>>> lower = pipe.lower_bound(rgb, depth, q=0.1)            # doctest: +SKIP
+
+When the checkpoint carries a calibration (``pdcmap calibrate``, metadata key
+``"calibration"``; :mod:`pdcmap.completion.calibration`), the sigma returned is the
+calibrated one and :meth:`CompletionPipeline.lower_bound` gives the depth below which
+the true depth lies with probability ``q``; ``calibrated=False`` keeps the network's
+own sigma.
 
 Frames are scaled to the model width (``ModelConfig.image_width``, aspect kept; depth by
 nearest neighbour), padded to a multiple of 16 with invalid pixels, run through the
@@ -18,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from pdcmap.completion.calibration import Calibration, hole_features
 from pdcmap.completion.checkpoint import check_architecture, load_checkpoint, load_network
 from pdcmap.completion.config import ModelConfig
 from pdcmap.completion.inputs import (
@@ -102,11 +110,14 @@ class CompletionPipeline:
         on this AVX2 machine; see ``benchmarks/bench_completion.py``).
     metadata : dict
         The checkpoint's metadata (training summary, metrics).
+    calibration : Calibration, optional
+        Applied to every sigma returned, and what :meth:`lower_bound` uses (None: the
+        network's own sigma, and no lower bound).
     """
 
     def __init__(self, module: PipelineModule, config: ModelConfig, device: str | torch.device = "cpu",
                  batch_size: int = 4, upsample: str = "nearest", channels_last: bool | None = None,
-                 bf16: bool = False, metadata: dict | None = None):
+                 bf16: bool = False, metadata: dict | None = None, calibration: Calibration | None = None):
         if upsample not in ("nearest", "bilinear"):
             raise ValueError(f"upsample must be 'nearest' or 'bilinear', got {upsample!r}")
         self.device = torch.device(device)
@@ -121,6 +132,7 @@ class CompletionPipeline:
         self.channels_last = channels_last
         self.bf16 = bf16
         self.metadata = metadata or {}
+        self.calibration = calibration
 
     @classmethod
     def from_networks(cls, normals: NormalNet, boundaries: BoundaryNet, completion: CompletionNet,
@@ -145,13 +157,17 @@ class CompletionPipeline:
 
         Keyword arguments go to the constructor, plus ``backend``: ``"torch"``
         (default) or ``"onnxruntime"`` (the networks exported to ONNX and run by ONNX
-        Runtime on the CPU).
+        Runtime on the CPU), and ``calibrated`` (default True: apply the calibration
+        the checkpoint carries, if any; False: the network's own sigma); a
+        ``calibration`` given replaces the checkpoint's.
 
         Raises
         ------
         CheckpointError
-            Missing, truncated or foreign file, or networks of another architecture.
+            Missing, truncated or foreign file, networks of another architecture, or a
+            corrupt calibration.
         """
+        calibrated = bool(kwargs.pop("calibrated", True))
         if path is None:
             path = DEFAULT_MODEL
             if not path.is_file():
@@ -171,7 +187,13 @@ class CompletionPipeline:
         module = remove_spectral_norm(PipelineModule(normals, boundaries, completion).eval())
         if backend == "onnxruntime":
             module = OnnxRuntimeModule(module)
-        return cls(module, config, device=device, metadata=ckpt.get("metadata", {}), **kwargs)
+        metadata = ckpt.get("metadata", {})
+        calibration = None
+        if "calibration" in kwargs:  # given explicitly: replaces the checkpoint's
+            calibration = kwargs.pop("calibration")
+        elif calibrated and isinstance(metadata, dict) and metadata.get("calibration") is not None:
+            calibration = Calibration.from_dict(metadata["calibration"], path)
+        return cls(module, config, device=device, metadata=metadata, calibration=calibration, **kwargs)
 
     def model_size(self, height: int, width: int) -> tuple[tuple[int, int], tuple[int, int]]:
         """``((h, w), (H, W))``: the scaled frame size and the padded network size."""
@@ -200,13 +222,58 @@ class CompletionPipeline:
         Returns
         -------
         depth_completed, sigma : ndarray, (H, W) float32
-            Metres, at the input resolution.
+            Metres, at the input resolution; sigma calibrated when the pipeline has a
+            calibration.
         """
         return self.complete_batch([rgb], [depth])[0]
 
     def complete_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
                        batch_size: int | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Complete several frames (batched by size); returns ``[(depth, sigma), ...]``."""
+        """Complete several frames (batched by size); returns ``[(depth, sigma), ...]``
+        (sigma calibrated when the pipeline has a calibration)."""
+        return [(d, s) for d, s, _ in self.complete_batch_with_bounds(rgbs, depths, (), batch_size)]
+
+    def _require_calibration(self) -> Calibration:
+        if self.calibration is None:
+            raise ValueError("this model carries no calibration, so it gives no lower bound; fit one with "
+                             "`pdcmap calibrate --checkpoint PT --data DIR... --out PT2`")
+        return self.calibration
+
+    def lower_bound(self, rgb: np.ndarray, depth: np.ndarray, q: float = 0.1) -> np.ndarray:
+        """Depth below which the true depth lies with probability ``q``, (H, W) float32 metres.
+
+        Raises
+        ------
+        ValueError
+            Without a calibration, or ``q`` outside the calibrated levels.
+        """
+        return self.complete_with_bounds(rgb, depth, (q,))[2][float(q)]
+
+    def complete_with_bounds(self, rgb: np.ndarray, depth: np.ndarray, qs: TypingSequence[float] = (0.1,)
+                             ) -> tuple[np.ndarray, np.ndarray, dict[float, np.ndarray]]:
+        """One frame: ``(depth, calibrated sigma, {q: lower bound})`` (metres)."""
+        return self.complete_batch_with_bounds([rgb], [depth], qs)[0]
+
+    def complete_batch_with_bounds(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
+                                   qs: TypingSequence[float] = (0.1,), batch_size: int | None = None
+                                   ) -> list[tuple[np.ndarray, np.ndarray, dict[float, np.ndarray]]]:
+        """Several frames: ``[(depth, sigma, {q: lower bound}), ...]``; ``qs`` empty
+        gives no bounds (and needs no calibration)."""
+        qs = [float(q) for q in qs]
+        cal = self._require_calibration() if qs else self.calibration
+        out = []
+        for raw, (d, s) in zip(depths, self._network_batch(rgbs, depths, batch_size)):
+            if cal is None:
+                out.append((d, s, {}))
+                continue
+            features = hole_features(raw, d, s)
+            bounds = {q: cal.lower_bound(raw, d, s, q, features) for q in qs}
+            out.append((d, cal.calibrated_sigma(raw, d, s, features), bounds))
+        return out
+
+    def _network_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
+                       batch_size: int | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The networks' own ``[(depth, sigma), ...]`` at the input resolution."""
         if len(rgbs) != len(depths):
             raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
         for i, (rgb, depth) in enumerate(zip(rgbs, depths)):
@@ -234,4 +301,4 @@ class CompletionPipeline:
     def __repr__(self) -> str:
         c = self.config
         return (f"CompletionPipeline(variant={c.variant!r}, width={c.width}, image_width={c.image_width}, "
-                f"device={self.device})")
+                f"device={self.device}, calibrated={self.calibration is not None})")

@@ -141,10 +141,11 @@ class PipelineCompletion(MethodCompletion):
         self.pipeline = pipeline
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path | None = None) -> "PipelineCompletion":
-        """Load a model (None = the shipped default model)."""
+    def from_checkpoint(cls, path: str | Path | None = None, calibrated: bool = True) -> "PipelineCompletion":
+        """Load a model (None = the shipped default model), with its sigma calibration
+        if it has one and ``calibrated``."""
         checkpoint = str(Path(path).resolve()) if path else "default"
-        source = cls(load_method(NETWORK, path), description=f"model:{checkpoint}")
+        source = cls(load_method(NETWORK, path, calibrated=calibrated), description=f"model:{checkpoint}")
         source.checkpoint = checkpoint
         return source
 
@@ -186,7 +187,8 @@ class CachedCompletion(CompletionSource):
         return self._value
 
 
-def completion_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> MethodCompletion:
+def completion_method(method: str = NETWORK, checkpoint: str | Path | None = None,
+                      calibrated: bool = True) -> MethodCompletion:
     """The completion method a command asked for, as a source (``completion_source``
     without a folder; the commands without ``--completion`` call this).
 
@@ -196,6 +198,8 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
         ``"network"`` or a classical baseline (``"ipbasic"``, ``"telea"``).
     checkpoint : str or Path, optional
         The network's checkpoint (default: the shipped model); not with a baseline.
+    calibrated : bool
+        The network with its checkpoint's sigma calibration, if it has one.
 
     Raises
     ------
@@ -205,7 +209,7 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
         A missing, truncated or incompatible checkpoint.
     """
     if method.strip().lower() == NETWORK:
-        return PipelineCompletion.from_checkpoint(checkpoint)
+        return PipelineCompletion.from_checkpoint(checkpoint, calibrated=calibrated)
     if checkpoint is not None:
         load_method(method, checkpoint)  # raises: a checkpoint goes with the network only
     return BaselineCompletion(method)

@@ -13,10 +13,12 @@ from pdcmap.completion.calibration import (
     depth_at_error,
     fit_calibration,
     hole_distance,
+    hole_features,
     normalised_error,
     regime_index,
     regime_names,
     sigma_scale,
+    weighted_quantile,
 )
 from pdcmap.errors import CheckpointError
 
@@ -162,3 +164,30 @@ def test_lower_bound_rejects_bad_levels():
         cal.lower_bound(one, one, one, 1.5)
     with pytest.raises(ValueError, match="quantile level"):
         cal.lower_bound(one, one, one, 0.0001)
+
+
+def test_weighted_quantile_and_balanced_fit():
+    rng = np.random.default_rng(10)
+    x = rng.normal(size=5000)
+    np.testing.assert_allclose(weighted_quantile(x, np.array([0.1, 0.5, 0.9]), np.ones(5000)),
+                               np.quantile(x, [0.1, 0.5, 0.9]), atol=0.01)
+    # a big sequence with small errors and a small one with large overshoots
+    big = draw(90_000, rng, true_scale=1.0)
+    small = draw(10_000, rng, true_scale=1.0, shift=6.0)
+    data = {k: np.concatenate([big[k], small[k]]) for k in big}
+    data["group"] = np.repeat([0, 1], [90_000, 10_000])
+    pooled = fit_calibration(data, bins={}, space="linear")
+    balanced = fit_calibration(data, bins={}, space="linear", balance=True)
+    median = lambda cal: np.interp(0.5, cal.levels, cal.quantiles[1])  # noqa: E731
+    assert abs(median(pooled)) < 0.3  # the big sequence sets it
+    assert 1.0 < median(balanced) < 5.0  # halfway between the two sequences' errors
+    assert balanced.scales[1] > pooled.scales[1]
+
+
+def test_ratio_feature_is_extrapolation_beyond_the_nearest_measurement():
+    raw = np.zeros((4, 8), np.float32)
+    raw[:, 0] = 2.0
+    depth = np.full((4, 8), 3.0, np.float32)
+    f = hole_features(raw, depth, np.full((4, 8), 0.3))
+    assert f["ratio"][0, 5] == pytest.approx(1.5) and f["rel_sigma"][0, 5] == pytest.approx(0.1)
+    assert f["measured"][:, 0].all() and not f["measured"][:, 1:].any()
