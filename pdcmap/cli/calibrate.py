@@ -27,7 +27,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="normalise the error of log depth by the relative sigma (default) or depth by sigma")
     p.add_argument("--dist-bins", default=None, metavar="LIST",
                    help="hole regimes by distance to the nearest measurement, in image widths, e.g. "
-                        "0.01,0.03,0.08 (the default); 'none' for no such bins")
+                        "0.01,0.03,0.08 (default: none, one regime for all holes)")
     p.add_argument("--depth-bins", default=None, metavar="LIST",
                    help="hole regimes also by completed depth in metres, e.g. 3,6 (default: none)")
     p.add_argument("--balance", action="store_true",

@@ -20,8 +20,7 @@ predicted depth. Per regime the calibration keeps
   :meth:`Calibration.lower_bound` ``(q)`` with probability ``q`` on frames like those
   it was fitted on), and
 - a sigma scale ``s``, so that ``s * sigma`` holds about 68 % of the errors within one
-  sigma and 95 % within two (for heavy tails both cannot hold; ``s`` minimises the
-  squared misses of the two).
+  sigma and 95 % within two (for heavy tails both cannot hold; :func:`sigma_scale`).
 
 Regimes with fewer than ``min_count`` fit pixels take the values of all hole pixels
 pooled. The calibration is a small plain dict (:meth:`Calibration.to_dict`) stored in
@@ -61,10 +60,12 @@ LEVELS = tuple(float(v) for v in np.round(np.concatenate([
 #: Gaussian shares within one and two sigma, what :attr:`Calibration.scales` aim at.
 GAUSS_1SIGMA = 0.6827
 GAUSS_2SIGMA = 0.9545
-#: Hole regimes by distance to the nearest measurement only: chosen on the held-out
-#: style's dev split (README, model card); the completed depth and its ratio to the
-#: nearest measured depth did not transfer better (their bins are scene-scale bound).
-DEFAULT_BINS: dict[str, tuple[float, ...]] = {"dist": (0.01, 0.03, 0.08)}
+#: No hole bins by default (one regime for measured pixels, one for holes): on the
+#: held-out style's dev split it covered best; bins by distance to the nearest
+#: measurement, completed depth, relative sigma or the ratio to the nearest measured
+#: depth fitted the training generator's validation frames better but transferred
+#: worse (model card, "Calibration").
+DEFAULT_BINS: dict[str, tuple[float, ...]] = {}
 
 
 def valid_depth(depth: np.ndarray) -> np.ndarray:
@@ -168,35 +169,26 @@ def weighted_quantile(values: np.ndarray, levels: np.ndarray, weights: np.ndarra
     return np.interp(levels, cdf, v)
 
 
-def _weighted_cdf(sorted_values: np.ndarray, sorted_weights: np.ndarray, at: np.ndarray) -> np.ndarray:
-    cum = np.concatenate([[0.0], np.cumsum(sorted_weights)]) / sorted_weights.sum()
-    return cum[np.searchsorted(sorted_values, at, side="right")]
-
-
 def sigma_scale(abs_u: np.ndarray, weights: np.ndarray | None = None) -> float:
-    """The factor ``s`` minimising ``(P(|u| <= s) - 0.683)^2 + (P(|u| <= 2 s) - 0.954)^2``.
+    """The sigma factor ``s = sqrt(Q(0.683) * Q(0.954) / 2)`` of ``|u|``.
 
     ``abs_u`` are ``|error| / sigma`` of the fit pixels (each counting ``weights``,
-    default equally); for Gaussian errors whose true standard deviation is ``k`` times
-    the predicted one, ``s = k``.
+    default equally). ``Q(0.683)`` makes 68.3 % fall within one sigma, ``Q(0.954) / 2``
+    95.4 % within two; for Gaussian errors whose true standard deviation is ``k`` times
+    the predicted one both are ``k``. For heavy tails they differ and no one factor
+    meets both; their geometric mean is the compromise, and (unlike minimising the
+    two misses, which jumps between the two when the errors are a mixture of small
+    ones and gross overshoots) it moves continuously with the data.
     """
     abs_u = np.asarray(abs_u, np.float64)
-    w = np.ones_like(abs_u) if weights is None else np.asarray(weights, np.float64)
-    keep = np.isfinite(abs_u) & (w > 0)
-    if not keep.any():
+    w = None if weights is None else np.asarray(weights, np.float64)
+    keep = np.isfinite(abs_u) & (True if w is None else w > 0)
+    if not np.any(keep):
         return 1.0
-    order = np.argsort(abs_u[keep])
-    a, w = abs_u[keep][order], w[keep][order]
-    # Candidates: quantiles where either share changes (of |u| and of |u| / 2).
-    cands = np.unique(np.concatenate([weighted_quantile(a, np.linspace(0.3, 0.9, 241), w),
-                                      0.5 * weighted_quantile(a, np.linspace(0.7, 0.995, 241), w)]))
-    cands = cands[cands > 0]
-    if cands.size == 0:
-        return 1.0
-    p1 = _weighted_cdf(a, w, cands)
-    p2 = _weighted_cdf(a, w, 2 * cands)
-    loss = (p1 - GAUSS_1SIGMA) ** 2 + (p2 - GAUSS_2SIGMA) ** 2
-    return float(cands[int(np.argmin(loss))])
+    q1, q2 = weighted_quantile(abs_u[keep], np.array([GAUSS_1SIGMA, GAUSS_2SIGMA]),
+                               None if w is None else w[keep])
+    s = math.sqrt(max(q1, 0.0) * max(q2, 0.0) / 2.0)
+    return s if s > 0 and math.isfinite(s) else 1.0
 
 
 @dataclass
@@ -207,14 +199,15 @@ class CalibrationSamples:
     ----------
     keep_measured : float
         Share of measured pixels kept (they are many and alike).
-    max_per_frame : int
-        At most this many hole pixels kept per frame (uniform subsample beyond it).
+    keep_holes : float
+        Share of hole pixels kept (the same in every frame, so that frames with large
+        holes keep their weight).
     seed : int
         Seed of the subsampling.
     """
 
     keep_measured: float = 0.05
-    max_per_frame: int = 40_000
+    keep_holes: float = 1.0
     seed: int = 0
     n_frames: int = 0
     _parts: dict[str, list[np.ndarray]] = field(default_factory=dict, repr=False)
@@ -238,8 +231,8 @@ class CalibrationSamples:
         f = dict(features) if features is not None else hole_features(raw, depth)
         ok = valid_depth(true) & valid_depth(depth) & valid_depth(sigma) & np.isfinite(f["dist"])
         holes = np.flatnonzero(ok & ~f["measured"])
-        if holes.size > self.max_per_frame:
-            holes = np.sort(self._rng.choice(holes, self.max_per_frame, replace=False))
+        if self.keep_holes < 1.0:
+            holes = holes[self._rng.random(holes.size) < self.keep_holes]
         meas = np.flatnonzero(ok & f["measured"])
         meas = meas[self._rng.random(meas.size) < self.keep_measured]
         idx = np.concatenate([holes, meas])
