@@ -22,7 +22,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None, metavar="PT",
                    help="model checkpoint to calibrate (default: the shipped model)")
     p.add_argument("--data", nargs="+", required=True, metavar="SEQ", help="validation sequences with ground truth")
-    p.add_argument("--out", required=True, metavar="PT2", help="calibrated checkpoint to write")
+    p.add_argument("--out", required=True, metavar="PT2",
+                   help="calibrated checkpoint to write, or, ending in .json, a calibration file alone "
+                        "(`pdcmap complete --calibration FILE`)")
     p.add_argument("--space", choices=("log", "linear"), default="log",
                    help="normalise the error of log depth by the relative sigma (default) or depth by sigma")
     p.add_argument("--dist-bins", default=None, metavar="LIST",
@@ -62,8 +64,8 @@ def _edges(text: str | None, option: str) -> tuple[float, ...] | None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pdcmap.completion.calibration import (DEFAULT_BINS, CalibrationSamples, collect_samples,
-                                               fit_calibration, hole_coverage)
+    from pdcmap.completion.calibration import (DEFAULT_BINS, CalibrationSamples, collect_samples, file_sha256,
+                                               fit_calibration, hole_coverage, save_calibration)
     from pdcmap.completion.checkpoint import save_with_metadata
     from pdcmap.completion.pipeline import DEFAULT_MODEL, CompletionPipeline
     from pdcmap.data.open import open_sequence
@@ -83,13 +85,16 @@ def run(args: argparse.Namespace) -> int:
     before = hole_coverage(samples)
     info = {"fitted_on": [str(s.location) for s in sequences], "n_frames": samples.n_frames,
             "n_pixels": len(samples), "stride": args.stride, "max_frames": args.max_frames,
-            "checkpoint": str(checkpoint), "min_count": args.min_count, "balance": args.balance}
+            "checkpoint": str(checkpoint), "checkpoint_sha256": file_sha256(checkpoint), "min_count": args.min_count, "balance": args.balance}
     calibration = fit_calibration(samples, bins=bins, space=args.space, min_count=args.min_count, info=info,
                                   balance=args.balance)
     after = hole_coverage(samples, calibration)
     calibration.info["hole_coverage_before"] = before
     calibration.info["hole_coverage_after"] = after
-    save_with_metadata(checkpoint, args.out, {"calibration": calibration.to_dict()})
+    if Path(args.out).suffix.lower() == ".json":
+        save_calibration(calibration, args.out)
+    else:
+        save_with_metadata(checkpoint, args.out, {"calibration": calibration.to_dict()})
     print(calibration.summary())
     print(f"hole pixels of the fit frames: within 1 / 2 sigma {100 * before['within_1sigma']:.1f} / "
           f"{100 * before['within_2sigma']:.1f} % before, {100 * after['within_1sigma']:.1f} / "

@@ -31,6 +31,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--uncalibrated", action="store_true",
                    help="write the network's own sigma even if the checkpoint carries a calibration "
                         "(`pdcmap calibrate`)")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="apply this sigma calibration file (`pdcmap calibrate --out FILE.json`); 'default': "
+                        "the shipped model's (pdcmap/models/default.calibration.json, opt-in: see the model card)")
     p.add_argument("--lower-bound", type=real(above=0.0, at_most=0.5), default=None, metavar="Q",
                    help="also write lower_bound/: the depth below which the true depth lies with probability "
                         "Q (e.g. 0.1); needs a calibrated checkpoint")
@@ -44,15 +47,28 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pdcmap.completion.calibration import check_checkpoint, load_calibration
     from pdcmap.completion.completed_io import complete_sequence
+    from pdcmap.completion.pipeline import DEFAULT_CALIBRATION, DEFAULT_MODEL
     from pdcmap.completion.sources import completion_method
     from pdcmap.data.open import open_sequence
 
-    source = completion_method(args.method.strip().lower(), args.checkpoint, calibrated=not args.uncalibrated)
+    given = None
+    if args.calibration is not None:
+        if args.uncalibrated:
+            raise ConfigError("--calibration and --uncalibrated contradict each other; give one")
+        file = DEFAULT_CALIBRATION if args.calibration.strip().lower() == "default" else Path(args.calibration)
+        given = load_calibration(file)
+    source = completion_method(args.method.strip().lower(), args.checkpoint, calibrated=not args.uncalibrated,
+                               calibration=given)
+    if given is not None:  # after loading the model, which names a missing checkpoint clearly
+        check_checkpoint(given, Path(args.checkpoint) if args.checkpoint else DEFAULT_MODEL, where=file)
     calibration = getattr(source.completer, "calibration", None)
     if args.lower_bound is not None and calibration is None:
-        raise ConfigError("--lower-bound needs the network of a calibrated checkpoint (`pdcmap calibrate`)"
-                          + (", not --uncalibrated" if args.uncalibrated else ""))
+        raise ConfigError("--lower-bound needs a calibration: a calibrated checkpoint or --calibration FILE "
+                          "(`pdcmap calibrate`)" + (", not --uncalibrated" if args.uncalibrated else ""))
     sequence = open_sequence(args.sequence, kind=args.kind)
     info = {"method": source.method, "checkpoint": source.checkpoint}
     if calibration is not None:

@@ -24,7 +24,10 @@ predicted depth. Per regime the calibration keeps
 
 Regimes with fewer than ``min_count`` fit pixels take the values of all hole pixels
 pooled. The calibration is a small plain dict (:meth:`Calibration.to_dict`) stored in
-a checkpoint's metadata under ``"calibration"`` (``pdcmap calibrate``).
+a checkpoint's metadata under ``"calibration"``, or in a JSON file beside the
+checkpoint (:func:`save_calibration`, :func:`load_calibration`; ``pdcmap calibrate
+--out FILE.json``), which records the SHA-256 of the checkpoint it was fitted for
+(:func:`check_checkpoint`).
 
 >>> samples = CalibrationSamples()                                # doctest: +SKIP
 >>> samples.add(raw_depth, completed, sigma, true_depth)           # doctest: +SKIP
@@ -46,7 +49,8 @@ import numpy as np
 from scipy import ndimage
 from tqdm import tqdm
 
-from pdcmap.errors import CheckpointError, DataError
+from pdcmap.errors import CheckpointError, ConfigError, DataError
+from pdcmap.io_utils import atomic_write_text, read_text
 
 FORMAT = "pdcmap-calibration"
 VERSION = 1
@@ -423,6 +427,60 @@ class Calibration:
             lines.append(f"  {name:<40} n={int(self.counts[i]):>9}  scale={self.scales[i]:6.3f}  "
                          f"u10/50/90={q[0]:+.2f}/{q[1]:+.2f}/{q[2]:+.2f}")
         return "\n".join(lines)
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of a file's bytes (what a calibration file records of its checkpoint)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def save_calibration(calibration: Calibration, path: str | Path) -> Path:
+    """Write ``calibration`` as a JSON file (atomically); returns ``path``."""
+    atomic_write_text(path, json.dumps(calibration.to_dict(), indent=1) + "\n")
+    return Path(path)
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Read a calibration file of :func:`save_calibration`.
+
+    Raises
+    ------
+    DataError
+        The file is missing or unreadable.
+    CheckpointError
+        Naming the file: not JSON (e.g. truncated), or a missing or inconsistent field.
+    """
+    text = read_text(path, "calibration file")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(path, f"is not a calibration file: invalid JSON ({exc}); truncated? fit it again "
+                                    "with `pdcmap calibrate --out FILE.json`") from None
+    return Calibration.from_dict(data, path)
+
+
+def check_checkpoint(calibration: Calibration, checkpoint: str | Path, where: str | Path | None = None) -> None:
+    """Refuse to apply ``calibration`` (read from ``where``) to a checkpoint other than
+    the one it was fitted for (``info["checkpoint_sha256"]``; a calibration without it
+    is not checked).
+
+    Raises
+    ------
+    ConfigError
+        The checkpoint file's SHA-256 differs from the recorded one.
+    """
+    want = calibration.info.get("checkpoint_sha256")
+    if want is None:
+        return
+    have = file_sha256(checkpoint)
+    if have != want:
+        raise ConfigError(f"{where or 'the calibration'} was fitted for another checkpoint (SHA-256 {want[:12]}..., "
+                          f"{calibration.info.get('checkpoint', '?')}), not {checkpoint} ({have[:12]}...); fit one "
+                          "for it with `pdcmap calibrate`")
 
 
 def regime_names(bins: Mapping[str, tuple[float, ...]]) -> list[str]:

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from pdcmap.completion.baselines import BASELINES, get_baseline
+from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.pipeline import CompletionPipeline
 from pdcmap.errors import ConfigError, DataError
 
@@ -35,7 +36,8 @@ def method_names() -> list[str]:
     return [NETWORK, *sorted(BASELINES)]
 
 
-def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, calibrated: bool = True) -> Completer:
+def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, calibrated: bool = True,
+                calibration: Calibration | None = None) -> Completer:
     """Build a completion method.
 
     Parameters
@@ -47,6 +49,9 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
         Checkpoint of the network; only with ``method='network'``.
     calibrated : bool
         Apply the checkpoint's sigma calibration, if it has one (network only).
+    calibration : Calibration, optional
+        Apply this calibration instead (e.g. :func:`~pdcmap.completion.calibration.load_calibration`
+        of a calibration file); network only.
 
     Raises
     ------
@@ -59,10 +64,14 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
     if key in BASELINES:
         if checkpoint is not None:
             raise ConfigError(f"--checkpoint applies to the network only, not to the baseline {method!r}")
+        if calibration is not None:
+            raise ConfigError(f"--calibration applies to the network only, not to the baseline {method!r}")
         return get_baseline(key)
     if key != NETWORK:
         raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
-    return CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint), calibrated=calibrated)
+    extra = {} if calibration is None else {"calibration": calibration}
+    return CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint), calibrated=calibrated,
+                                              **extra)
 
 
 def _size(shape: tuple[int, ...]) -> str:

@@ -47,6 +47,9 @@ from pdcmap.completion.onnx_backend import OnnxRuntimeModule
 from pdcmap.errors import CheckpointError
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.pt"
+#: The shipped model's sigma calibration (opt-in: ``pdcmap complete --calibration default``;
+#: fitted on the training generator's validation scenes, see the model card).
+DEFAULT_CALIBRATION = DEFAULT_MODEL.with_name("default.calibration.json")
 
 
 class PipelineModule(nn.Module):

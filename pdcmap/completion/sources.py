@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.completed_io import read_completion
 from pdcmap.completion.methods import NETWORK, Completer, check_completion_shape, load_method
 from pdcmap.data.frame import Frame, Sequence
@@ -141,11 +142,13 @@ class PipelineCompletion(MethodCompletion):
         self.pipeline = pipeline
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path | None = None, calibrated: bool = True) -> "PipelineCompletion":
+    def from_checkpoint(cls, path: str | Path | None = None, calibrated: bool = True,
+                        calibration: Calibration | None = None) -> "PipelineCompletion":
         """Load a model (None = the shipped default model), with its sigma calibration
-        if it has one and ``calibrated``."""
+        if it has one and ``calibrated``, or with ``calibration``."""
         checkpoint = str(Path(path).resolve()) if path else "default"
-        source = cls(load_method(NETWORK, path, calibrated=calibrated), description=f"model:{checkpoint}")
+        source = cls(load_method(NETWORK, path, calibrated=calibrated, calibration=calibration),
+                     description=f"model:{checkpoint}")
         source.checkpoint = checkpoint
         return source
 
@@ -188,7 +191,7 @@ class CachedCompletion(CompletionSource):
 
 
 def completion_method(method: str = NETWORK, checkpoint: str | Path | None = None,
-                      calibrated: bool = True) -> MethodCompletion:
+                      calibrated: bool = True, calibration: Calibration | None = None) -> MethodCompletion:
     """The completion method a command asked for, as a source (``completion_source``
     without a folder; the commands without ``--completion`` call this).
 
@@ -200,6 +203,8 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
         The network's checkpoint (default: the shipped model); not with a baseline.
     calibrated : bool
         The network with its checkpoint's sigma calibration, if it has one.
+    calibration : Calibration, optional
+        The network with this calibration instead (network only).
 
     Raises
     ------
@@ -209,9 +214,9 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
         A missing, truncated or incompatible checkpoint.
     """
     if method.strip().lower() == NETWORK:
-        return PipelineCompletion.from_checkpoint(checkpoint, calibrated=calibrated)
-    if checkpoint is not None:
-        load_method(method, checkpoint)  # raises: a checkpoint goes with the network only
+        return PipelineCompletion.from_checkpoint(checkpoint, calibrated=calibrated, calibration=calibration)
+    if checkpoint is not None or calibration is not None:
+        load_method(method, checkpoint, calibration=calibration)  # raises: these go with the network only
     return BaselineCompletion(method)
 
 

@@ -9,7 +9,7 @@ import yaml
 import torch
 
 import pdcmap.cli as cli
-from pdcmap.completion.calibration import Calibration
+from pdcmap.completion.calibration import Calibration, file_sha256, load_calibration
 from pdcmap.completion.checkpoint import load_checkpoint, make_checkpoint, save_checkpoint
 from pdcmap.completion.completed_io import read_completion
 from pdcmap.completion.config import ModelConfig
@@ -99,3 +99,41 @@ def test_calibrate_needs_ground_truth(tmp_path, tiny_model, teddy_path, capsys):
     rc = cli.main(["calibrate", "--checkpoint", str(tiny_model), "--data", str(teddy_path),
                    "--out", str(tmp_path / "c.pt"), "--max-frames", "1", "--no-progress"])
     assert rc == 2 and "ground-truth depth" in capsys.readouterr().err
+
+
+def test_calibration_file_applied_to_its_checkpoint_only(tmp_path, tiny_model, holey_layout, capsys):
+    out = tmp_path / "cal.json"
+    rc = cli.main(["calibrate", "--checkpoint", str(tiny_model), "--data", str(holey_layout), "--out", str(out),
+                   "--min-count", "20", "--no-progress"])
+    assert rc == 0, capsys.readouterr().err
+    cal = load_calibration(out)
+    assert cal.info["checkpoint_sha256"] == file_sha256(tiny_model) and cal.bins == {}
+    capsys.readouterr()
+    comp = tmp_path / "completed"
+    rc = cli.main(["complete", str(holey_layout), "--checkpoint", str(tiny_model), "--calibration", str(out),
+                   "--out", str(comp), "--lower-bound", "0.2", "--no-progress"])
+    assert rc == 0 and "calibrated sigma and lower bound at q = 0.2" in capsys.readouterr().out
+    meta = yaml.safe_load((comp / "completion.yaml").read_text())
+    assert meta["calibration"] == cal.fingerprint()
+    # the same network without the calibration: sigma differs by the hole scale on hole pixels
+    plain = tmp_path / "plain"
+    assert cli.main(["complete", str(holey_layout), "--checkpoint", str(tiny_model), "--out", str(plain),
+                     "--no-progress"]) == 0
+    f_cal, f_plain = read_completion(comp)[1], read_completion(plain)[1]
+    holes = ~(np.isfinite(f_cal.depth) & (f_cal.depth > 0))
+    ratio = f_cal.extras["sigma"][holes] / f_plain.extras["sigma"][holes]
+    assert np.median(ratio) == pytest.approx(cal.scales[1], rel=0.02)
+    # another checkpoint (other bytes) is refused, naming the calibration file
+    other = tmp_path / "other.pt"
+    ck = load_checkpoint(tiny_model)
+    ck.pop("model_config_obj", None), ck.pop("path", None)
+    ck["metadata"] = {"note": "another"}
+    save_checkpoint(other, ck)
+    capsys.readouterr()
+    rc = cli.main(["complete", str(holey_layout), "--checkpoint", str(other), "--calibration", str(out),
+                   "--out", str(tmp_path / "c2"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "fitted for another checkpoint" in err and str(out) in err
+    rc = cli.main(["complete", str(holey_layout), "--checkpoint", str(tiny_model), "--calibration", str(out),
+                   "--uncalibrated", "--out", str(tmp_path / "c3"), "--no-progress"])
+    assert rc == 2 and "contradict" in capsys.readouterr().err

@@ -8,6 +8,10 @@ import pytest
 
 from pdcmap.completion.calibration import (
     Calibration,
+    check_checkpoint,
+    file_sha256,
+    load_calibration,
+    save_calibration,
     CalibrationSamples,
     coverage,
     depth_at_error,
@@ -20,7 +24,9 @@ from pdcmap.completion.calibration import (
     sigma_scale,
     weighted_quantile,
 )
-from pdcmap.errors import CheckpointError
+from pdcmap.completion.checkpoint import load_checkpoint
+from pdcmap.completion.pipeline import DEFAULT_CALIBRATION, DEFAULT_MODEL
+from pdcmap.errors import CheckpointError, ConfigError, DataError
 
 
 def draw(n, rng, true_scale=2.0, shift=0.0, law="normal", measured_share=0.2, dist=None):
@@ -191,3 +197,46 @@ def test_ratio_feature_is_extrapolation_beyond_the_nearest_measurement():
     f = hole_features(raw, depth, np.full((4, 8), 0.3))
     assert f["ratio"][0, 5] == pytest.approx(1.5) and f["rel_sigma"][0, 5] == pytest.approx(0.1)
     assert f["measured"][:, 0].all() and not f["measured"][:, 1:].any()
+
+
+def test_calibration_file_round_trip_and_damage(tmp_path):
+    rng = np.random.default_rng(7)
+    cal = fit_calibration(draw(20_000, rng), bins={}, info={"fitted_on": ["toy"]})
+    path = save_calibration(cal, tmp_path / "cal.json")
+    back = load_calibration(path)
+    assert back.fingerprint() == cal.fingerprint() and back.info == {"fitted_on": ["toy"]}
+    fresh = draw(5_000, rng)
+    np.testing.assert_array_equal(back.calibrated_sigma(None, fresh["depth"], fresh["sigma"], fresh),
+                                  cal.calibrated_sigma(None, fresh["depth"], fresh["sigma"], fresh))
+    text = path.read_text()
+    path.write_text(text[: len(text) // 2])  # truncated
+    with pytest.raises(CheckpointError, match="invalid JSON") as exc:
+        load_calibration(path)
+    assert str(path) in str(exc.value)
+    path.write_text(text.replace('"scales"', '"scale"'))
+    with pytest.raises(CheckpointError, match="lacks scales"):
+        load_calibration(path)
+    with pytest.raises(DataError, match="calibration file"):
+        load_calibration(tmp_path / "missing.json")
+
+
+def test_check_checkpoint_refuses_another_model(tmp_path):
+    model, other = tmp_path / "a.pt", tmp_path / "b.pt"
+    model.write_bytes(b"weights a")
+    other.write_bytes(b"weights b")
+    cal = fit_calibration(draw(5_000, np.random.default_rng(8)), bins={},
+                          info={"checkpoint": str(model), "checkpoint_sha256": file_sha256(model)})
+    check_checkpoint(cal, model)  # its own: fine
+    with pytest.raises(ConfigError, match="fitted for another checkpoint"):
+        check_checkpoint(cal, other, where="cal.json")
+    cal.info.pop("checkpoint_sha256")
+    check_checkpoint(cal, other)  # nothing recorded: not checked
+
+
+def test_shipped_calibration_file_is_for_the_shipped_model():
+    cal = load_calibration(DEFAULT_CALIBRATION)
+    check_checkpoint(cal, DEFAULT_MODEL)  # a retrained default.pt needs a new calibration file
+    assert all("synth/val" in p for p in cal.info["fitted_on"])  # the training generator's validation scenes
+    assert cal.scales[0] > 0 and cal.scales[1] > 1  # holes: the network's sigma too narrow on the fit frames
+    # opt-in: the shipped checkpoint itself carries none, so the default sigma is the network's
+    assert "calibration" not in (load_checkpoint(DEFAULT_MODEL).get("metadata") or {})
