@@ -64,11 +64,12 @@ LEVELS = tuple(float(v) for v in np.round(np.concatenate([
 #: Gaussian shares within one and two sigma, what :attr:`Calibration.scales` aim at.
 GAUSS_1SIGMA = 0.6827
 GAUSS_2SIGMA = 0.9545
-#: No hole bins by default (one regime for measured pixels, one for holes): on the
-#: held-out style's dev split it covered best; bins by distance to the nearest
-#: measurement, completed depth, relative sigma or the ratio to the nearest measured
-#: depth fitted the training generator's validation frames better but transferred
-#: worse (model card, "Calibration").
+#: No hole bins by default (one regime for measured pixels, one for holes): bins by
+#: distance to the nearest measurement, relative sigma or the ratio to the nearest
+#: measured depth fitted the training generator's validation frames better but covered
+#: the held-out style's dev split worse; bins of the completed depth in metres covered
+#: it better but are bound to the synthetic sensor's range and scene sizes (model card,
+#: "Calibration").
 DEFAULT_BINS: dict[str, tuple[float, ...]] = {}
 
 
