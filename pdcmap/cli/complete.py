@@ -36,7 +36,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "the shipped model's (pdcmap/models/default.calibration.json, opt-in: see the model card)")
     p.add_argument("--lower-bound", type=real(above=0.0, at_most=0.5), default=None, metavar="Q",
                    help="also write lower_bound/: the depth below which the true depth lies with probability "
-                        "Q (e.g. 0.1); needs a calibrated checkpoint")
+                        "Q (e.g. 0.1); needs a calibration (a calibrated checkpoint or --calibration)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier completion in DIR")
     p.add_argument("--no-copy", action="store_true",
                    help="do not copy the source frames into DIR (it then refers to SEQ by path)")
