@@ -25,7 +25,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "model, named 'network')")
     p.add_argument("--no-network", action="store_true", help="evaluate the baselines only")
     p.add_argument("--baselines", default="ipbasic,telea", metavar="LIST",
-                   help="comma-separated classical baselines (default ipbasic,telea; 'none' for none)")
+                   help="comma-separated classical baselines (default ipbasic,telea; also nearest; 'none' for none)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="at most N frames per sequence")
     p.add_argument("--stride", type=int, default=1, metavar="N", help="every N-th frame (default 1)")
     p.add_argument("--batch-size", type=int, default=4, metavar="N", help="frames per network call (default 4)")

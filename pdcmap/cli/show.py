@@ -33,7 +33,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--dpi", type=int, default=100)
     p.add_argument("--method", default=None, metavar="NAME",
                    help="complete the frame on the fly and draw the completion panel: 'network' or a "
-                        "baseline (ipbasic, telea)")
+                        "baseline (ipbasic, nearest, telea)")
     p.add_argument("--checkpoint", default=None, metavar="PATH",
                    help="network checkpoint for the on-the-fly completion (implies --method network)")
     p.set_defaults(func=run)

@@ -1,6 +1,10 @@
 """Classical depth-completion baselines with a heuristic uncertainty.
 
-Two hand-crafted methods, evaluated on the same pixels as the network:
+Three hand-crafted methods, evaluated on the same pixels as the network:
+
+- ``'nearest'``: every empty pixel takes the depth of the nearest measured pixel
+  (Euclidean distance in the image; the simplest fill there is, and the floor any
+  completion must beat).
 
 - ``'ipbasic'``: the morphological fill of Ku et al. 2018 ("In defense of classical
   image processing: fast depth completion on the CPU", IP-Basic), tuned for indoor
@@ -13,7 +17,7 @@ Two hand-crafted methods, evaluated on the same pixels as the network:
   image (as uint16 fixed point scaled to the deepest value: OpenCV's float path is
   inaccurate).
 
-Both give a heuristic standard deviation (:class:`HeuristicSigma`): a sensor-noise
+All give a heuristic standard deviation (:class:`HeuristicSigma`): a sensor-noise
 term growing with depth, plus terms growing with the lateral distance to the nearest
 raw measurement (in metres at the filled depth) and with the local depth range (depth
 edges are where fills go wrong), so that they get an AUSE too.
@@ -371,7 +375,22 @@ class TeleaInpaint(_Baseline):
         return f"TeleaInpaint({self.config})"
 
 
-BASELINES: dict[str, type[_Baseline]] = {"ipbasic": IPBasic, "telea": TeleaInpaint}
+class NearestFill(_Baseline):
+    """Nearest-measurement fill: each empty pixel takes the depth of the nearest measured
+    pixel (ties broken as :func:`scipy.ndimage.distance_transform_edt` does).
+
+    Parameters
+    ----------
+    sigma : HeuristicSigma, optional
+    """
+
+    name = "nearest"
+
+    def _fill(self, depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        return _nearest_fill(depth, ~valid)
+
+
+BASELINES: dict[str, type[_Baseline]] = {"ipbasic": IPBasic, "nearest": NearestFill, "telea": TeleaInpaint}
 
 
 def get_baseline(name: str, **kwargs) -> _Baseline:

@@ -42,7 +42,7 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None) -> 
     ----------
     method : str
         ``'network'`` (the trained model of ``checkpoint``, or the shipped default) or a
-        baseline name (``'ipbasic'``, ``'telea'``).
+        baseline name (``'ipbasic'``, ``'nearest'``, ``'telea'``).
     checkpoint : str or Path, optional
         Checkpoint of the network; only with ``method='network'``.
 

@@ -145,7 +145,7 @@ class PipelineCompletion(MethodCompletion):
 
 
 class BaselineCompletion(MethodCompletion):
-    """Completes each frame with a classical method (``ipbasic`` or ``telea``) of
+    """Completes each frame with a classical method (``ipbasic``, ``nearest`` or ``telea``) of
     :mod:`pdcmap.completion.baselines`, with its heuristic uncertainty as sigma.
 
     Raises
@@ -188,7 +188,7 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
     Parameters
     ----------
     method : str
-        ``"network"`` or a classical baseline (``"ipbasic"``, ``"telea"``).
+        ``"network"`` or a classical baseline (``"ipbasic"``, ``"nearest"``, ``"telea"``).
     checkpoint : str or Path, optional
         The network's checkpoint (default: the shipped model); not with a baseline.
 
@@ -217,7 +217,7 @@ def completion_source(completion_dir: str | Path | None = None, checkpoint: str 
     checkpoint : str or Path, optional
         The network's checkpoint (default: the shipped model).
     method : str, optional
-        ``"network"`` or a classical baseline (``"ipbasic"``, ``"telea"``); a baseline
+        ``"network"`` or a classical baseline (``"ipbasic"``, ``"nearest"``, ``"telea"``); a baseline
         excludes ``checkpoint``. Default: the network.
     needed : bool
         With nothing asked for, the shipped model when True, else None.

@@ -90,7 +90,7 @@ def test_empty_input_and_bad_shapes():
         get_baseline("telea").complete(None, np.zeros((8, 8, 2)))
     with pytest.raises(ValueError, match="rgb"):
         get_baseline("telea").complete(np.zeros((4, 8, 3), np.uint8), np.ones((8, 8)))
-    with pytest.raises(ValueError, match="known: ipbasic, telea"):
+    with pytest.raises(ValueError, match="known: ipbasic, nearest, telea"):
         get_baseline("bilinear")
     with pytest.raises(ValueError, match="blur"):
         IPBasicConfig(blur="box")
@@ -102,3 +102,15 @@ def test_complete_batch_matches_single_calls():
     out = method.complete_batch([None, None], [raw, raw[::-1].copy()])
     np.testing.assert_array_equal(out[0][0], method.complete(None, raw)[0])
     np.testing.assert_array_equal(out[1][1], method.complete(None, raw[::-1].copy())[1])
+
+
+def test_nearest_fill_copies_the_nearest_measurement():
+    raw = np.zeros((5, 9), np.float32)
+    raw[:, 0] = 1.0  # left column measured at 1 m
+    raw[:, 8] = 3.0  # right column at 3 m
+    depth, sigma = get_baseline("nearest").complete(None, raw)
+    np.testing.assert_array_equal(depth[:, :4], 1.0)  # columns 1-3 are nearer the left
+    np.testing.assert_array_equal(depth[:, 5:], 3.0)
+    assert set(np.unique(depth[:, 4])) <= {1.0, 3.0}  # the middle column is a tie
+    # Its sigma grows with the gap to the measurement, as the other baselines' does.
+    assert sigma[2, 3] > sigma[2, 1] > sigma[2, 0]
