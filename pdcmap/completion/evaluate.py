@@ -8,7 +8,9 @@ pixel sets:
 - ``all``: every pixel with valid ground truth;
 - ``holes``: raw depth invalid, ground truth valid (what completion is for);
 - ``valid``: raw depth and ground truth valid (reported for the sigma ratio
-  holes / valid, and in ``results.json``).
+  holes / valid, and in ``results.json``);
+- optionally the hole pixels per bin of their true depth
+  (:attr:`CompletionEvalConfig.depth_bins`, ``holes_by_depth`` in ``results.json``).
 
 :meth:`CompletionEvaluation.write` puts a Markdown table in the style of the paper's
 Table I (``results.md``), the sparsification plots (method, oracle, random;
@@ -21,7 +23,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -81,6 +83,9 @@ class CompletionEvalConfig:
         Use every ``stride``-th frame.
     batch_size : int
         Frames per call of a method.
+    depth_bins : tuple of float or None
+        Ascending depth edges (m, ``inf`` allowed as the last): the hole pixels are also
+        scored per bin ``[edge_k, edge_k+1)`` of their true depth (None = no bins).
     """
 
     seed: int = 0
@@ -88,6 +93,7 @@ class CompletionEvalConfig:
     max_frames: int | None = None
     stride: int = 1
     batch_size: int = 1
+    depth_bins: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.stride < 1:
@@ -96,16 +102,24 @@ class CompletionEvalConfig:
             raise ConfigError(f"max_frames must be at least 1, got {self.max_frames}")
         if self.batch_size < 1:
             raise ConfigError(f"batch_size must be at least 1, got {self.batch_size}")
+        if self.depth_bins is not None:
+            edges = np.asarray(self.depth_bins, dtype=np.float64)
+            if edges.size < 2 or np.isnan(edges).any() or edges[0] < 0 or np.any(np.diff(edges) <= 0):
+                raise ConfigError(f"depth_bins must be at least two ascending depths >= 0, got {self.depth_bins}")
+            self.depth_bins = tuple(float(e) for e in edges)
 
 
 @dataclass
 class MethodResult:
-    """Pooled metrics of one method (an accumulator per region) and its timing."""
+    """Pooled metrics of one method (an accumulator per region, and one per depth bin of
+    the hole pixels when :attr:`CompletionEvalConfig.depth_bins` is set) and its timing."""
 
     name: str
     regions: dict[str, CompletionMetrics]
     seconds: float = 0.0
     n_frames: int = 0
+    depth_bins: tuple[float, ...] = ()
+    bins: list[CompletionMetrics] = field(default_factory=list)
 
     def sparsification(self, region: str) -> Sparsification | None:
         """Sparsification curves of ``region``."""
@@ -114,6 +128,12 @@ class MethodResult:
     def metrics(self, region: str) -> dict[str, float | int]:
         """Pooled metrics of ``region`` (see :meth:`CompletionMetrics.result`)."""
         return self.regions[region].result()
+
+    def bin_metrics(self) -> list[dict[str, Any]]:
+        """Pooled metrics of the hole pixels per depth bin: ``{"depth_m": [lo, hi], **result}``
+        (empty without depth bins)."""
+        return [{"depth_m": [lo, hi], **acc.result()}
+                for lo, hi, acc in zip(self.depth_bins[:-1], self.depth_bins[1:], self.bins)]
 
 
 def _frame_indices(n: int, config: CompletionEvalConfig) -> list[int]:
@@ -155,9 +175,13 @@ def evaluate_completion(
             raise DataError(seq.location, "has no ground-truth depth (depth_gt); completion "
                                                             "metrics need it (e.g. a synthetic sequence from "
                                                             "`pdcmap synth`)")
+    def metrics() -> CompletionMetrics:
+        return CompletionMetrics(SPARSIFICATION_FRACTIONS, config.seed, config.max_pixels)
+
+    edges = config.depth_bins or ()
     results = {
-        name: MethodResult(name, {r: CompletionMetrics(SPARSIFICATION_FRACTIONS, config.seed, config.max_pixels)
-                                  for r in REGIONS})
+        name: MethodResult(name, {r: metrics() for r in REGIONS}, depth_bins=edges,
+                           bins=[metrics() for _ in edges[1:]])
         for name in methods
     }
     plan = [(s, i) for s, seq in enumerate(sequences) for i in _frame_indices(len(seq), config)]
@@ -190,6 +214,10 @@ def _add_frame(res: MethodResult, raw: np.ndarray, gt: np.ndarray, pred: np.ndar
     regions = {"all": None, "holes": ~measured, "valid": measured}
     for region, mask in regions.items():
         res.regions[region].update(pred, gt, sigma, region=mask, ssim_values=ssim_values)
+    if res.bins:
+        with np.errstate(invalid="ignore"):
+            for lo, hi, acc in zip(res.depth_bins[:-1], res.depth_bins[1:], res.bins):
+                acc.update(pred, gt, sigma, region=~measured & (gt >= lo) & (gt < hi), ssim_values=ssim_values)
 
 
 def _fmt(value: float, scale: float = 1.0, digits: int = 3) -> str:
@@ -235,7 +263,8 @@ class CompletionEvaluation:
             "sequences": self.sequences,
             "n_frames": self.n_frames,
             "config": {"seed": self.config.seed, "max_pixels": self.config.max_pixels,
-                       "max_frames": self.config.max_frames, "stride": self.config.stride},
+                       "max_frames": self.config.max_frames, "stride": self.config.stride,
+                       "depth_bins": self.config.depth_bins},
             "methods": {},
         }
         for name, res in self.methods.items():
@@ -247,6 +276,8 @@ class CompletionEvaluation:
                 entry[region] = self.metrics(name, region)
                 sp = res.sparsification(region)
                 entry[region]["curves"] = sp.curves() if sp else None
+            if res.bins:
+                entry["holes_by_depth"] = res.bin_metrics()
             out["methods"][name] = entry
         return out
 

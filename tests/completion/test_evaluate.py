@@ -87,3 +87,24 @@ def test_completion_eval_config_refuses_values_below_one(bad):
     with pytest.raises(ConfigError, match="at least 1") as info:
         EvaluationConfig(**bad)
     assert isinstance(info.value, ValueError)
+
+
+def test_hole_pixels_scored_per_depth_bin(holey_sequence):
+    """Each bin holds the hole pixels of its true depths; together they are the holes."""
+    frames = list(holey_sequence)
+    method = get_baseline("nearest")
+    edges = (0.0, 1.5, 2.3, float("inf"))
+    ev = evaluate_completion([holey_sequence], {"n": method}, EvaluationConfig(depth_bins=edges), progress=False)
+    bins = ev.methods["n"].bin_metrics()
+    assert [b["depth_m"] for b in bins] == [[0.0, 1.5], [1.5, 2.3], [2.3, float("inf")]]
+    for (lo, hi), b in zip(zip(edges[:-1], edges[1:]), bins):
+        direct = M.CompletionMetrics()
+        for f in frames:
+            d, s = method.complete(f.rgb, f.depth)
+            direct.update(d, f.depth_gt, s, region=(f.depth == 0) & (f.depth_gt >= lo) & (f.depth_gt < hi))
+        assert b["n_pixels"] == direct.n_pixels > 0
+        assert b["rmse"] == pytest.approx(direct.result()["rmse"], rel=1e-9)
+    assert sum(b["n_pixels"] for b in bins) == ev.metrics("n", "holes")["n_pixels"]
+    assert ev.to_dict()["methods"]["n"]["holes_by_depth"][1]["n_pixels"] == bins[1]["n_pixels"]
+    with pytest.raises(ConfigError, match="ascending"):
+        EvaluationConfig(depth_bins=(2.0, 1.0))
