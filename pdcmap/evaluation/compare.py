@@ -332,3 +332,65 @@ def free_volume_m3(map_or_leaves: Any, prob: float = FREE_PROB_EVALUATED,
     free = np.asarray(leaves.observed, dtype=bool) & (o < prob_to_log_odds(prob))
     size = np.asarray(leaves.size, dtype=np.int64)[free]
     return float((size.astype(np.float64) ** 3).sum() * float(voxel_size) ** 3)
+
+
+@dataclass
+class FreeSpaceBreakdown:
+    """Where an evaluated map's free space lies in a reference map (m^3).
+
+    The four parts add up to ``evaluated_free_m3``: free in the reference
+    (``correct_free_m3``), observed but occupied there (``o > 0``,
+    ``free_in_occupied_m3``), observed and neither (free but not below the reference
+    threshold, ``free_in_uncertain_m3``), and never observed by the reference
+    (``free_in_unknown_m3``). The protocol's incorrect free space (DESIGN §3.7) is the
+    sum of the last three.
+    """
+
+    correct_free_m3: float
+    free_in_occupied_m3: float
+    free_in_uncertain_m3: float
+    free_in_unknown_m3: float
+    evaluated_free_m3: float
+    reference_free_m3: float
+    reference_observed_m3: float
+
+
+def free_space_breakdown(evaluated: Any, reference: Any, *,
+                         evaluated_prob: float = FREE_PROB_EVALUATED,
+                         reference_prob: float = FREE_PROB_REFERENCE) -> FreeSpaceBreakdown:
+    """Split ``evaluated``'s free space by what the reference map says there.
+
+    Parameters
+    ----------
+    evaluated, reference : OccupancyMap
+        Maps on the same voxel grid.
+    evaluated_prob, reference_prob : float
+        Free-space probability thresholds (DESIGN §3.7).
+
+    Returns
+    -------
+    FreeSpaceBreakdown
+    """
+    check_same_grid(evaluated, reference)
+    voxel_size = float(evaluated.voxel_size)
+    ev, ref = _leaves_of(evaluated), _leaves_of(reference)
+    shift = common_shift(ev, ref)
+    free = free_intervals(ev, prob_to_log_odds(evaluated_prob), voxel_size, shift)
+    # The reference's free, not-occupied (o <= 0) and observed leaves, as the leaves
+    # below three thresholds.
+    ref_free = free_intervals(ref, prob_to_log_odds(reference_prob), voxel_size, shift)
+    ref_not_occupied = free_intervals(ref, float(np.nextafter(0.0, 1.0)), voxel_size, shift)
+    ref_observed = free_intervals(ref, float("inf"), voxel_size, shift)
+    correct = free.intersection_voxels(ref_free)
+    not_occupied = free.intersection_voxels(ref_not_occupied)
+    observed = free.intersection_voxels(ref_observed)
+    v3 = voxel_size ** 3
+    return FreeSpaceBreakdown(
+        correct_free_m3=correct * v3,
+        free_in_occupied_m3=(observed - not_occupied) * v3,
+        free_in_uncertain_m3=(not_occupied - correct) * v3,
+        free_in_unknown_m3=(free.voxels - observed) * v3,
+        evaluated_free_m3=free.voxels * v3,
+        reference_free_m3=ref_free.voxels * v3,
+        reference_observed_m3=ref_observed.voxels * v3,
+    )

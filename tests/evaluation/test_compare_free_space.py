@@ -13,6 +13,7 @@ from pdcmap.evaluation.compare import (
     FREE_PROB_REFERENCE,
     compare_free_space,
     free_intervals,
+    free_space_breakdown,
     free_volume_m3,
     morton_encode,
     prob_to_log_odds,
@@ -175,3 +176,37 @@ def test_real_maps_match_a_dense_count(tmp_path):
         assert r.incorrect_free_m3 == pytest.approx((free_e & ~free_r).sum() * v3, rel=1e-9)
         assert r.evaluated_free_m3 == pytest.approx(m.free_volume(FREE_PROB_EVALUATED), rel=1e-9)
     assert coarse_seen
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_free_space_breakdown_matches_brute_force(seed):
+    """Free space of one map split by the other's state: free / occupied / neither / unknown."""
+    rng = np.random.default_rng(100 + seed)
+    size, vs = 32, 0.05
+
+    def deep():  # a partition of many leaves, so that every part is present
+        while len((leaves := random_octree_leaves(rng, size, 0.9)).size) < 50:
+            pass
+        return leaves
+
+    ev, ref = deep(), deep()
+    o_e, s_e = dense(ev, size)
+    o_r, s_r = dense(ref, size)
+    if seed % 2:  # negative coordinates take the same shift path as compare_free_space
+        for leaves in (ev, ref):
+            leaves.coords = leaves.coords - 32
+    b = free_space_breakdown(FakeMap(ev, vs), FakeMap(ref, vs))
+    free_e = s_e & (o_e < prob_to_log_odds(FREE_PROB_EVALUATED))
+    free_r = s_r & (o_r < prob_to_log_odds(FREE_PROB_REFERENCE))
+    v3 = vs ** 3
+    assert b.correct_free_m3 == pytest.approx((free_e & free_r).sum() * v3, rel=1e-12)
+    assert b.free_in_occupied_m3 == pytest.approx((free_e & s_r & (o_r > 0)).sum() * v3, rel=1e-12)
+    assert b.free_in_uncertain_m3 == pytest.approx((free_e & s_r & (o_r <= 0) & ~free_r).sum() * v3, rel=1e-12)
+    assert b.free_in_unknown_m3 == pytest.approx((free_e & ~s_r).sum() * v3, rel=1e-12)
+    assert b.free_in_occupied_m3 > 0 and b.free_in_uncertain_m3 > 0 and b.free_in_unknown_m3 > 0
+    assert b.reference_observed_m3 == pytest.approx(s_r.sum() * v3, rel=1e-12)
+    parts = b.correct_free_m3 + b.free_in_occupied_m3 + b.free_in_uncertain_m3 + b.free_in_unknown_m3
+    assert parts == pytest.approx(b.evaluated_free_m3, rel=1e-12)
+    # The protocol's incorrect free space is the three wrong-or-unknown parts together.
+    r = compare_free_space(FakeMap(ev, vs), FakeMap(ref, vs))
+    assert r.incorrect_free_m3 == pytest.approx(parts - b.correct_free_m3, rel=1e-12)
