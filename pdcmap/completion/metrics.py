@@ -32,10 +32,12 @@ Pure functions take NumPy arrays (``(H, W)`` images or flat ``(N,)`` pixel array
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import kornia
 import numpy as np
 import torch
+from scipy.special import erfinv
 
 DELTA_THRESHOLDS: tuple[float, ...] = (1.05, 1.10, 1.25, 1.25**2, 1.25**3)
 DELTA_NAMES: tuple[str, ...] = ("delta_1.05", "delta_1.10", "delta_1.25", "delta_1.25^2", "delta_1.25^3")
@@ -535,3 +537,53 @@ class CompletionMetrics:
             for k, count in zip(CALIBRATION_KS, self._calib):
                 out[f"calib_{k:g}sigma"] = float(count / n) if n else nan
         return out
+
+
+#: Nominal coverages of :func:`reliability_curve`.
+RELIABILITY_LEVELS: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.683, 0.7, 0.8, 0.9, 0.954, 0.99)
+
+
+def reliability_curve(errors: np.ndarray, sigma: np.ndarray,
+                      levels: tuple[float, ...] = RELIABILITY_LEVELS) -> np.ndarray:
+    """Observed coverage of Gaussian intervals of each nominal coverage (a reliability curve).
+
+    For a nominal coverage ``p`` the interval is ``|error| <= k sigma`` with
+    ``k = sqrt(2) erfinv(p)`` (``p = 0.683`` gives k = 1); a calibrated sigma gives an
+    observed share ``p`` at every level, one too small a curve below the diagonal.
+
+    Parameters
+    ----------
+    errors, sigma : ndarray, (N,)
+        Signed errors and predicted standard deviations (m), as :func:`calibration`.
+    levels : tuple of float
+        Nominal coverages in (0, 1).
+
+    Returns
+    -------
+    ndarray, (len(levels),) float64
+        Observed shares (NaN without pixels).
+    """
+    levels_arr = np.asarray(levels, dtype=np.float64)
+    if np.any((levels_arr <= 0) | (levels_arr >= 1)):
+        raise ValueError(f"nominal coverages must lie in (0, 1), got {levels}")
+    ks = np.sqrt(2.0) * erfinv(levels_arr)
+    return calibration(errors, sigma, tuple(float(k) for k in ks))
+
+
+def error_histogram(errors: np.ndarray, limit_m: float = 2.0, bins: int = 80) -> dict[str, Any]:
+    """Histogram of signed errors (m) on ``[-limit_m, limit_m]`` as shares of all pixels.
+
+    Returns
+    -------
+    dict
+        ``edges_m`` (bins + 1), ``share`` (per bin), ``below`` and ``above`` (shares
+        outside the range), ``n`` (pixels counted).
+    """
+    errors = np.asarray(errors, dtype=np.float64).ravel()
+    edges = np.linspace(-float(limit_m), float(limit_m), int(bins) + 1)
+    n = errors.size
+    counts, _ = np.histogram(errors, bins=edges)
+    share = counts / n if n else np.zeros(int(bins))
+    return {"edges_m": [round(float(e), 9) for e in edges], "share": share.tolist(),
+            "below": float(np.mean(errors < -limit_m)) if n else 0.0,
+            "above": float(np.mean(errors > limit_m)) if n else 0.0, "n": int(n)}

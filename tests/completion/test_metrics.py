@@ -156,3 +156,26 @@ def test_accumulator_subsampling_bounds_memory_and_keeps_ause():
     rf, rc = full.result(), capped.result()
     assert rc["rmse"] == rf["rmse"]  # sums stay exact
     assert rc["ause_rmse"] == pytest.approx(rf["ause_rmse"], abs=0.01)
+
+
+def test_reliability_curve_is_the_diagonal_for_a_true_sigma_and_below_for_a_small_one():
+    rng = np.random.default_rng(4)
+    sigma = rng.uniform(0.05, 0.5, 200_000)
+    errors = rng.normal(0.0, sigma)
+    levels = M.RELIABILITY_LEVELS
+    np.testing.assert_allclose(M.reliability_curve(errors, sigma), levels, atol=0.005)
+    # k = 1 at 68.3 %: the same share as calibration's 1 sigma.
+    k1 = levels.index(0.683)
+    assert M.reliability_curve(errors, sigma)[k1] == pytest.approx(M.calibration(errors, sigma, (1.0,))[0], abs=1e-3)
+    assert np.all(M.reliability_curve(errors, sigma / 2) < np.asarray(levels) - 0.02)
+    with pytest.raises(ValueError):
+        M.reliability_curve(errors, sigma, (0.5, 1.0))
+
+
+def test_error_histogram_shares_and_overflow():
+    errors = np.array([-3.0, -0.5, -0.4, 0.0, 0.1, 0.1, 2.5, 3.0])
+    h = M.error_histogram(errors, limit_m=1.0, bins=4)  # bins of 0.5 m from -1 to 1
+    assert h["edges_m"] == [-1.0, -0.5, 0.0, 0.5, 1.0]
+    assert h["share"] == [0.0, 2 / 8, 3 / 8, 0.0]  # [-0.5, 0) holds -0.5 and -0.4; [0, 0.5) 0, 0.1, 0.1
+    assert (h["below"], h["above"], h["n"]) == (1 / 8, 2 / 8, 8)
+    assert sum(h["share"]) + h["below"] + h["above"] == pytest.approx(1.0)
