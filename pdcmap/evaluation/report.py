@@ -10,6 +10,11 @@ checked against the numbers, and figures (matplotlib, Agg backend):
 - ``figures/cross_sections.png``: the cross-sections of every map side by side
   (blue = free, red = occupied, cream = unknown).
 
+:func:`write_real_report` does the same for an ``evaluate-real`` folder: completion tables
+on the hidden pixels (range holes and other holes apart, and by depth), the map table
+against the reference from the full raw depth, and figures of the error histograms,
+reliability curves, RMSE by depth and cross-sections per hide mode.
+
 Every function takes the results as :func:`~pdcmap.evaluation.protocol.evaluate` or
 ``discover`` return them, or as the mapping that ``results.json`` holds (so that a
 folder written earlier can be reported again); they read the results in that JSON form,
@@ -28,7 +33,7 @@ import numpy as np
 from PIL import Image
 
 from pdcmap.evaluation.fusion import LABELS
-from pdcmap.evaluation.results import DiscoverResult, EvaluationResult
+from pdcmap.evaluation.results import DiscoverResult, EvaluationResult, RealEvaluationResult
 from pdcmap.io_utils import atomic_write_text, write_figure_png
 
 #: What the functions here accept: a result, or the ``results.json`` mapping.
@@ -121,8 +126,12 @@ def plot_free_space_curves(results: Results, path: str | Path) -> Path:
         plt.close(fig)
 
 
-def plot_cross_sections(results: Results, out_dir: str | Path, path: str | Path) -> Path | None:
-    """The saved cross-sections of every map side by side; None when there are none."""
+def plot_cross_sections(results: Results, out_dir: str | Path, path: str | Path,
+                        labels: Mapping[str, str] | None = None) -> Path | None:
+    """The saved cross-sections of every map side by side; None when there are none.
+
+    ``labels`` overrides the panel titles by track name (e.g. the reference's).
+    """
     sections = _as_json(results).get("sections")
     if not sections or not sections.get("images"):
         return None
@@ -140,7 +149,7 @@ def plot_cross_sections(results: Results, out_dir: str | Path, path: str | Path)
         # Row 0 of a cross-section is its largest in-plane v: imshow's default origin.
         ax.imshow(image, extent=extent if extent and len(extent) == 4 else None,
                   origin="upper", interpolation="nearest")
-        ax.set_title(_label(name), fontsize=10)
+        ax.set_title((labels or {}).get(name) or _label(name), fontsize=10)
         ax.set_xlabel(f"{plane[0]} (m)")
         ax.set_ylabel(f"{plane[1]} (m)")
     for k in range(len(items), nrows * ncols):
@@ -332,4 +341,296 @@ def write_report(out_dir: str | Path, results: Results | None = None, title: str
     written = {"markdown": md_path, "html": html_path, "curves": curves}
     if sections is not None:
         written["sections"] = sections
+    return written
+
+
+# ---------------------------------------------------------------------------- evaluate-real
+
+#: Line colours of the completion methods of ``evaluate-real``.
+METHOD_COLOURS = {"network": "#d62728", "nearest": "#7f7f7f", "telea": "#2ca02c", "ipbasic": "#ff7f0e"}
+METHOD_LABELS = {"network": "network", "nearest": "nearest-valid fill", "telea": "Telea", "ipbasic": "IP-Basic"}
+REAL_REFERENCE_LABEL = "Reference (full raw depth)"
+
+
+def _real_json(results: RealEvaluationResult | Mapping[str, Any]) -> Mapping[str, Any]:
+    return results.to_json() if isinstance(results, RealEvaluationResult) else results
+
+
+def _mode_title(name: str, mode: Mapping[str, Any]) -> str:
+    h = mode["hidden"]
+    kind = "range holes" if mode["mode"].get("range_holes") else "other holes"
+    return f"{name} ({kind}; {100 * h['hidden_share']:.1f} % of the measured pixels hidden)"
+
+
+def _method_colour(name: str, k: int) -> str:
+    return METHOD_COLOURS.get(name, f"C{k % 10}")
+
+
+def _mode_axes(plt, n: int, width: float = 5.0, height: float = 3.8):
+    ncols = min(n, 3)
+    nrows = int(math.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width * ncols, height * nrows), squeeze=False)
+    flat = [ax for row in axes for ax in row]
+    for ax in flat[n:]:
+        ax.axis("off")
+    return fig, flat[:n]
+
+
+def _save(plt, fig, path: str | Path) -> Path:
+    fig.tight_layout()
+    try:
+        return write_figure_png(path, fig, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def plot_error_histograms(results: RealEvaluationResult | Mapping[str, Any], path: str | Path) -> Path | None:
+    """Per hide mode, the histogram of the completion errors on the hidden pixels, one
+    line per method (share of pixels per bin, log scale); None without completion scores."""
+    modes = {n: m for n, m in _real_json(results)["modes"].items() if m["completion"]}
+    if not modes:
+        return None
+    plt = _pyplot()
+    fig, axes = _mode_axes(plt, len(modes), width=5.6, height=5.2)
+    for ax, (name, mode) in zip(axes, modes.items()):
+        for k, (method, c) in enumerate(mode["completion"].items()):
+            h = c["histogram"]
+            if not h["n"]:
+                continue
+            edges = np.asarray(h["edges_m"])
+            share = np.asarray(h["share"])
+            ax.stairs(np.maximum(share, 1e-7), edges, color=_method_colour(method, k), lw=1.5,
+                      label=f"{METHOD_LABELS.get(method, method)} (RMSE {_fmt(c['hole_rmse_m'])} m, "
+                            f"{100 * (h['below'] + h['above']):.1f} % beyond ±{edges[-1]:g} m)")
+        ax.axvline(0.0, color="k", lw=0.8, alpha=0.5)
+        ax.set_yscale("log")
+        ax.set_ylim(bottom=1e-5)
+        ax.set_xlabel("completed − true depth (m)")
+        ax.set_ylabel("share of hidden pixels")
+        ax.set_title(_mode_title(name, mode), fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1, frameon=False)
+    fig.suptitle("Completion errors on the hidden pixels", fontsize=10)
+    return _save(plt, fig, path)
+
+
+def plot_reliability(results: RealEvaluationResult | Mapping[str, Any], path: str | Path) -> Path | None:
+    """Per hide mode, the reliability curves of the methods' sigma on the hidden pixels:
+    observed share with |error| <= k sigma against the Gaussian coverage of k."""
+    modes = {n: m for n, m in _real_json(results)["modes"].items() if m["completion"]}
+    if not modes:
+        return None
+    plt = _pyplot()
+    fig, axes = _mode_axes(plt, len(modes), width=4.4, height=4.2)
+    for ax, (name, mode) in zip(axes, modes.items()):
+        ax.plot([0, 1], [0, 1], color="k", ls="--", lw=0.8, label="calibrated")
+        for k, (method, c) in enumerate(mode["completion"].items()):
+            rel = c["reliability"]
+            obs = [np.nan if v is None else v for v in rel["observed"]]
+            ax.plot(rel["nominal"], obs, marker="o", ms=3, color=_method_colour(method, k),
+                    label=METHOD_LABELS.get(method, method))
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.set_aspect("equal")
+        ax.set_xlabel("nominal coverage (Gaussian, ±k σ)")
+        ax.set_ylabel("observed share within ±k σ")
+        ax.set_title(_mode_title(name, mode), fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle("Calibration of sigma on the hidden pixels (below the diagonal: sigma too small)", fontsize=10)
+    return _save(plt, fig, path)
+
+
+def plot_rmse_by_depth(results: RealEvaluationResult | Mapping[str, Any], path: str | Path) -> Path | None:
+    """Per hide mode, the RMSE on the hidden pixels per bin of their true depth."""
+    modes = {n: m for n, m in _real_json(results)["modes"].items() if m["completion"]}
+    if not modes:
+        return None
+    plt = _pyplot()
+    fig, axes = _mode_axes(plt, len(modes))
+    for ax, (name, mode) in zip(axes, modes.items()):
+        labels = None
+        for k, (method, c) in enumerate(mode["completion"].items()):
+            bins = [b for b in c["by_depth"] if b["n_pixels"] > 0]
+            labels = [_bin_label(b["depth_m"]) for b in bins]
+            ax.plot(range(len(bins)), [np.nan if b["rmse_m"] is None else b["rmse_m"] for b in bins],
+                    marker="o", color=_method_colour(method, k), label=METHOD_LABELS.get(method, method))
+        if labels:
+            ax.set_xticks(range(len(labels)))
+            ax.set_xticklabels(labels, fontsize=8)
+        ax.set_xlabel("true depth (m)")
+        ax.set_ylabel("RMSE (m)")
+        ax.set_ylim(bottom=0)
+        ax.set_title(_mode_title(name, mode), fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Completion RMSE on the hidden pixels by depth", fontsize=10)
+    return _save(plt, fig, path)
+
+
+def _bin_label(edges: list) -> str:
+    lo, hi = (float(e) for e in edges)
+    return f"≥{lo:g}" if not math.isfinite(hi) else f"{lo:g}–{hi:g}"
+
+
+def _pct(v: Any) -> str:
+    return "n/a" if v is None else f"{100 * v:.1f} %"
+
+
+def _real_completion_table(modes: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
+    head = ["Hide mode", "Method", "RMSE (m)", "MAE (m)", "δ < 1.25", "≤ 1σ", "≤ 2σ", "AUSE", "AUSE random",
+            "median error (m)", "mean σ (m)", "hidden pixels", "ms / frame"]
+    rows = []
+    for name, mode in modes.items():
+        for method, c in mode["completion"].items():
+            rows.append([name, METHOD_LABELS.get(method, method), _fmt(c["hole_rmse_m"]), _fmt(c["hole_mae_m"]),
+                         _pct(c["delta_1_25"]), _pct(c["within_1sigma"]), _pct(c["within_2sigma"]),
+                         _fmt(c["ause_rmse"]), _fmt(c["ause_rmse_random"]), _fmt(c["median_error_m"]),
+                         _fmt(c["mean_sigma_m"]), str(c["n_pixels"]), _fmt(c["ms_per_frame"], 0)])
+    return head, rows
+
+
+def _real_depth_table(name: str, mode: Mapping[str, Any]) -> tuple[list[str], list[list[str]]] | None:
+    completion = mode["completion"]
+    if not completion:
+        return None
+    first = next(iter(completion.values()))["by_depth"]
+    keep = [k for k, b in enumerate(first) if b["n_pixels"] > 0]
+    if not keep:
+        return None
+    head = ["Method"] + [f"{_bin_label(first[k]['depth_m'])} m" for k in keep]
+    rows = [[METHOD_LABELS.get(m, m)] + [f"{_fmt(c['by_depth'][k]['rmse_m'])} ({_pct(c['by_depth'][k]['within_2sigma'])})"
+                                         for k in keep] for m, c in completion.items()]
+    rows.append(["hidden pixels"] + [str(first[k]["n_pixels"]) for k in keep])
+    return head, rows
+
+
+def _real_map_table(modes: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
+    head = ["Hide mode", "Strategy", "Correct free (m³)", "Incorrect free (m³)", "of it occupied (m³)",
+            "Incorrect / correct", "Free outside reference (m³)", "Correct vs R", "Mesh accuracy (m)",
+            "Mesh → reference (m)"]
+    rows = []
+    for name, mode in modes.items():
+        for strategy, e in (mode.get("strategies") or {}).items():
+            share = e.get("incorrect_share")
+            rows.append([name, _label(strategy), _fmt(e["correct_free_m3"], 2), _fmt(e["incorrect_free_m3"], 3),
+                         _fmt(e["incorrect_occupied_m3"], 3), "n/a" if share is None else f"{100 * share:.2f} %",
+                         _fmt(e["free_outside_reference_m3"], 3),
+                         "n/a" if e.get("correct_vs_R") is None else f"{e['correct_vs_R']:.2f} x",
+                         _fmt(e["mesh_accuracy_m"]), _fmt(e["mesh_accuracy_eval_to_ref_m"])])
+        ref = mode.get("reference")
+        if ref:
+            rows.append([name, REAL_REFERENCE_LABEL, _fmt(ref["free_m3"], 2), "", "", "", "", "", "", ""])
+    return head, rows
+
+
+def write_real_report(out_dir: str | Path, results: RealEvaluationResult | Mapping[str, Any] | None = None,
+                      title: str | None = None) -> dict[str, Path]:
+    """Write ``report.md``, ``report.html`` and the figures of an ``evaluate-real`` folder.
+
+    Figures (``figures/``): ``error_histograms.png``, ``reliability.png`` and
+    ``rmse_by_depth.png`` (per hide mode, one line per completion method), and
+    ``cross_sections_<mode>.png`` (reference / strategies) per mapped mode.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The folder of :func:`~pdcmap.evaluation.real.evaluate_real`.
+    results : RealEvaluationResult or mapping, optional
+        Read from ``out_dir/results.json`` when None.
+    title : str, optional
+
+    Returns
+    -------
+    dict
+        Paths written: ``"markdown"``, ``"html"`` and one per figure.
+    """
+    out_dir = Path(out_dir)
+    data = json.loads((out_dir / "results.json").read_text()) if results is None else _real_json(results)
+    fig_dir = out_dir / FIGURES_DIR
+    modes = data["modes"]
+    figures: dict[str, Path | None] = {
+        "error_histograms": plot_error_histograms(data, fig_dir / "error_histograms.png"),
+        "reliability": plot_reliability(data, fig_dir / "reliability.png"),
+        "rmse_by_depth": plot_rmse_by_depth(data, fig_dir / "rmse_by_depth.png"),
+    }
+    for name, mode in modes.items():
+        if mode.get("sections") and mode.get("map_dir"):
+            figures[f"sections_{name}"] = plot_cross_sections(
+                {"sections": mode["sections"]}, out_dir / mode["map_dir"], fig_dir / f"cross_sections_{name}.png",
+                labels={"GT": REAL_REFERENCE_LABEL})
+    title = title or f"pdcmap real-data evaluation: {data.get('sequence') or 'sequence'}"
+    settings = data.get("settings", {})
+    real = settings.get("real", {})
+    info = [f"Frames: {data['frames']} (completion scored on {len(settings.get('scored_frames', []))}, "
+            f"seed {real.get('seed', 0)})"]
+    voxel = (settings.get("map") or {}).get("voxel_size")
+    if voxel:
+        info.append(f"voxel size: {voxel:g} m")
+    if settings.get("methods"):
+        info.append("methods: " + ", ".join(f"{n} = {d}" for n, d in settings["methods"].items()))
+    if settings.get("map_completion"):
+        info.append(f"completion of the maps: {settings['map_completion']}")
+    fusion = (real.get("evaluation") or {}).get("fusion") or {}
+    if fusion.get("free_only_factor") is not None:
+        info.append(f"free-space-only rule: sigma > {fusion['free_only_factor']} x quadratic sigma, margin "
+                    f"{fusion.get('free_only_margin_sigmas')} sigma, stop at known surfaces "
+                    f"{fusion.get('stop_at_known_surfaces')}")
+    info.append(f"time: {data.get('elapsed_s', 0):.0f} s")
+    definitions = data.get("definitions", {})
+    groups = [("Range holes", {n: m for n, m in modes.items() if m["mode"].get("range_holes")}),
+              ("Other holes", {n: m for n, m in modes.items() if not m["mode"].get("range_holes")})]
+    sections: list[tuple[str, list[tuple[str, Any]]]] = []  # (heading, [(kind, payload)])
+    for heading, group in groups:
+        group = {n: m for n, m in group.items() if m["completion"]}
+        if not group:
+            continue
+        items: list[tuple[str, Any]] = [("table", _real_completion_table(group))]
+        for name, mode in group.items():
+            depth = _real_depth_table(name, mode)
+            if depth is not None:
+                items.append(("text", f"RMSE in m (share within 2σ) by true depth, {name}:"))
+                items.append(("table", depth))
+        sections.append((f"Completion on the hidden pixels: {heading.lower()}", items))
+    mapped = {n: m for n, m in modes.items() if m.get("strategies")}
+    if mapped:
+        items = [("table", _real_map_table(mapped))]
+        for name in mapped:
+            fig = figures.get(f"sections_{name}")
+            if fig is not None:
+                items.append(("figure", (f"cross-sections, {name}", fig)))
+        sections.append(("Maps from the hidden frames against the reference from the full raw depth", items))
+    plots = [(key, figures[key]) for key in ("error_histograms", "reliability", "rmse_by_depth") if figures[key]]
+    if plots:
+        sections.append(("Figures", [("figure", (key.replace("_", " "), p)) for key, p in plots]))
+
+    md = [f"# {title}", "", "; ".join(info) + ".", "", "Definitions:", ""]
+    md += [f"- **{k}**: {v}" for k, v in definitions.items()]
+    md.append("")
+    body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape('; '.join(info))}.</p>", "<ul>"]
+    body += [f"<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>" for k, v in definitions.items()]
+    body.append("</ul>")
+    for heading, items in sections:
+        md += [f"## {heading}", ""]
+        body.append(f"<h2>{html.escape(heading)}</h2>")
+        for kind, payload in items:
+            if kind == "table":
+                md += [_markdown_table(*payload), ""]
+                body.append(_html_table(*payload))
+            elif kind == "text":
+                md += [payload, ""]
+                body.append(f"<p>{html.escape(payload)}</p>")
+            else:
+                alt, fig = payload
+                rel = f"{FIGURES_DIR}/{fig.name}"
+                md += [f"![{alt}]({rel})", ""]
+                body.append(f"<img src='{rel}' alt='{html.escape(alt)}'>")
+    md_path = out_dir / "report.md"
+    atomic_write_text(md_path, "\n".join(md))
+    page = (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{_CSS}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+    html_path = out_dir / "report.html"
+    atomic_write_text(html_path, page)
+    written: dict[str, Path] = {"markdown": md_path, "html": html_path}
+    written.update({k: v for k, v in figures.items() if v is not None})
     return written

@@ -234,3 +234,214 @@ class DiscoverResult:
     def __getitem__(self, key: str) -> Any:
         """The ``results.json`` entry ``key``."""
         return self.to_json()[key]
+
+
+# ---------------------------------------------------------------------------- evaluate-real
+
+@dataclass
+class HiddenDepthScores:
+    """One completion method's scores on the hidden pixels of one hide mode (``evaluate-real``).
+
+    Errors are completed minus hidden raw depth (m), pooled over the scored frames;
+    a pixel the method left empty counts as depth 0 (see :mod:`pdcmap.completion.metrics`).
+
+    Attributes
+    ----------
+    hole_rmse_m, hole_mae_m : float or None
+    delta_1_25 : float or None
+        Share with max(p/g, g/p) < 1.25.
+    within_1sigma, within_2sigma, within_3sigma : float or None
+        Share with |error| <= k sigma.
+    ause_rmse, ause_rmse_random, ause_mae : float or None
+        AUSE of the method's sigma order, and of a random order (no information).
+    mean_sigma_m, median_error_m : float or None
+        Mean predicted sigma; median signed error (> 0: completed too far).
+    coverage : float or None
+        Share of hidden pixels the method filled.
+    n_pixels, n_frames : int
+    measured_rmse_m : float or None
+        RMSE on the pixels the method was given (its change to the input).
+    ms_per_frame : float or None
+    by_depth : list of dict
+        Per bin of the true depth: ``depth_m`` [lo, hi], ``n_pixels``, ``rmse_m``,
+        ``mae_m``, ``delta_1_25``, ``within_1sigma``, ``within_2sigma``.
+    histogram : dict
+        :func:`pdcmap.completion.metrics.error_histogram` of the errors.
+    reliability : dict
+        ``nominal`` and ``observed`` coverages
+        (:func:`pdcmap.completion.metrics.reliability_curve`).
+    """
+
+    hole_rmse_m: float | None
+    hole_mae_m: float | None
+    delta_1_25: float | None
+    within_1sigma: float | None
+    within_2sigma: float | None
+    within_3sigma: float | None
+    ause_rmse: float | None
+    ause_rmse_random: float | None
+    ause_mae: float | None
+    mean_sigma_m: float | None
+    median_error_m: float | None
+    coverage: float | None
+    n_pixels: int
+    n_frames: int
+    measured_rmse_m: float | None
+    ms_per_frame: float | None
+    by_depth: list[dict[str, Any]]
+    histogram: dict[str, Any]
+    reliability: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        return to_plain(self)
+
+
+@dataclass
+class RealStrategyScores:
+    """One strategy's map from the hidden frames against the reference from the full raw depth.
+
+    Attributes
+    ----------
+    correct_free_m3 : float
+        Free in this map (p < 0.04 %) and in the reference (p < 3 %).
+    incorrect_free_m3 : float
+        Free in this map where the reference observed space that is not free (occupied,
+        or observed but not below its threshold): the reference contradicts it.
+    incorrect_occupied_m3 : float
+        The part of ``incorrect_free_m3`` where the reference is occupied (o > 0).
+    free_outside_reference_m3 : float
+        Free in this map where the reference never looked: neither right nor wrong
+        (through a wall, or into the reference's own holes).
+    free_m3 : float
+        All free space of this map (the sum of the three above).
+    occupied_m3 : float
+    incorrect_share : float or None
+        incorrect / correct.
+    correct_vs_R : float or None
+        correct / correct of ``R`` (None without ``R``; left out of the JSON then).
+    mesh_accuracy_m, mesh_accuracy_eval_to_ref_m : float or None
+        Reference mesh -> this mesh, and this mesh -> the reference mesh (m).
+    mesh_faces : int
+    """
+
+    correct_free_m3: float
+    incorrect_free_m3: float
+    incorrect_occupied_m3: float
+    free_outside_reference_m3: float
+    free_m3: float
+    occupied_m3: float
+    incorrect_share: float | None
+    mesh_accuracy_m: float | None
+    mesh_accuracy_eval_to_ref_m: float | None
+    mesh_faces: int
+    correct_vs_R: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out = to_plain(self)
+        if self.correct_vs_R is None:
+            del out["correct_vs_R"]
+        return out
+
+
+@dataclass
+class RealReferenceScores:
+    """The reference map from the full raw depth of every frame."""
+
+    free_m3: float
+    observed_m3: float
+    occupied_m3: float
+    mesh_faces: int
+
+
+@dataclass
+class HideModeResult:
+    """Everything ``evaluate-real`` measured under one hide mode.
+
+    Attributes
+    ----------
+    mode : dict
+        ``name``, ``kind``, ``range_m`` and ``range_holes`` (whether it hides range
+        holes or other holes).
+    hidden : dict
+        Over the scored frames: ``frames``, ``measured_pixels``, ``hidden_pixels``,
+        ``hidden_share`` (of the measured pixels).
+    completion : dict of str to HiddenDepthScores
+        Per completion method.
+    strategies : dict of str to RealStrategyScores, or None
+        Per strategy, when this mode was mapped.
+    reference : RealReferenceScores or None
+    map_dir : str or None
+        The ``evaluate`` run on the hidden sequence (relative to the output folder).
+    sections : dict or None
+        Its cross-section index (paths relative to ``map_dir``).
+    """
+
+    mode: dict[str, Any]
+    hidden: dict[str, Any]
+    completion: dict[str, HiddenDepthScores]
+    strategies: dict[str, RealStrategyScores] | None = None
+    reference: RealReferenceScores | None = None
+    map_dir: str | None = None
+    sections: dict | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return to_plain({
+            "mode": self.mode, "hidden": self.hidden,
+            "completion": {name: s.to_json() for name, s in self.completion.items()},
+            "strategies": None if self.strategies is None else {n: s.to_json() for n, s in self.strategies.items()},
+            "reference": self.reference, "map_dir": self.map_dir, "sections": self.sections,
+        })
+
+
+@dataclass
+class RealEvaluationResult:
+    """Everything :func:`~pdcmap.evaluation.real.evaluate_real` measured.
+
+    ``completion``, ``strategies`` and ``reference`` of the JSON are those of the
+    primary mode (the first given) and of the primary map mode (the first mapped);
+    ``modes`` holds every mode.
+
+    Attributes
+    ----------
+    modes : dict of str to HideModeResult
+    primary_mode : str
+    map_mode : str or None
+    frames : int
+    sequence : str
+    definitions : dict of str to str
+        What each number means (also in the report).
+    settings : dict
+    elapsed_s : float
+    """
+
+    modes: dict[str, HideModeResult]
+    primary_mode: str
+    map_mode: str | None
+    frames: int
+    sequence: str
+    definitions: dict[str, str]
+    settings: dict[str, Any]
+    elapsed_s: float
+
+    def to_json(self) -> dict[str, Any]:
+        """The content of ``results.json``."""
+        primary = self.modes[self.primary_mode].to_json()
+        mapped = self.modes[self.map_mode].to_json() if self.map_mode is not None else {}
+        return to_plain({
+            "protocol": "evaluate-real",
+            "sequence": self.sequence,
+            "frames": self.frames,
+            "mode": self.primary_mode,
+            "completion": primary["completion"],
+            "map_mode": self.map_mode,
+            "strategies": mapped.get("strategies") or {},
+            "reference": mapped.get("reference"),
+            "modes": {name: m.to_json() for name, m in self.modes.items()},
+            "definitions": self.definitions,
+            "settings": self.settings,
+            "elapsed_s": self.elapsed_s,
+        })
+
+    def __getitem__(self, key: str) -> Any:
+        """The ``results.json`` entry ``key``."""
+        return self.to_json()[key]
