@@ -37,6 +37,7 @@ COMMANDS = [
     "map",
     "evaluate",
     "discover",
+    "evaluate-real",
     "view",
     "demo",
 ]

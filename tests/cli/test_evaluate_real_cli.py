@@ -1,0 +1,60 @@
+"""``pdcmap evaluate-real`` on a tiny real-like layout (no ground truth), baselines only."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import pdcmap.cli as cli
+
+from _eval_cli_helpers import MAP_ARGS, write_room_layout
+
+
+@pytest.fixture(autouse=True)
+def only_our_commands(monkeypatch):
+    monkeypatch.setattr(cli, "COMMANDS", ["evaluate-real"])
+
+
+@pytest.fixture(scope="module")
+def real_layout(tmp_path_factory):
+    # Raw depth up to 2.2 m (the room is deeper), no ground truth.
+    return write_room_layout(tmp_path_factory.mktemp("layout") / "room", n_frames=6, ground_truth=False)
+
+
+def test_evaluate_real_writes_results_report_and_figures(tmp_path, real_layout, capsys):
+    out = tmp_path / "real"
+    args = ["evaluate-real", str(real_layout), "--range-cut", "1.8", "--transplant", "--holes", "blobs",
+            "--map-modes", "range1.8m", "--method", "nearest", "--no-network", "--baselines", "nearest,telea",
+            "--out", str(out), "--curve-every", "3", "--mesh-samples", "2000", *MAP_ARGS]
+    assert cli.main(args) == 0, capsys.readouterr().err
+    printed = capsys.readouterr().out
+    assert "range1.8m:" in printed and "transplant:" in printed and "report:" in printed
+    data = json.loads((out / "results.json").read_text())
+    assert list(data["modes"]) == ["range1.8m", "transplant", "blobs"]
+    assert set(data["completion"]) == {"nearest", "telea"}
+    assert set(data["strategies"]) == {"R", "RC"} and data["map_mode"] == "range1.8m"
+    assert data["modes"]["transplant"]["strategies"] is None  # not mapped
+    assert data["settings"]["map_completion"] == "baseline:nearest"
+    for name in ("report.md", "report.html", "figures/error_histograms.png", "figures/reliability.png",
+                 "figures/cross_sections_range1.8m.png"):
+        assert (out / name).is_file(), name
+    # A second run with --resume reuses every finished part.
+    assert cli.main([*args, "--resume"]) == 0
+    again = json.loads((out / "results.json").read_text())
+    assert again["modes"] == data["modes"]
+
+
+def test_evaluate_real_bad_inputs_are_one_line_errors(tmp_path, real_layout, capsys):
+    base = ["evaluate-real", str(real_layout), "--out", str(tmp_path / "o"), "--no-network", *MAP_ARGS]
+    assert cli.main(base) == 2
+    assert "give at least one hide mode" in capsys.readouterr().err
+    assert cli.main([*base, "--range-cut", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "no measurement lies beyond 5 m" in err and "deepest" in err
+    assert cli.main([*base, "--range-cut", "1.8", "--completion", str(tmp_path)]) == 2
+    assert "saw the hidden depth" in capsys.readouterr().err
+    assert cli.main([*base, "--holes", "shadows"]) == 2
+    assert "unknown hole shape" in capsys.readouterr().err
+    assert cli.main([*base, "--range-cut", "1.8", "--map-modes", "transplant"]) == 2
+    assert "not among the hide modes" in capsys.readouterr().err
