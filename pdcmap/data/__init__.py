@@ -1,4 +1,5 @@
-"""RGB-D data: frames, sequence readers and writers, procedural scenes, sensor model."""
+"""RGB-D data: frames, sequence readers and writers, procedural scenes, sensor model,
+and hiding real depth (:mod:`pdcmap.data.hide`)."""
 
 from pdcmap.data.frame import Frame, InMemorySequence, Intrinsics, Sequence, validate_pose
 from pdcmap.data.imageio import DataWarning

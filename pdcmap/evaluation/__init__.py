@@ -13,6 +13,9 @@
 - :mod:`~pdcmap.evaluation.outputs`: per-frame CSV, meshes, cross-section images;
 - :mod:`~pdcmap.evaluation.protocol`: ``evaluate`` (against ground-truth depth) and
   ``discover`` (real data), returning :mod:`~pdcmap.evaluation.results`;
+- :mod:`~pdcmap.evaluation.real`: ``evaluate_real`` (real data without ground truth:
+  hide real depth, score the completions on it and the maps against the full raw
+  depth's map);
 - :mod:`~pdcmap.evaluation.report`: Markdown / HTML reports with figures;
 - :mod:`~pdcmap.evaluation.view`: a rerun view (optional extra ``view``);
 - :mod:`~pdcmap.evaluation.demo`: the end-to-end demo behind ``pdcmap demo``.

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -58,3 +60,27 @@ def test_evaluate_real_bad_inputs_are_one_line_errors(tmp_path, real_layout, cap
     assert "unknown hole shape" in capsys.readouterr().err
     assert cli.main([*base, "--range-cut", "1.8", "--map-modes", "transplant"]) == 2
     assert "not among the hide modes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["tum", "ros1"])
+def test_evaluate_real_reads_tum_folders_and_ros_bags(tmp_path, kind, capsys):
+    """The same command on the other real layouts (depth 2.0-2.1 m, resp. 1.0-1.8 m)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
+    if kind == "tum":
+        from _readers_helpers import write_tum_folder
+
+        seq, cut = write_tum_folder(tmp_path / "tum", n=4)["root"], "2.05"
+    else:
+        pytest.importorskip("rosbags")
+        from test_rosbag import write_ros1_bag
+
+        seq, cut = tmp_path / "seq.bag", "1.3"
+        write_ros1_bag(seq, n=4)
+    out = tmp_path / "out"
+    rc = cli.main(["evaluate-real", str(seq), "--range-cut", cut, "--holes", "blobs", "--strategies", "R",
+                   "--no-network", "--baselines", "nearest", "--out", str(out), "--mesh-samples", "500", *MAP_ARGS])
+    assert rc == 0, capsys.readouterr().err
+    data = json.loads((out / "results.json").read_text())
+    assert data["completion"]["nearest"]["n_pixels"] > 0
+    assert data["modes"]["blobs"]["completion"]["nearest"]["n_pixels"] > 0
+    assert data["reference"]["free_m3"] > 0 and data["strategies"]["R"]["correct_free_m3"] > 0

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from pdcmap.completion import completed_io as cio
 from pdcmap.completion.baselines import get_baseline
 from pdcmap.completion.metrics import CompletionMetrics
 from pdcmap.completion.sources import CompletedFolder, MethodCompletion
@@ -199,7 +200,9 @@ def test_bad_input_gives_clear_errors(tmp_path):
     with pytest.raises(DataError, match="camera pose"):
         evaluate_real(no_poses, map_config(), tmp_path / "c", methods, config=config(HideMode("range", 2.0)),
                       progress=False)
-    folder = CompletedFolder.__new__(CompletedFolder)  # any completion folder
+    cio.complete_sequence(seq, get_baseline("nearest"), tmp_path / "comp", info={"method": "nearest"},
+                          copy_source=False, progress=False)
+    folder = CompletedFolder(tmp_path / "comp")  # completions of the full frames
     with pytest.raises(ConfigError, match="saw the hidden depth"):
         evaluate_real(seq, map_config(), tmp_path / "d", methods, map_completion=folder,
                       config=config(HideMode("range", 2.0)), progress=False)
