@@ -183,7 +183,9 @@ def check_poses(sequence: Sequence) -> None:
 
 
 def scored_frames(n: int, stride: int, max_frames: int | None) -> list[int]:
-    """Indices of the frames whose completion is scored."""
+    """Indices of the frames whose completion is scored: every ``stride``-th, at most
+    ``max_frames`` (the frames :func:`~pdcmap.completion.evaluate.evaluate_completion`
+    takes with the same settings)."""
     idx = list(range(0, n, stride))
     return idx[:max_frames] if max_frames is not None else idx
 
@@ -247,20 +249,20 @@ def hidden_depth_scores(holes: CompletionMetrics, measured_pixels: CompletionMet
         coverage=_number(m["coverage"]), n_pixels=int(m["n_pixels"]), n_frames=int(m["n_frames"]),
         measured_rmse_m=_number(measured_pixels.result()["rmse"]), ms_per_frame=ms_per_frame,
         by_depth=[{"depth_m": b["depth_m"], **_depth_scores(b)} for b in by_depth],
-        histogram=error_histogram(errors, histogram_limit_m, max(1, int(round(2 * histogram_limit_m / HISTOGRAM_BIN_M)))),
+        histogram=error_histogram(errors, histogram_limit_m,
+                                  max(1, int(round(2 * histogram_limit_m / HISTOGRAM_BIN_M)))),
         reliability={"nominal": list(RELIABILITY_LEVELS),
                      "observed": [_number(v) for v in reliability_curve(errors, sigma)] if errors.size
                      else [None] * len(RELIABILITY_LEVELS)},
     )
 
 
-def score_completion(hidden: HiddenSequence, methods: Mapping[str, MethodCompletion], frames: list[int],
+def score_completion(hidden: HiddenSequence, methods: Mapping[str, MethodCompletion],
                      config: RealEvaluationConfig, progress: bool = True) -> dict[str, HiddenDepthScores]:
-    """Score every method on the hidden pixels of ``frames`` of ``hidden``."""
-    eval_config = CompletionEvalConfig(seed=config.seed, max_pixels=config.max_pixels,
-                                       depth_bins=config.depth_bins)
-    subset = _Frames(hidden, frames)
-    ev = evaluate_completion([subset], {name: src.completer for name, src in methods.items()}, eval_config,
+    """Score every method on the hidden pixels of the frames :func:`scored_frames` picks."""
+    eval_config = CompletionEvalConfig(seed=config.seed, max_pixels=config.max_pixels, stride=config.stride,
+                                       max_frames=config.max_frames, depth_bins=config.depth_bins)
+    ev = evaluate_completion([hidden], {name: src.completer for name, src in methods.items()}, eval_config,
                              progress=progress)
     out = {}
     for name, res in ev.methods.items():
@@ -268,32 +270,6 @@ def score_completion(hidden: HiddenSequence, methods: Mapping[str, MethodComplet
         out[name] = hidden_depth_scores(res.regions["holes"], res.regions["valid"], res.bin_metrics(), ms,
                                         config.histogram_limit_m)
     return out
-
-
-class _Frames(Sequence):
-    """Frames ``indices`` of a sequence, in order (the frames scored)."""
-
-    def __init__(self, base: Sequence, indices: list[int]):
-        self.base, self.indices = base, list(indices)
-        self.name, self.path = base.name, base.path
-
-    @property
-    def intrinsics(self):
-        return self.base.intrinsics
-
-    @property
-    def has_ground_truth(self) -> bool:
-        return self.base.has_ground_truth
-
-    @property
-    def location(self):
-        return self.base.location
-
-    def __len__(self) -> int:
-        return len(self.indices)
-
-    def load(self, index: int):
-        return self.base.load(self.indices[index])
 
 
 def map_scores(run: EvaluationResult, map_dir: Path, config: EvaluationConfig
@@ -411,7 +387,8 @@ def evaluate_real(sequence: Sequence, map_config: MapConfig | None, out_dir: str
             print(f"  {stats['hidden_pixels']} of {stats['measured_pixels']} measured pixels hidden "
                   f"({100 * stats['hidden_share']:.1f} %) in {stats['frames']} frames", flush=True)
         # 1. Completion scores.
-        fp = {"part": "completion", "sequence": str(hidden.name), "frames": len(sequence), "scored": frames,
+        fp = {"part": "completion", "sequence": str(hidden.name), "location": str(sequence.location),
+              "frames": len(sequence), "scored": frames,
               "mode": to_plain(mode), "hide": to_plain(config.hide), "seed": config.seed,
               "depth_bins": list(config.depth_bins), "max_pixels": config.max_pixels,
               "histogram_limit_m": config.histogram_limit_m,
@@ -420,7 +397,7 @@ def evaluate_real(sequence: Sequence, map_config: MapConfig | None, out_dir: str
         if done is not None:
             completion = _scores_from_json(done["completion"])
         elif methods:
-            completion = score_completion(hidden, methods, frames, config, progress)
+            completion = score_completion(hidden, methods, config, progress)
             _write_part(mode_dir / COMPLETION_FILE, fp,
                         {"completion": {n: s.to_json() for n, s in completion.items()}})
         else:
@@ -431,7 +408,8 @@ def evaluate_real(sequence: Sequence, map_config: MapConfig | None, out_dir: str
         # 2. Maps.
         if mode in mapped:
             map_dir = mode_dir / MAP_DIR
-            fp_map = {"part": "map", "sequence": str(hidden.name), "frames": len(sequence),
+            fp_map = {"part": "map", "sequence": str(hidden.name), "location": str(sequence.location),
+                      "frames": len(sequence),
                       "mode": to_plain(mode), "hide": to_plain(config.hide), "seed": config.seed,
                       "map": to_plain(map_config), "evaluation": to_plain(config.evaluation),
                       "completion": map_completion.description if map_completion is not None else None}

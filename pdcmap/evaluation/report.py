@@ -499,8 +499,8 @@ def _real_depth_table(name: str, mode: Mapping[str, Any]) -> tuple[list[str], li
     if not keep:
         return None
     head = ["Method"] + [f"{_bin_label(first[k]['depth_m'])} m" for k in keep]
-    rows = [[METHOD_LABELS.get(m, m)] + [f"{_fmt(c['by_depth'][k]['rmse_m'])} ({_pct(c['by_depth'][k]['within_2sigma'])})"
-                                         for k in keep] for m, c in completion.items()]
+    rows = [[METHOD_LABELS.get(m, m)] + [f"{_fmt(b[k]['rmse_m'])} ({_pct(b[k]['within_2sigma'])})" for k in keep]
+            for m, b in ((m, c["by_depth"]) for m, c in completion.items())]
     rows.append(["hidden pixels"] + [str(first[k]["n_pixels"]) for k in keep])
     return head, rows
 

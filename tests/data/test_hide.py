@@ -157,7 +157,8 @@ def test_grazing_hides_steep_surfaces_not_frontal_ones():
     h, w = intr.shape
     x = (np.arange(w) - intr.cx) / intr.fx
     n = np.array([np.sin(np.deg2rad(80.0)), 0.0, -np.cos(np.deg2rad(80.0))])
-    true = np.degrees(np.arccos(np.abs(x * n[0] + n[2]) / np.sqrt(1 + x**2 + ((np.arange(h) - intr.cy) / intr.fy)[:, None] ** 2)))
+    y = (np.arange(h) - intr.cy) / intr.fy
+    true = np.degrees(np.arccos(np.abs(x * n[0] + n[2]) / np.sqrt(1 + x**2 + y[:, None] ** 2)))
     assert ok.mean() > 0.35
     assert np.abs(np.degrees(incidence_angle(normals, intr)) - true)[ok].max() < 2.0
     frames = [Frame(rgb=np.zeros((120, 160, 3), np.uint8), depth=d, T_WC=np.eye(4), timestamp=float(k),
