@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import argparse
 
-from pdcmap.cli._common_args import check_at_least
+from pdcmap.cli._common_args import integer, positive_int, positive_real, seed_int
 from pdcmap.cli._mapping_args import (add_evaluation_options, add_mapping_options, evaluation_config,
                                       map_config_from_args, open_for_evaluation)
 from pdcmap.cli._tables import print_real_tables
+from pdcmap.cli.evaluate import MAX_MESH_SAMPLES
 from pdcmap.errors import ConfigError
 
 DEFAULT_BASELINES = "nearest,telea,ipbasic"
@@ -39,7 +40,7 @@ def add_parser(subparsers) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_evaluation_options(p, "R,RC")
     g = p.add_argument_group("hiding depth")
-    g.add_argument("--range-cut", type=float, action="append", default=[], metavar="D",
+    g.add_argument("--range-cut", type=positive_real, action="append", default=[], metavar="D",
                    help="hide every measurement beyond D m (repeatable: --range-cut 2 --range-cut 3)")
     g.add_argument("--transplant", action="store_true",
                    help="hide the pixels that another frame of the sequence (drawn at random, at least a "
@@ -49,12 +50,12 @@ def add_parser(subparsers) -> None:
     g.add_argument("--map-modes", default="all", metavar="LIST",
                    help="hide modes to build maps for (names such as range2m, transplant; 'all' (default) "
                         "or 'none' for completion scores only)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the hide masks and of the mesh sampling")
-    p.add_argument("--mesh-samples", type=int, default=100_000, metavar="N",
-                   help="points sampled on the reference mesh (default 100000)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the hide masks and of the mesh sampling")
+    p.add_argument("--mesh-samples", type=integer(at_least=1, at_most=MAX_MESH_SAMPLES), default=100_000,
+                   metavar="N", help="points sampled on the reference mesh (default 100000)")
     s = p.add_argument_group("completion scores")
-    s.add_argument("--stride", type=int, default=1, metavar="N", help="score every N-th frame (default 1)")
-    s.add_argument("--score-frames", type=int, default=None, metavar="N",
+    s.add_argument("--stride", type=positive_int, default=1, metavar="N", help="score every N-th frame (default 1)")
+    s.add_argument("--score-frames", type=positive_int, default=None, metavar="N",
                    help="score at most N frames (after --stride)")
     s.add_argument("--baselines", default=DEFAULT_BASELINES, metavar="LIST",
                    help=f"classical baselines to score (default {DEFAULT_BASELINES}; 'none' for none)")
@@ -101,9 +102,6 @@ def run(args: argparse.Namespace) -> int:
                           "depth); give --checkpoint or --method")
     if args.checkpoint is not None and args.method is not None:
         raise ConfigError("give only one of --checkpoint and --method")
-    check_at_least(args.stride, "--stride", 1)
-    if args.score_frames is not None:
-        check_at_least(args.score_frames, "--score-frames", 1)
     modes = hide_modes_from_args(args)
     sequence = open_for_evaluation(args)
     evaluation = evaluation_config(args)

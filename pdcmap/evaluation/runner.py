@@ -10,6 +10,19 @@ its per-frame CSV.
 Checkpoints live in ``OUT/checkpoint/``: one map file per track, named by the next
 frame to integrate, and ``state.json`` (written last, atomically) pointing at them. A
 kill at any moment leaves ``state.json`` naming a complete, consistent set of files.
+The state holds the settings of the run and a digest of every integrated frame
+(:func:`pdcmap.data.frame.frame_digest` of what the maps were built from: depth, pose
+and timestamp, colour when a completion method runs on the frames, ground-truth depth
+for the reference map); a resume re-reads those frames and refuses a sequence that
+changed since.
+
+Frames whose measurements miss the map cube (a wrong pose, a misplaced ``--origin``;
+:func:`~pdcmap.evaluation.frame_fusion.outside_map`), and, when a strategy other than
+``R`` is mapped, frames with too little raw depth for their completion to be trusted
+(:func:`~pdcmap.evaluation.frame_fusion.raw_depth_problem`), are warned about as they
+come (:class:`~pdcmap.data.imageio.DataWarning`, once per frame, the first
+:data:`MAX_FRAME_WARNINGS` frames of each kind) and in a summary at the end; a cube
+that misses most camera positions is also warned about before mapping starts.
 
 Completions come from a :class:`~pdcmap.completion.sources.CompletionSource`; each frame
 goes into each map through :mod:`pdcmap.evaluation.frame_fusion`.
@@ -20,18 +33,22 @@ from __future__ import annotations
 import json
 import shutil
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+import numpy as np
 from tqdm import tqdm
 
 from pdcmap.completion.sources import CachedCompletion, CompletionSource
-from pdcmap.data.frame import Frame, Sequence
+from pdcmap.data.frame import Frame, Sequence, frame_digest
+from pdcmap.data.imageio import DataWarning
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.evaluation.compare import FREE_PROB_EVALUATED
-from pdcmap.evaluation.frame_fusion import GROUND_TRUTH, check_frame_pose, fused_inputs, integrate_fused
-from pdcmap.evaluation.fusion import NEEDS_COMPLETION, FusionConfig, check_strategy
+from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, prob_to_log_odds
+from pdcmap.evaluation.frame_fusion import (GROUND_TRUTH, check_frame_pose, describe_cube, fused_inputs,
+                                            integrate_fused, outside_map, raw_depth_problem)
+from pdcmap.evaluation.fusion import MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusionConfig, check_strategy
 from pdcmap.evaluation.outputs import write_records_csv
 from pdcmap.evaluation.results import FrameRecord
 from pdcmap.io_utils import atomic_write_text, to_plain
@@ -41,12 +58,53 @@ __all__ = ["GROUND_TRUTH", "FrameRecord", "MapperResult", "SequenceMapper", "map
 
 STATE_FILE = "state.json"
 CHECKPOINT_DIR = "checkpoint"
-STATE_VERSION = 1
+STATE_VERSION = 2
+#: Frames with a problem (outside the map cube, too little raw depth) are warned about
+#: one by one up to this many of each kind (then only counted, and listed in the
+#: summary at the end).
+MAX_FRAME_WARNINGS = 10
+
+
+# The frame parts of the resume check, in words.
+_PART_WORDS = {"depth": "depth", "T_WC": "pose", "timestamp": "timestamp", "rgb": "colour",
+               "depth_gt": "ground-truth depth"}
+
+
+class _FrameWarnings:
+    """The frames of a run with one kind of problem: each warned about as it comes (the
+    first :data:`MAX_FRAME_WARNINGS`), all of them in a summary at the end."""
+
+    def __init__(self, location: Any, frames: Iterable[int] = ()):
+        self.location = location
+        self.frames = [int(k) for k in frames]
+
+    def note(self, index: int, frame: Frame, problem: str) -> None:
+        self.frames.append(int(index))
+        if len(self.frames) > MAX_FRAME_WARNINGS:
+            return
+        more = (" (further such frames are counted in the summary at the end)"
+                if len(self.frames) == MAX_FRAME_WARNINGS else "")
+        warnings.warn(f"{self.location}: frame {index} (timestamp {float(frame.timestamp):.6f}) {problem}{more}",
+                      DataWarning, stacklevel=4)
+
+    def summarise(self, n: int, what: str) -> None:
+        if not self.frames:
+            return
+        shown = ", ".join(str(k) for k in self.frames[:10]) + (", ..." if len(self.frames) > 10 else "")
+        warnings.warn(f"{self.location}: {len(self.frames)} of {n} frames {what.format(frames=shown)}",
+                      DataWarning, stacklevel=4)
 
 
 @dataclass
 class MapperResult:
-    """Maps and per-frame records of a finished run."""
+    """Maps and per-frame records of a finished run.
+
+    ``frames_outside`` lists the frames whose measurements missed the map cube
+    (:func:`~pdcmap.evaluation.frame_fusion.outside_map`), ``frames_sparse_depth``
+    those with too little raw depth for their completion to be trusted
+    (:func:`~pdcmap.evaluation.frame_fusion.raw_depth_problem`; only checked when a
+    strategy other than ``R`` is mapped).
+    """
 
     maps: dict[str, OccupancyMap]
     records: list[FrameRecord]
@@ -54,6 +112,8 @@ class MapperResult:
     frames: int = 0
     elapsed_s: float = 0.0
     resumed_from: int = 0
+    frames_outside: list[int] = field(default_factory=list)
+    frames_sparse_depth: list[int] = field(default_factory=list)
 
 
 #: ``on_step(index, frame, maps, extra)``: called after each frame (see :class:`SequenceMapper`).
@@ -87,6 +147,11 @@ class SequenceMapper:
     volume_every : int
         Record free/occupied volume every this many frames (and at the last frame);
         0 = never.
+    free_prob : float
+        Occupancy probability below which a voxel counts as free in the recorded volumes
+        (``FrameRecord.free_m3``); the protocols pass their
+        ``EvaluationConfig.evaluated_free_prob`` so that ``frames.csv`` and
+        ``results.json`` agree.
     progress : bool
         Show a tqdm progress bar.
     on_step : callable, optional
@@ -98,8 +163,9 @@ class SequenceMapper:
 
     def __init__(self, sequence: Sequence, tracks: Iterable[str], map_config: MapConfig, out_dir: str | Path,
                  completion: CompletionSource | None = None, fusion: FusionConfig | None = None,
-                 save_every: int = 50, volume_every: int = 1, progress: bool = True,
-                 on_step: StepHook | None = None, map_factory: Callable[[], OccupancyMap] | None = None,
+                 save_every: int = 50, volume_every: int = 1, free_prob: float = FREE_PROB_EVALUATED,
+                 progress: bool = True, on_step: StepHook | None = None,
+                 map_factory: Callable[[], OccupancyMap] | None = None,
                  map_loader: Callable[[Path], OccupancyMap] | None = None, fingerprint: dict | None = None):
         self.sequence = sequence
         self.tracks = list(tracks)
@@ -123,10 +189,18 @@ class SequenceMapper:
         self.completion = CachedCompletion(completion) if completion is not None else None
         self.save_every = int(save_every)
         self.volume_every = int(volume_every)
+        prob_to_log_odds(free_prob)  # raises ConfigError outside (0, 1)
+        self.free_prob = float(free_prob)
         self.progress = progress
         self.on_step = on_step
         self.map_factory = map_factory or _default_map_factory(map_config)
         self.map_loader = map_loader or OccupancyMap.load
+        # What the maps are built from, so what a resume must find unchanged.
+        self.digest_parts = ["depth", "T_WC", "timestamp"]
+        if needs:
+            self.digest_parts.append("rgb")  # a completion method reads the colour too
+        if GROUND_TRUTH in self.tracks:
+            self.digest_parts.append("depth_gt")
         self.fingerprint = {
             "version": STATE_VERSION,
             "tracks": self.tracks,
@@ -134,6 +208,8 @@ class SequenceMapper:
             "sequence": str(sequence.name),
             "map_config": to_plain(map_config),
             "fusion": to_plain(self.fusion),
+            "free_prob": self.free_prob,
+            "frame_digest_parts": self.digest_parts,
             "completion": completion.description if completion is not None and needs else None,
             **(fingerprint or {}),
         }
@@ -156,17 +232,29 @@ class SequenceMapper:
         except (OSError, json.JSONDecodeError) as exc:
             raise DataError(path, f"checkpoint state is unreadable ({exc}); delete "
                                   f"{self.checkpoint_dir} to start over") from None
-        if state.get("fingerprint") != json.loads(json.dumps(self.fingerprint)):
-            old = state.get("fingerprint", {})
-            diff = sorted(k for k in set(old) | set(self.fingerprint)
-                          if json.dumps(old.get(k)) != json.dumps(to_plain(self.fingerprint.get(k))))
+        problem = state_problem(state, self.tracks, len(self.sequence))
+        fingerprint = state.get("fingerprint") if isinstance(state, dict) else None
+        if isinstance(fingerprint, dict) and fingerprint != json.loads(json.dumps(self.fingerprint)):
+            diff = sorted(k for k in set(fingerprint) | set(self.fingerprint)
+                          if json.dumps(fingerprint.get(k)) != json.dumps(to_plain(self.fingerprint.get(k))))
             raise ConfigError(f"{path}: the checkpoint was made with other settings ({', '.join(diff)}); "
                               "run without --resume to start over")
+        if problem is not None:
+            raise DataError(path, f"checkpoint state is not one pdcmap wrote ({problem}); delete "
+                                  f"{self.checkpoint_dir} to start over")
         return state
 
     def save_checkpoint(self, next_frame: int, maps: dict[str, OccupancyMap], records: list[FrameRecord],
-                        extra: dict[str, Any]) -> None:
-        """Save every map, then atomically point ``state.json`` at them."""
+                        extra: dict[str, Any], frame_digests: list[str],
+                        frames_outside: list[int] | None = None,
+                        frames_sparse_depth: list[int] | None = None) -> None:
+        """Save every map, then atomically point ``state.json`` at them.
+
+        ``frame_digests`` are the :func:`~pdcmap.data.frame.frame_digest` of frames
+        ``0 .. next_frame - 1`` (of :attr:`digest_parts`), checked on resume;
+        ``frames_outside`` and ``frames_sparse_depth`` the frames so far that missed
+        the map cube or had too little raw depth.
+        """
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         old = self.read_state_files()
         files = {}
@@ -180,6 +268,9 @@ class SequenceMapper:
             "maps": files,
             "records": [r.__dict__ for r in records],
             "extra": extra,
+            "frame_digests": list(frame_digests[:next_frame]),
+            "frames_outside": [int(k) for k in frames_outside or [] if k < next_frame],
+            "frames_sparse_depth": [int(k) for k in frames_sparse_depth or [] if k < next_frame],
         }
         atomic_write_text(self._state_path(), json.dumps(to_plain(state)))
         for fname in old:
@@ -200,6 +291,52 @@ class SequenceMapper:
         except (OSError, json.JSONDecodeError):
             return []
 
+    def check_integrated_frames(self, state: dict) -> list[str]:
+        """The digests of the frames the checkpoint ``state`` integrated, after checking
+        that the sequence still holds those frames.
+
+        Raises
+        ------
+        DataError
+            A frame before the checkpoint's next frame differs from the one integrated
+            (the sequence was regenerated or edited since), or the state lacks digests.
+        """
+        start = int(state["next_frame"])
+        digests = state.get("frame_digests")
+        if not isinstance(digests, list) or len(digests) != start:
+            raise DataError(self._state_path(), "the checkpoint does not record the frames it integrated; "
+                                                f"run without --resume to start over (or delete {self.checkpoint_dir})")
+        seq = self.sequence
+        frames = range(start)
+        if self.progress:
+            frames = tqdm(frames, unit="frame", desc="checking the integrated frames", dynamic_ncols=True)
+        for k in frames:
+            frame = seq[k]
+            if frame_digest(frame, self.digest_parts) != digests[k]:
+                words = [_PART_WORDS.get(p, p) for p in self.digest_parts]
+                raise DataError(seq.location,
+                                f"frame {k} (timestamp {float(frame.timestamp):.6f}) is not the frame the checkpoint "
+                                f"in {self.checkpoint_dir} integrated (its {', '.join(words[:-1])} or {words[-1]} "
+                                "changed: the sequence was changed since the run was interrupted); run without "
+                                "--resume to start over")
+        return list(digests)
+
+    # ------------------------------------------------------- frames outside the map
+    def warn_if_cube_misplaced(self) -> None:
+        """Warn before mapping when most camera positions lie outside the map cube."""
+        try:
+            positions = np.asarray(self.sequence.poses, dtype=np.float64).reshape(-1, 4, 4)[:, :3, 3]
+        except (TypeError, ValueError):  # a frame without a pose: check_frame_pose names it
+            return
+        positions = positions[np.all(np.isfinite(positions), axis=1)]
+        outside = int((~self.map_config.contains(positions)).sum())
+        if len(positions) and outside > len(positions) / 2:
+            m = np.median(positions, axis=0)
+            warnings.warn(f"{self.sequence.location}: {outside} of {len(positions)} camera positions (median at "
+                          f"({m[0]:.2f}, {m[1]:.2f}, {m[2]:.2f}) m) lie outside the map cube "
+                          f"{describe_cube(self.map_config)}: their frames will be lost; check the poses, "
+                          "--origin and --map-size", DataWarning, stacklevel=3)
+
     # ---------------------------------------------------------------- the loop
     def run(self, resume: bool = False) -> MapperResult:
         """Integrate the remaining frames; returns the final maps.
@@ -216,15 +353,23 @@ class SequenceMapper:
             raise DataError(seq.location, "the sequence has no frames")
         if self.completion is not None:
             self.completion.check(seq)
-        start, records, extra = 0, [], {}
+        start, records, extra, digests = 0, [], {}, []
+        outside, sparse = _FrameWarnings(seq.location), _FrameWarnings(seq.location)
         state = self.read_state() if resume else None
         if state is not None:
+            digests = self.check_integrated_frames(state)
             start = int(state["next_frame"])
+            outside = _FrameWarnings(seq.location, state.get("frames_outside", []))
+            sparse = _FrameWarnings(seq.location, state.get("frames_sparse_depth", []))
             maps = {name: self.map_loader(self.checkpoint_dir / state["maps"][name]) for name in self.tracks}
             records = [FrameRecord(**r) for r in state["records"]]
             extra = state.get("extra", {})
         else:
             maps = {name: self.map_factory() for name in self.tracks}
+        cube = describe_cube(self.map_config)
+        check_depth = any(t not in ("R", GROUND_TRUTH) for t in self.tracks)  # a completion or fill is used
+        if start < n:
+            self.warn_if_cube_misplaced()
         t0 = time.perf_counter()
         bar = None
         if self.progress:
@@ -235,6 +380,12 @@ class SequenceMapper:
                 frame = seq[i]
                 T = check_frame_pose(seq, i, frame)
                 intr = frame.intrinsics
+                reason = outside_map(self.map_config, frame.depth, T, intr)
+                if reason is not None:
+                    outside.note(i, frame, f"is outside the map ({reason} {cube}): its measurements are lost")
+                reason = raw_depth_problem(frame.depth) if check_depth else None
+                if reason is not None:
+                    sparse.note(i, frame, reason)
                 record_volume = self.volume_every > 0 and ((i + 1) % self.volume_every == 0 or i == n - 1)
                 for name in self.tracks:
                     fused = fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq)
@@ -244,21 +395,79 @@ class SequenceMapper:
                     if record_volume:
                         records.append(FrameRecord(
                             frame=i, timestamp=float(frame.timestamp), track=name,
-                            free_m3=float(maps[name].free_volume(FREE_PROB_EVALUATED)),
+                            free_m3=float(maps[name].free_volume(self.free_prob)),
                             occupied_m3=float(maps[name].occupied_volume()), integrate_ms=ms))
+                digests.append(frame_digest(frame, self.digest_parts))
                 if self.on_step is not None:
                     self.on_step(i, frame, maps, extra)
                 if bar is not None:
                     bar.update(1)
                 done = i + 1
                 if done < n and self.save_every and done % self.save_every == 0:
-                    self.save_checkpoint(done, maps, records, extra)
-            self.save_checkpoint(n, maps, records, extra)
+                    self.save_checkpoint(done, maps, records, extra, digests, outside.frames, sparse.frames)
+            self.save_checkpoint(n, maps, records, extra, digests, outside.frames, sparse.frames)
         finally:
             if bar is not None:
                 bar.close()
+        outside.summarise(n, f"fell outside the map cube {cube} (frames {{frames}}): their measurements are "
+                             "missing from the map; check the poses, --origin and --map-size")
+        sparse.summarise(n, "had too little valid raw depth for their completion to be trusted (frames {frames}; "
+                            f"< {100 * MIN_TRUSTED_VALID_SHARE:g} % of their pixels, or none: those are integrated "
+                            "as R, not at all)")
         return MapperResult(maps=maps, records=records, extra=extra, frames=n,
-                            elapsed_s=time.perf_counter() - t0, resumed_from=start)
+                            elapsed_s=time.perf_counter() - t0, resumed_from=start, frames_outside=outside.frames,
+                            frames_sparse_depth=sparse.frames)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+#: The type check of each :class:`FrameRecord` field as ``state.json`` holds it.
+_RECORD_FIELDS: dict[str, Callable[[Any], bool]] = {
+    "frame": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+    "timestamp": _is_number, "track": lambda v: isinstance(v, str),
+    "free_m3": _is_number, "occupied_m3": _is_number, "integrate_ms": _is_number,
+}
+
+
+def state_problem(state: Any, tracks: list[str], n_frames: int) -> str | None:
+    """What is wrong with a checkpoint's ``state.json`` content for a run of ``tracks``
+    over ``n_frames`` frames, in words; None when nothing is.
+
+    A state names the next frame to integrate (0..``n_frames``), one map file per
+    track, the per-frame records so far (each a :class:`FrameRecord` of a frame before
+    the next one, of one of the tracks) and an ``extra`` dict.
+    """
+    if not isinstance(state, dict):
+        return f"a JSON {type(state).__name__}, not an object"
+    missing = [k for k in ("fingerprint", "next_frame", "maps", "records") if k not in state]
+    if missing:
+        return f"no {', '.join(repr(k) for k in missing)}"
+    if not isinstance(state["fingerprint"], dict):
+        return "'fingerprint' is not an object"
+    nxt = state["next_frame"]
+    if not (isinstance(nxt, int) and not isinstance(nxt, bool) and 0 <= nxt <= n_frames):
+        return f"'next_frame' is {nxt!r}, not a frame number from 0 to {n_frames}"
+    maps = state["maps"]
+    if not isinstance(maps, dict):
+        return "'maps' is not an object"
+    for track in tracks:
+        if not isinstance(maps.get(track), str) or not maps[track]:
+            return f"'maps' names no file for {track!r}"
+    if not isinstance(state["records"], list):
+        return "'records' is not a list"
+    for k, record in enumerate(state["records"]):
+        if not isinstance(record, dict) or set(record) != set(_RECORD_FIELDS):
+            return f"record {k} does not have the fields {', '.join(_RECORD_FIELDS)}"
+        bad = [name for name, ok in _RECORD_FIELDS.items() if not ok(record[name])]
+        if bad:
+            return f"record {k} has a bad {', '.join(bad)}"
+        if record["frame"] >= nxt or record["track"] not in tracks:
+            return f"record {k} is of frame {record['frame']}, track {record['track']!r}: not of this run so far"
+    if not isinstance(state.get("extra", {}), dict):
+        return "'extra' is not an object"
+    return None
 
 
 def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_dir: str | Path,
@@ -266,7 +475,8 @@ def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_d
                  save_every: int = 50, resume: bool = False, progress: bool = True,
                  map_factory: Callable[[], OccupancyMap] | None = None,
                  map_loader: Callable[[Path], OccupancyMap] | None = None,
-                 on_step: StepHook | None = None, keep_checkpoint: bool = False) -> MapperResult:
+                 on_step: StepHook | None = None, keep_checkpoint: bool = False,
+                 free_prob: float = FREE_PROB_EVALUATED) -> MapperResult:
     """Map ``sequence`` with one strategy; writes ``OUT/map.pdcmap`` and ``OUT/frames.csv``.
 
     Parameters
@@ -285,6 +495,9 @@ def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_d
     keep_checkpoint : bool
         Keep ``OUT/checkpoint/`` after the run (default: delete it once ``map.pdcmap``
         is written).
+    free_prob : float
+        Threshold of the free volume recorded in ``frames.csv`` (DESIGN §3.7's
+        evaluated threshold by default).
 
     Returns
     -------
@@ -293,7 +506,8 @@ def map_sequence(sequence: Sequence, strategy: str, map_config: MapConfig, out_d
     """
     out_dir = Path(out_dir)
     mapper = SequenceMapper(sequence, [strategy], map_config, out_dir, completion=completion,
-                            fusion=fusion, save_every=save_every, volume_every=1, progress=progress,
+                            fusion=fusion, save_every=save_every, volume_every=1, free_prob=free_prob,
+                            progress=progress,
                             on_step=on_step, map_factory=map_factory, map_loader=map_loader)
     result = mapper.run(resume=resume)
     result.maps[strategy].save(out_dir / "map.pdcmap")

@@ -35,6 +35,13 @@ def test_complete_cli_writes_a_readable_completion(tmp_path, holey_layout, capsy
     assert cli.main(["complete", str(holey_layout), "--out", str(out), "--method", "ipbasic",
                      "--no-progress"]) == 0
     assert "4 kept from an earlier run" in capsys.readouterr().out
+    # A truncated image is computed again, and the run says so.
+    damaged = sorted((out / "depth_completed").glob("*.png"))[2]
+    damaged.write_bytes(damaged.read_bytes()[:100])
+    assert cli.main(["complete", str(holey_layout), "--out", str(out), "--method", "ipbasic",
+                     "--no-progress"]) == 0
+    assert "3 kept from an earlier run; 1 redone (output damaged: 1)" in capsys.readouterr().out
+    assert read_completion(out).load_completion(2)[0].shape == (48, 64)
     # Another method into the same folder is a one-line error, not a traceback.
     rc = cli.main(["complete", str(holey_layout), "--out", str(out), "--method", "telea", "--no-progress"])
     err = capsys.readouterr().err
@@ -99,6 +106,20 @@ def test_complete_and_eval_with_a_checkpoint(tmp_path, holey_layout, tiny_checkp
     rc = cli.main(["complete", str(holey_layout), "--out", str(tmp_path / "x"),
                    "--checkpoint", str(tmp_path / "missing.pt")])
     assert rc == 2 and "missing.pt" in capsys.readouterr().err
+
+
+def test_complete_refuses_a_corrupt_checkpoint(tmp_path, holey_layout, tiny_checkpoint, capsys):
+    data = bytearray(tiny_checkpoint.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 64] = bytes(b ^ 0xFF for b in data[middle:middle + 64])
+    flipped = tmp_path / "flipped.pt"
+    flipped.write_bytes(bytes(data))
+    out = tmp_path / "o"
+    rc = cli.main(["complete", str(holey_layout), "--out", str(out), "--checkpoint", str(flipped),
+                   "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "flipped.pt" in err and "corrupt" in err
+    assert not (out / "depth_completed").exists()
 
 
 def test_show_draws_the_completion_panel(tmp_path, holey_layout, capsys):

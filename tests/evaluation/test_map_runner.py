@@ -182,3 +182,146 @@ def test_completion_folder_of_another_resolution_is_a_data_error(tmp_path, room)
     cfg = map_config()
     with pytest.raises(DataError, match="20x15.*40x30"):
         map_sequence(room, "C", cfg, tmp_path / "out", completion=folder, progress=False)
+
+
+def _interrupted_map(seq, out, strategy="R", **kwargs):
+    def kill_at_5(i, frame, maps, extra):
+        if i == 4:  # frames 0..4 integrated, last checkpoint after frame 2
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        map_sequence(seq, strategy, map_config(), out, save_every=3, progress=False, on_step=kill_at_5, **kwargs)
+
+
+def test_resume_refuses_a_sequence_changed_since_the_checkpoint(tmp_path, room):
+    _interrupted_map(room, tmp_path)
+    regenerated = room_sequence(8, seed=1)  # same poses and timestamps, other depth
+    with pytest.raises(DataError, match="frame 0 .*changed.* without --resume") as info:
+        map_sequence(regenerated, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
+    assert "room" in str(info.value)
+    # One pose moved in the integrated part is caught as well ...
+    T = room[1].T_WC.copy()
+    T[0, 3] += 0.5
+    moved = _with_pose(room, 1, T)
+    moved.name = "room"
+    with pytest.raises(DataError, match="frame 1 "):
+        map_sequence(moved, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
+    # ... while a change after the checkpoint is simply mapped, and the same frames resume.
+    later = _with_pose(room, 6, T)
+    later.name = "room"
+    assert map_sequence(later, "R", map_config(), tmp_path, save_every=3, resume=True,
+                        progress=False).resumed_from == 3
+
+
+def test_resume_with_completion_covers_the_colour(tmp_path, room):
+    completion = OracleCompletion()
+    _interrupted_map(room, tmp_path, "RC", completion=completion)
+    frames = [room[i] for i in range(len(room))]
+    frames[2] = replace(frames[2], rgb=255 - frames[2].rgb)
+    with pytest.raises(DataError, match="frame 2 "):
+        map_sequence(InMemorySequence(frames, name="room"), "RC", map_config(), tmp_path, completion=completion,
+                     save_every=3, resume=True, progress=False)
+
+
+def test_frames_outside_the_map_are_warned_about(tmp_path, room):
+    from pdcmap.data.imageio import DataWarning
+
+    # An outlier pose: the camera 1e6 m away, every point of the frame outside the cube.
+    T = room[3].T_WC.copy()
+    T[0, 3] += 1e6
+    seq = _with_pose(room, 3, T)
+    with pytest.warns(DataWarning) as caught:
+        result = map_sequence(seq, "R", map_config(), tmp_path / "a", progress=False)
+    messages = [str(w.message) for w in caught]
+    assert sum("frame 3 " in m and "outside the map" in m for m in messages) == 1  # once, not per track
+    assert any("1 of 8 frames" in m and "outside the map" in m for m in messages)  # the summary
+    assert result.frames_outside == [3]
+    # A cube placed far from the cameras: warned before mapping, and every frame counted.
+    far = replace(map_config(), origin=(1000.0, 1000.0, 1000.0))
+    with pytest.warns(DataWarning) as caught:
+        result = map_sequence(room, "R", far, tmp_path / "b", progress=False)
+    messages = [str(w.message) for w in caught]
+    assert any("8 of 8 camera positions" in m for m in messages)
+    assert any("8 of 8 frames" in m for m in messages)
+    assert result.frames_outside == list(range(8))
+    assert result.maps["R"].free_volume(0.0004) == 0
+
+
+def test_frames_inside_the_map_give_no_warning(tmp_path, room):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = map_sequence(room, "R", map_config(), tmp_path, progress=False)
+    assert result.frames_outside == []
+
+
+def test_frames_without_raw_depth_invent_no_free_space(tmp_path, room):
+    from pdcmap.data.imageio import DataWarning
+
+    # Two frames with no valid raw depth (a covered lens), one with 2 % valid pixels.
+    frames = [room[i] for i in range(len(room))]
+    for k in (2, 5):
+        frames[k] = replace(frames[k], depth=np.zeros_like(frames[k].depth))
+    sparse = np.zeros_like(frames[6].depth)
+    sparse[:, :1] = frames[6].depth[:, :1]  # one column of 40: 2.5 %
+    frames[6] = replace(frames[6], depth=sparse)
+    seq = InMemorySequence(frames, name="room")
+    completion = OracleCompletion()
+    with pytest.warns(DataWarning) as caught:
+        result = map_sequence(seq, "RC", map_config(), tmp_path / "rc", completion=completion, progress=False)
+    messages = [str(w.message) for w in caught]
+    assert sum("frame 2 " in m and "no valid raw depth" in m for m in messages) == 1
+    assert any("frame 6 " in m and "2.5 % of its pixels" in m for m in messages)
+    assert any("3 of 8 frames" in m for m in messages)
+    assert result.frames_sparse_depth == [2, 5, 6]
+    assert completion.calls == 6  # not asked for the frames without depth
+    # The frames without depth add nothing: the map equals one built without them.
+    kept = InMemorySequence([frames[i] for i in range(8) if i not in (2, 5)], name="room")
+    with pytest.warns(DataWarning):
+        alone = map_sequence(kept, "RC", map_config(), tmp_path / "kept", completion=OracleCompletion(),
+                             progress=False)
+    assert result.maps["RC"].free_volume(0.0004) == pytest.approx(alone.maps["RC"].free_volume(0.0004))
+
+
+# ----------------------------------------------------------------- hand-edited checkpoint state
+def _killed_run(tmp_path, room):
+    """A run killed after frame 4 of 8, its checkpoint (after frame 3) left in ``tmp_path``."""
+    def kill_at_5(i, frame, maps, extra):
+        if i == 4:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        map_sequence(room, "R", map_config(), tmp_path, save_every=3, progress=False, on_step=kill_at_5)
+    return tmp_path / "checkpoint" / "state.json"
+
+
+@pytest.mark.parametrize("edit, problem", [
+    (lambda s: s.pop("records"), "no 'records'"),
+    (lambda s: s.pop("maps"), "no 'maps'"),
+    (lambda s: s.update(next_frame="3"), "'next_frame' is '3'"),
+    (lambda s: s.update(next_frame=99), "not a frame number from 0 to 8"),
+    (lambda s: s.update(maps={"RC": "map0_000003.pdcmap"}), "names no file for 'R'"),
+    (lambda s: s.update(records={}), "'records' is not a list"),
+    (lambda s: s["records"][1].pop("free_m3"), "record 1 does not have the fields"),
+    (lambda s: s["records"][2].update(occupied_m3="lots"), "record 2 has a bad occupied_m3"),
+    (lambda s: s["records"][0].update(frame=7), "record 0 is of frame 7"),
+    (lambda s: s.update(extra=[]), "'extra' is not an object"),
+])
+def test_a_hand_edited_state_is_a_data_error(tmp_path, room, edit, problem):
+    import json
+
+    path = _killed_run(tmp_path, room)
+    state = json.loads(path.read_text())
+    edit(state)
+    path.write_text(json.dumps(state))
+    with pytest.raises(DataError, match="checkpoint state is not one pdcmap wrote") as err:
+        map_sequence(room, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
+    assert problem in str(err.value) and str(path) in str(err.value) and "to start over" in str(err.value)
+
+
+def test_a_state_that_is_no_object_is_a_data_error(tmp_path, room):
+    path = _killed_run(tmp_path, room)
+    path.write_text("[1, 2, 3]")
+    with pytest.raises(DataError, match="a JSON list, not an object"):
+        map_sequence(room, "R", map_config(), tmp_path, save_every=3, resume=True, progress=False)
