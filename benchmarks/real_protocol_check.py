@@ -217,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--range-cut", type=float, default=3.0)
     p.add_argument("--margins", default="0,0.5,1,2")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--keep", action="store_true",
+                   help="keep the scenes OUT/real_protocol_check.json already has with the same settings")
     p.add_argument("--tables-only", action="store_true",
                    help="only rewrite the tables and the figure from OUT/real_protocol_check.json")
     args = p.parse_args(argv)
@@ -227,10 +229,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.tables_only:
         results = json.loads((out / "real_protocol_check.json").read_text())
     else:
+        done = json.loads((out / "real_protocol_check.json").read_text()) if (
+            args.keep and (out / "real_protocol_check.json").is_file()) else []
         results = []
         for scene in args.scenes:
-            results.append(check_scene(Path(scene), out / Path(scene).name, args.frames, args.voxel_size,
-                                       args.range_cut, margins, args.seed))
+            settings = {"scene": Path(scene).name, "voxel_size": args.voxel_size, "range_cut": args.range_cut}
+            earlier = [r for r in done if all(r[k] == v for k, v in settings.items())
+                       and (args.frames is None or r["frames"] == args.frames)
+                       and sorted(row["margin"] for row in r["rows"]) == sorted(margins)]
+            if earlier:
+                print(f"{settings['scene']}: kept from the earlier run", flush=True)
+                results.append(earlier[0])
+            else:
+                results.append(check_scene(Path(scene), out / Path(scene).name, args.frames, args.voxel_size,
+                                           args.range_cut, margins, args.seed))
             atomic_write_text(out / "real_protocol_check.json", json.dumps(results, indent=1))
     md = markdown(results)
     atomic_write_text(out / "real_protocol_check.md", md)

@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 import pdcmap.cli as cli
@@ -84,3 +86,37 @@ def test_evaluate_real_reads_tum_folders_and_ros_bags(tmp_path, kind, capsys):
     assert data["completion"]["nearest"]["n_pixels"] > 0
     assert data["modes"]["blobs"]["completion"]["nearest"]["n_pixels"] > 0
     assert data["reference"]["free_m3"] > 0 and data["strategies"]["R"]["correct_free_m3"] > 0
+
+
+def _tum_folder(root: Path) -> Path:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
+    from _readers_helpers import write_tum_folder
+
+    return write_tum_folder(root, n=4)["root"]
+
+
+def test_evaluate_real_refuses_real_folders_it_cannot_score_and_leaves_no_output(tmp_path, capsys):
+    """No poses, no valid depth, a cut beyond every depth: one line naming the problem,
+    exit 2, and no output folder left behind."""
+    no_poses = _tum_folder(tmp_path / "no_poses")
+    (no_poses / "groundtruth.txt").unlink()
+    empty = _tum_folder(tmp_path / "empty")
+    for png in (empty / "depth").glob("*.png"):
+        cv2.imwrite(str(png), np.zeros(cv2.imread(str(png), cv2.IMREAD_UNCHANGED).shape, np.uint16))
+    shallow = _tum_folder(tmp_path / "shallow")  # depth 2.0-2.13 m
+    cases = [(no_poses, "2.05", ["groundtruth.txt", "poses"]),
+             (empty, "2.05", ["too little real depth"]),
+             (shallow, "2.5", ["no measurement lies beyond 2.5 m", "deepest is 2.1"])]
+    for seq, cut, words in cases:
+        out = tmp_path / "out" / seq.name
+        rc = cli.main(["evaluate-real", str(seq), "--range-cut", cut, "--strategies", "R", "--no-network",
+                       "--baselines", "nearest", "--out", str(out), *MAP_ARGS])
+        err = capsys.readouterr().err
+        assert rc == 2, err
+        assert all(w in err for w in words) and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+        assert not out.exists()
+    # Out-of-range numbers are refused by the parser, naming the option.
+    for option, value in (("--range-cut", "0"), ("--range-cut", "nan"), ("--stride", "0"), ("--score-frames", "-1")):
+        with pytest.raises(SystemExit):
+            cli.main(["evaluate-real", str(shallow), "--range-cut", "2", option, value, "--out", str(tmp_path / "x")])
+        assert f"argument {option}" in capsys.readouterr().err
