@@ -184,7 +184,7 @@ def plot(results: list[dict], path: Path) -> Path:
         m = [row["margin"] for row in r["rows"]]
 
         def series(kind, total):
-            out = []
+            """RC's incorrect free space per margin (``total``: plus the part outside the reference)."""
             return [_true_incorrect(row[kind]["RC"]) if total else row[kind]["RC"]["incorrect_free_m3"]
                     for row in r["rows"]]
 
