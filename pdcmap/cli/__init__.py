@@ -45,6 +45,7 @@ COMMANDS = [
     "map",
     "evaluate",
     "discover",
+    "evaluate-real",
     "view",
     "demo",
 ]

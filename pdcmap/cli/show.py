@@ -40,7 +40,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="resolution in dots per inch (default 100)")
     p.add_argument("--method", default=None, metavar="NAME",
                    help="complete the frame on the fly and draw the completion panel: 'network' or a "
-                        "baseline (ipbasic, telea)")
+                        "baseline (ipbasic, nearest, telea)")
     p.add_argument("--checkpoint", default=None, metavar="PATH",
                    help="network checkpoint for the on-the-fly completion (implies --method network)")
     declare_outputs(p, out=("--out", FILE))
