@@ -348,7 +348,42 @@ class InMemorySequence(Sequence):
         return self._frames[0].depth_gt is not None
 
 
-class FirstFrames(Sequence):
+class DerivedSequence(Sequence):
+    """A view of another sequence (:attr:`base`) that changes its frames or their number
+    but keeps its camera, metadata, scene mesh and location (what errors name it by).
+
+    Subclasses set :attr:`base`, ``name`` and ``path`` and implement ``__len__`` and
+    ``load``; they override what they change (e.g. ``has_ground_truth``).
+    """
+
+    base: Sequence
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return self.base.intrinsics
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return self.base.has_ground_truth
+
+    @property
+    def depth_scale(self) -> float | None:  # type: ignore[override]
+        return self.base.depth_scale
+
+    @property
+    def meta(self) -> dict | None:  # type: ignore[override]
+        return self.base.meta
+
+    @property
+    def scene_mesh_path(self) -> Path | None:  # type: ignore[override]
+        return self.base.scene_mesh_path
+
+    @property
+    def location(self) -> Path | str:
+        return self.base.location
+
+
+class FirstFrames(DerivedSequence):
     """The first ``n`` frames of a sequence (:meth:`Sequence.first`): same name, path,
     intrinsics, metadata and scene mesh, shorter.
 
@@ -372,26 +407,6 @@ class FirstFrames(Sequence):
         self.n = min(int(n), len(sequence))
         self.name = sequence.name
         self.path = sequence.path
-
-    @property
-    def intrinsics(self) -> Intrinsics:
-        return self.base.intrinsics
-
-    @property
-    def has_ground_truth(self) -> bool:
-        return self.base.has_ground_truth
-
-    @property
-    def depth_scale(self) -> float | None:  # type: ignore[override]
-        return self.base.depth_scale
-
-    @property
-    def meta(self) -> dict | None:  # type: ignore[override]
-        return self.base.meta
-
-    @property
-    def scene_mesh_path(self) -> Path | None:  # type: ignore[override]
-        return self.base.scene_mesh_path
 
     def __len__(self) -> int:
         return self.n

@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from pdcmap.data.degrade import coherent_uniform_field, incidence_angle
-from pdcmap.data.frame import Frame, Intrinsics, Sequence
+from pdcmap.data.frame import DerivedSequence, Frame, Intrinsics, Sequence
 from pdcmap.errors import ConfigError, DataError
 
 #: The hide modes, in the order a report lists them.
@@ -296,7 +296,7 @@ def donor_index(n: int, index: int, rng: np.random.Generator, min_gap: int | Non
     return int(candidates[int(rng.integers(len(candidates)))])
 
 
-class HiddenSequence(Sequence):
+class HiddenSequence(DerivedSequence):
     """A sequence with some measured depth hidden: ``depth`` is the raw depth with the
     hidden pixels set to 0, ``depth_gt`` the full raw depth, ``extras["hidden"]`` the mask.
 
@@ -325,24 +325,12 @@ class HiddenSequence(Sequence):
         self.path = base.path
 
     @property
-    def intrinsics(self) -> Intrinsics:
-        return self.base.intrinsics
-
-    @property
     def has_ground_truth(self) -> bool:
         return True  # the full raw depth
 
     @property
-    def depth_scale(self) -> float | None:  # type: ignore[override]
-        return self.base.depth_scale
-
-    @property
-    def meta(self) -> dict | None:  # type: ignore[override]
-        return self.base.meta
-
-    @property
-    def location(self) -> Path | str:
-        return self.base.location
+    def scene_mesh_path(self) -> Path | None:  # type: ignore[override]
+        return None  # the base's ground truth is ignored
 
     def __len__(self) -> int:
         return len(self.base)

@@ -28,6 +28,14 @@ class FrameRecord:
     integrate_ms: float
 
 
+def _without_missing_ratio(scores: Any) -> dict[str, Any]:
+    """``scores`` as plain JSON, without ``correct_vs_R`` when there is no R to compare with."""
+    out = to_plain(scores)
+    if scores.correct_vs_R is None:
+        del out["correct_vs_R"]
+    return out
+
+
 @dataclass
 class StrategyScores:
     """One strategy's numbers at the end of ``evaluate``.
@@ -64,10 +72,7 @@ class StrategyScores:
     correct_vs_R: float | None = None
 
     def to_json(self) -> dict[str, Any]:
-        out = to_plain(self)
-        if self.correct_vs_R is None:
-            del out["correct_vs_R"]
-        return out
+        return _without_missing_ratio(self)
 
 
 @dataclass
@@ -337,10 +342,7 @@ class RealStrategyScores:
     correct_vs_R: float | None = None
 
     def to_json(self) -> dict[str, Any]:
-        out = to_plain(self)
-        if self.correct_vs_R is None:
-            del out["correct_vs_R"]
-        return out
+        return _without_missing_ratio(self)
 
 
 @dataclass
