@@ -587,3 +587,62 @@ def error_histogram(errors: np.ndarray, limit_m: float = 2.0, bins: int = 80) ->
     return {"edges_m": [round(float(e), 9) for e in edges], "share": share.tolist(),
             "below": float(np.mean(errors < -limit_m)) if n else 0.0,
             "above": float(np.mean(errors > limit_m)) if n else 0.0, "n": int(n)}
+
+
+#: Angular thresholds (degrees) of the surface-normal literature's "within t" shares.
+NORMAL_THRESHOLDS_DEG: tuple[float, ...] = (11.25, 22.5, 30.0)
+
+
+def normal_angle_deg(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Angle (degrees) between predicted and true surface normals, per pixel.
+
+    Parameters
+    ----------
+    pred, gt : ndarray, (..., 3)
+        Normals (need not be unit length); a zero vector has no direction.
+
+    Returns
+    -------
+    ndarray, (...) float64
+        In [0, 180]; NaN where either normal is zero or not finite.
+    """
+    pred = np.asarray(pred, dtype=np.float64)
+    gt = np.asarray(gt, dtype=np.float64)
+    if pred.shape != gt.shape or pred.shape[-1:] != (3,):
+        raise ValueError(f"normals must be (..., 3) arrays of one shape, got {pred.shape} and {gt.shape}")
+    norm = np.linalg.norm(pred, axis=-1) * np.linalg.norm(gt, axis=-1)
+    ok = np.isfinite(norm) & (norm > 0)
+    cos = np.einsum("...i,...i->...", np.nan_to_num(pred), np.nan_to_num(gt)) / np.where(ok, norm, 1.0)
+    return np.where(ok, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), np.nan)
+
+
+def normal_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None,
+                   thresholds_deg: tuple[float, ...] = NORMAL_THRESHOLDS_DEG) -> dict[str, float]:
+    """Angular error statistics of predicted normals over the pixels of ``mask``.
+
+    Pixels where either normal is undefined (zero) are left out; ``coverage`` is the
+    share of ``mask`` pixels with a true normal that the prediction covers.
+
+    Returns
+    -------
+    dict
+        ``mean_deg``, ``median_deg``, ``within_T`` (share with error < T degrees, for
+        each threshold, e.g. ``within_11.25``), ``pixels`` (counted), ``coverage``.
+    """
+    angle = normal_angle_deg(pred, gt)
+    has_gt = np.linalg.norm(np.nan_to_num(np.asarray(gt, np.float64)), axis=-1) > 0
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != angle.shape:
+            raise ValueError(f"mask has shape {mask.shape}, the normals {angle.shape}")
+        has_gt &= mask
+    values = angle[has_gt & np.isfinite(angle)]
+    out: dict[str, float] = {"pixels": int(values.size),
+                             "coverage": float(values.size / has_gt.sum()) if has_gt.any() else float("nan")}
+    if values.size == 0:
+        out.update({"mean_deg": float("nan"), "median_deg": float("nan")})
+        out.update({f"within_{t:g}": float("nan") for t in thresholds_deg})
+        return out
+    out.update({"mean_deg": float(values.mean()), "median_deg": float(np.median(values))})
+    out.update({f"within_{t:g}": float(np.mean(values < t)) for t in thresholds_deg})
+    return out

@@ -236,6 +236,38 @@ class CompletionPipeline:
         (sigma calibrated when the pipeline has a calibration)."""
         return [(d, s) for d, s, _ in self.complete_batch_with_bounds(rgbs, depths, (), batch_size)]
 
+    @torch.no_grad()
+    def auxiliary_outputs(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The normal and boundary networks' outputs for one frame, at its resolution.
+
+        Parameters
+        ----------
+        rgb : ndarray, (H, W, 3) uint8
+        depth : ndarray, (H, W)
+            Raw depth (m); 0 or NaN = no measurement.
+
+        Returns
+        -------
+        normals : ndarray, (H, W, 3) float32
+            Unit normals in the camera frame, as the completion network is fed them.
+        boundaries : ndarray, (H, W, 2) float32
+            Occlusion-boundary probabilities (the boundary classes of :class:`BoundaryNet`).
+        """
+        if not isinstance(self.module, PipelineModule):
+            raise ValueError("the auxiliary outputs need the torch pipeline (not an exported model)")
+        _check_pair(rgb, depth, None)
+        h, w = np.shape(depth)
+        scaled, padded = self.model_size(h, w)
+        rgb_t = pad_to(resize_rgb(rgb_to_tensor(np.asarray(rgb)[None]), scaled), padded).to(self.device)
+        depth_t = pad_to(resize_nearest(depth_to_tensor(np.asarray(depth, np.float32)[None]), scaled),
+                         padded).to(self.device)
+        normals, boundary = self.module.auxiliary(rgb_t, depth_t)
+        normals = resize_back(normals[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+        boundary = resize_back(boundary[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+        normals = torch.nn.functional.normalize(normals, dim=1, eps=1e-6)
+        return (normals[0].permute(1, 2, 0).numpy().astype(np.float32),
+                boundary[0].permute(1, 2, 0).numpy().astype(np.float32))
+
     def _require_calibration(self) -> Calibration:
         if self.calibration is None:
             raise ValueError("this model carries no calibration, so it gives no lower bound; fit one with "

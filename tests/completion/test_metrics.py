@@ -179,3 +179,32 @@ def test_error_histogram_shares_and_overflow():
     assert h["share"] == [0.0, 2 / 8, 3 / 8, 0.0]  # [-0.5, 0) holds -0.5 and -0.4; [0, 0.5) 0, 0.1, 0.1
     assert (h["below"], h["above"], h["n"]) == (1 / 8, 2 / 8, 8)
     assert sum(h["share"]) + h["below"] + h["above"] == pytest.approx(1.0)
+
+
+def test_normal_angles_hand_computed():
+    z = [0.0, 0.0, -1.0]
+    pred = np.array([[z, [0.0, 1.0, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, 0.0]]])  # 0, 90, 180 deg, undefined
+    gt = np.array([[z, z, z, z]])
+    angle = M.normal_angle_deg(pred, gt)
+    np.testing.assert_allclose(angle[0, :3], [0.0, 90.0, 180.0], atol=1e-6)
+    assert np.isnan(angle[0, 3])
+    tilted = np.array([0.0, np.sin(np.radians(10.0)), -np.cos(np.radians(10.0))])
+    assert M.normal_angle_deg(tilted, np.array(z)) == pytest.approx(10.0, abs=1e-6)
+    with pytest.raises(ValueError, match="normals"):
+        M.normal_angle_deg(np.ones((2, 3)), np.ones((3, 3)))
+
+
+def test_normal_metrics_pool_defined_pixels_only():
+    rng = np.random.default_rng(0)
+    gt = np.tile([0.0, 0.0, -1.0], (6, 1))
+    errors = np.array([5.0, 15.0, 25.0, 40.0])
+    pred = np.stack([[0.0, np.sin(np.radians(e)), -np.cos(np.radians(e))] for e in errors]
+                    + [[0.0, 0.0, 0.0], rng.normal(size=3)])  # undefined prediction, and one outside the mask
+    mask = np.array([True] * 5 + [False])
+    m = M.normal_metrics(pred, gt, mask)
+    assert m["pixels"] == 4 and m["coverage"] == pytest.approx(4 / 5)
+    assert m["mean_deg"] == pytest.approx(errors.mean(), abs=1e-6)
+    assert m["median_deg"] == pytest.approx(20.0, abs=1e-6)
+    assert (m["within_11.25"], m["within_22.5"], m["within_30"]) == (0.25, 0.5, 0.75)
+    empty = M.normal_metrics(pred, gt, np.zeros(6, bool))
+    assert empty["pixels"] == 0 and np.isnan(empty["mean_deg"])

@@ -106,3 +106,24 @@ def test_onnx_export_matches_torch(tmp_path):
     with torch.no_grad():
         d_t, s_t = pipe.module.completion(x)
     assert np.abs(d_c - d_t.numpy()).max() < 1e-3 and np.abs(s_c - s_t.numpy()).max() < 1e-3
+
+
+def test_auxiliary_outputs_at_input_resolution(pipe):
+    f = toy_frame(3, height=50, width=70)
+    normals, boundaries = pipe.auxiliary_outputs(f.rgb, f.depth)
+    assert normals.shape == (50, 70, 3) and boundaries.shape == (50, 70, 2)
+    assert normals.dtype == boundaries.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=-1), 1.0, atol=1e-4)
+    assert np.all((boundaries >= 0) & (boundaries <= 1))
+    # at the model's own resolution: exactly the normals the completion network is fed
+    g = toy_frame(4)
+    h, w = g.depth.shape
+    assert pipe.model_size(h, w) == ((h, w), (h, w))
+    rgb_t = torch.from_numpy(g.rgb).permute(2, 0, 1)[None].float() / 255.0
+    depth_t = torch.from_numpy(np.nan_to_num(g.depth))[None, None].float()
+    with torch.no_grad():
+        expected, _ = pipe.module.auxiliary(rgb_t, depth_t)
+    got, _ = pipe.auxiliary_outputs(g.rgb, g.depth)
+    np.testing.assert_allclose(got, expected[0].permute(1, 2, 0).numpy(), atol=1e-5)
+    with pytest.raises(ValueError):
+        pipe.auxiliary_outputs(f.rgb[:10], f.depth)
