@@ -6,6 +6,8 @@ pooled over the frames: the angular error of
 - ``network``: the shipped (or ``--checkpoint``) normal network, from RGB + raw depth;
 - ``raw depth``: plane fits to the raw depth (:func:`pdcmap.completion.geometry.depth_normals`),
   defined only on measured pixels whose neighbourhood is one flat surface;
+- ``raw depth, nearest fill``: the same, each pixel without a plane fit (holes included)
+  taking the normal of the nearest pixel with one (a baseline for hole normals);
 
 on measured pixels and on hole pixels (raw depth missing, ground truth present): mean and
 median error and the share within 11.25 / 22.5 / 30 degrees, with the share of pixels each
@@ -23,6 +25,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -32,6 +35,14 @@ from pdcmap.completion.metrics import normal_metrics  # noqa: E402
 from pdcmap.completion.pipeline import CompletionPipeline  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 from pdcmap.evaluation.fusion import valid_depth_mask  # noqa: E402
+
+
+def nearest_fill(normals: np.ndarray, defined: np.ndarray) -> np.ndarray:
+    """Every pixel takes the normal of the nearest ``defined`` pixel (zeros if none)."""
+    if not defined.any():
+        return np.zeros_like(normals)
+    _, (rows, cols) = ndimage.distance_transform_edt(~defined, return_indices=True)
+    return normals[rows, cols]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,8 +62,9 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"{path}: frame {i} has no ground-truth normals (a synthetic sequence is needed)")
             measured = valid_depth_mask(f.depth)
             regions = {"measured": measured, "holes": ~measured}
-            predictions = {"network": pipeline.auxiliary_outputs(f.rgb, f.depth)[0],
-                           "raw depth": depth_normals(np.where(measured, f.depth, 0), f.intrinsics)[0]}
+            fitted, defined = depth_normals(np.where(measured, f.depth, 0), f.intrinsics)
+            predictions = {"network": pipeline.auxiliary_outputs(f.rgb, f.depth)[0], "raw depth": fitted,
+                           "raw depth, nearest fill": nearest_fill(fitted, defined)}
             for method, normals in predictions.items():
                 for region, mask in regions.items():
                     # keep the pixels, pool them (every pixel of every frame weighs the same)
