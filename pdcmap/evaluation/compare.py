@@ -12,6 +12,9 @@ voxels an aligned cube of edge ``s`` at corner ``c`` is the contiguous code inte
 ``[morton(c), morton(c) + s^3)``. The free leaves of one map thus become a sorted set of
 disjoint intervals, and the voxel count of the intersection of two such sets is one
 linear merge (numba), whatever the leaf sizes on either side.
+
+:class:`FreeSpaceTracker` gives the same numbers for two maps as they are being built,
+recounting only the parts of the maps that changed since it was last asked.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from numba import njit
 
 from pdcmap.errors import ConfigError
 from pdcmap.mapping.sensor_model import probability_to_log_odds
+from pdcmap.mapping.volumes import BELOW, free_overlap
 
 #: Free-space probability thresholds of the protocol.
 FREE_PROB_EVALUATED = 0.0004
@@ -312,6 +316,41 @@ def compare_free_space(evaluated: Any, reference: Any, *,
         evaluated_free_m3=a.voxels * v3,
         reference_free_m3=b.voxels * v3,
     )
+
+
+class FreeSpaceTracker:
+    """Correct and incorrect free space of a map against a reference, kept up to date.
+
+    Gives exactly the numbers of :func:`compare_free_space` on the two maps as they are
+    now, but counts only what changed since the last call (the maps stamp the tiles they
+    change; :mod:`pdcmap.mapping.volumes`), so it can be asked after every frame. Tied
+    to these two map objects: a map loaded anew needs a new tracker.
+
+    Parameters
+    ----------
+    evaluated, reference : OccupancyMap
+        Maps on the same voxel grid.
+    evaluated_prob, reference_prob : float
+        Free-space probability thresholds (DESIGN §3.7: 0.04 % and 3 %).
+    """
+
+    def __init__(self, evaluated: Any, reference: Any, evaluated_prob: float = FREE_PROB_EVALUATED,
+                 reference_prob: float = FREE_PROB_REFERENCE):
+        check_same_grid(evaluated, reference)
+        self.evaluated = evaluated
+        self.reference = reference
+        self._evaluated_thr = prob_to_log_odds(evaluated_prob)
+        self._reference_thr = prob_to_log_odds(reference_prob)
+        self._both = free_overlap(evaluated, self._evaluated_thr, reference, self._reference_thr)
+
+    def comparison(self) -> FreeSpaceComparison:
+        """The comparison of the maps as they are now."""
+        both = self._both.voxels()
+        a = self.evaluated.volume_voxels(BELOW, self._evaluated_thr)
+        b = self.reference.volume_voxels(BELOW, self._reference_thr)
+        v3 = float(self.evaluated.voxel_size) ** 3
+        return FreeSpaceComparison(correct_free_m3=both * v3, incorrect_free_m3=(a - both) * v3,
+                                   evaluated_free_m3=a * v3, reference_free_m3=b * v3)
 
 
 def reference_intervals(reference: Any, reference_prob: float = FREE_PROB_REFERENCE) -> FreeIntervals:

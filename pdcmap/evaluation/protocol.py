@@ -31,14 +31,7 @@ import numpy as np
 from pdcmap.completion.sources import CompletionSource
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.evaluation.compare import (
-    FREE_PROB_EVALUATED,
-    FREE_PROB_REFERENCE,
-    compare_free_space,
-    free_volume_m3,
-    prob_to_log_odds,
-    reference_intervals,
-)
+from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, FREE_PROB_REFERENCE, FreeSpaceTracker, prob_to_log_odds
 from pdcmap.evaluation.fusion import STRATEGIES, FusionConfig, parse_strategies
 from pdcmap.evaluation.mesh_accuracy import as_mesh, mesh_accuracy, read_mesh
 from pdcmap.evaluation.outputs import safe_name, save_sections, write_curves_csv, write_mesh, write_records_csv
@@ -236,13 +229,17 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
                         "has no ground-truth depth (depth_gt): `pdcmap evaluate` needs a synthetic "
                         "sequence; use `pdcmap discover` for real data")
     strategies = list(config.strategies)
+    trackers: dict[str, FreeSpaceTracker] = {}
 
     def measure(maps: dict[str, OccupancyMap]) -> dict[str, Any]:
-        ref = reference_intervals(maps[GROUND_TRUTH], config.reference_free_prob)
-        row: dict[str, Any] = {"reference_free_m3": ref.volume_m3}
+        ref = maps[GROUND_TRUTH]
+        row: dict[str, Any] = {"reference_free_m3": ref.free_volume(config.reference_free_prob)}
         for name in strategies:
-            cmp = compare_free_space(maps[name], ref, evaluated_prob=config.evaluated_free_prob,
-                                     voxel_size=float(maps[name].voxel_size))
+            tracker = trackers.get(name)
+            if tracker is None or tracker.evaluated is not maps[name] or tracker.reference is not ref:
+                tracker = trackers[name] = FreeSpaceTracker(maps[name], ref, config.evaluated_free_prob,
+                                                            config.reference_free_prob)
+            cmp = tracker.comparison()
             row[name] = {"correct_free_m3": cmp.correct_free_m3, "incorrect_free_m3": cmp.incorrect_free_m3}
         return row
 
@@ -285,7 +282,7 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
             # penalises wrong surfaces but not missing ones.
             mesh_accuracy_eval_to_ref_m=accuracy(mesh, ref_mesh),
             scene_mesh_accuracy_m=accuracy(mesh, scene),
-            free_m3=free_volume_m3(maps[name], config.evaluated_free_prob),
+            free_m3=maps[name].free_volume(config.evaluated_free_prob),
             occupied_m3=float(maps[name].occupied_volume()),
             mesh_faces=int(len(mesh[1])),
             incorrect_share=incorrect / correct if correct > 0 else None,
@@ -349,7 +346,7 @@ def discover(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
     strategies = list(config.strategies)
 
     def measure(maps: dict[str, OccupancyMap]) -> dict[str, Any]:
-        return {name: free_volume_m3(maps[name], config.evaluated_free_prob) for name in strategies}
+        return {name: maps[name].free_volume(config.evaluated_free_prob) for name in strategies}
 
     mapper, run = _map_and_measure(
         sequence, strategies, map_config, out_dir, completion, config,

@@ -338,7 +338,10 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
+    tiles, bk_stamp = tree.changes
+    stamp = np.int32(meta[ot.M_STAMP])
     for i in range(levels.shape[0]):
+        ot.mark_changed(tiles, meta, levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
         nid = ot.find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta,
                                    levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
         order[0] = nid
@@ -357,6 +360,7 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
                         bk_o[bid, c] = o
                         bk_w[bid, c] = w
                     ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
+                    bk_stamp[bid] = stamp
                     continue
             mask = nd_u[m, ND_MASK]
             if mask != 255:
@@ -421,6 +425,7 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
         s = scale_for_depth(z, z_thresholds, max_scale)
         bid, new = ot.find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo,
                                          hkeys, hvals, meta, bx, by, bz, s)
+        tree.changes.blocks[bid] = meta[ot.M_STAMP]  # a new block: any cached view of its slot is stale
         bids[i] = bid
         nids[i] = bk_i[bid, BK_NODE]
 
@@ -597,6 +602,9 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    tiles, bk_stamp = tree.changes
+    meta = tree.meta
+    stamp = np.int32(meta[ot.M_STAMP])
     R, t = camera.R_CW, camera.t_CW
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     pcells, pinfo = pyramid
@@ -666,6 +674,8 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
                                             c * m, c * m + m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
                                             image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max)
         n_updates[ii] = cnt
+        bk_stamp[b] = stamp
+        ot.mark_changed(tiles, meta, BLOCK_LEVEL, bx, by, bz)
         ot.block_summary(bk_o, bk_w, bk_f, bk_i, b)
         nid = bk_i[b, BK_NODE]  # the level-3 node's summary is its block's
         nd_f[nid, ND_MAX] = bk_f[b, BK_MAX]
@@ -696,6 +706,9 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
                            split_coords[i, 1], split_coords[i, 2])
         if nid >= 0 and ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid,
                                      saturated):
+            # Pruning raises cells to the region's max o: a change of value.
+            ot.mark_changed(tree.changes.tiles, meta, split_levels[i], split_coords[i, 0], split_coords[i, 1],
+                            split_coords[i, 2])
             ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
                           hvals, meta, nid, w_max, stack)
 
@@ -788,6 +801,7 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
         Counts for diagnostics: valid pixels, FREE octants, voxel blocks, ...
     """
     clock = _Stopwatch(timings)
+    tree.begin_change()
     sensor = sensor_params(config.sensor, config.near_plane, config.far_plane)
     R_CW, t_CW = pose_world_to_camera(T_WC)
     intr = intrinsics_tuple(intrinsics)

@@ -28,6 +28,7 @@ from pdcmap.mapping.integrator import integrate_frame
 from pdcmap.mapping.mesh import mesh_map
 from pdcmap.mapping.octree import Octree
 from pdcmap.mapping.sensor_model import probability_to_log_odds
+from pdcmap.mapping.volumes import ABOVE, BELOW, VolumeCounter
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
 STATE_VERSION = 1
@@ -97,6 +98,7 @@ class OccupancyMap:
     def __init__(self, config: MapConfig | None = None):
         self.config = config if config is not None else MapConfig()
         self._tree = Octree(self.config.size_voxels)
+        self._volume_counters: dict[tuple[int, float], VolumeCounter] = {}
         self.frames_integrated = 0
         self.last_stats: dict = {}
         #: Set to a dict to collect (wall s, CPU s) per integration stage.
@@ -284,24 +286,48 @@ class OccupancyMap:
         out[rows, cols] = hits.astype(np.float32)
         return out
 
+    def volume_voxels(self, mode: int, threshold: float) -> int:
+        """Finest voxels of observed cells with o < ``threshold`` (``mode`` BELOW) or
+        o > ``threshold`` (ABOVE), counted exactly.
+
+        The count is kept up to date incrementally (:mod:`~pdcmap.mapping.volumes`):
+        the first call for a (mode, threshold) scans the map, later calls recount only
+        the parts that changed since, so asking after every frame is cheap.
+        """
+        key = (int(mode), float(threshold))
+        counter = self._volume_counters.get(key)
+        if counter is None or counter.trees[0] is not self._tree:
+            counter = self._volume_counters[key] = VolumeCounter(self._tree, *key)
+        return counter.voxels()
+
     def free_volume(self, prob_threshold: float = 0.5) -> float:
         """Observed volume (m^3) with occupancy probability below ``prob_threshold``.
 
         Coarse cells count at their true size. DESIGN §3.7 uses 0.0004 (evaluated maps)
-        and 0.03 (reference maps).
+        and 0.03 (reference maps). Incremental: see :meth:`volume_voxels`.
         """
         if not 0.0 < prob_threshold < 1.0:
             raise ValueError(f"prob_threshold must be in (0, 1), got {prob_threshold}")
         thr = probability_to_log_odds(prob_threshold)
-        return q.volume_voxels(self._tree.arrays(), thr, 0) * self.voxel_size ** 3
+        return self.volume_voxels(BELOW, thr) * self.voxel_size ** 3
 
     def occupied_volume(self) -> float:
         """Observed volume (m^3) with o > 0."""
-        return q.volume_voxels(self._tree.arrays(), 0.0, 1) * self.voxel_size ** 3
+        return self.volume_voxels(ABOVE, 0.0) * self.voxel_size ** 3
 
     def observed_volume(self) -> float:
         """Volume (m^3) of all observed space."""
-        return q.volume_voxels(self._tree.arrays(), np.inf, 0) * self.voxel_size ** 3
+        return self.volume_voxels(BELOW, np.inf) * self.voxel_size ** 3
+
+    @property
+    def change_stamp(self) -> int:
+        """Counter of the map's changes: incremented by every :meth:`integrate`."""
+        return self._tree.change_stamp
+
+    def changed_tiles(self, since: int) -> np.ndarray:
+        """Ids of the tiles (aligned cubes of 2^5 voxels) changed after ``change_stamp``
+        ``since`` (-1: all); see :class:`~pdcmap.mapping.octree.Changes`."""
+        return self._tree.changed_tiles(since)
 
     # ---------------------------------------------------------------- bulk outputs
     def leaves(self, observed_only: bool = True, lo=None, hi=None, merge: bool = True) -> Leaves:

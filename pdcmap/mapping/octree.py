@@ -18,8 +18,8 @@ creating structure never changes the map. Cells store o = L w and the count w (u
 w = 0 means unobserved, and then o = 0.
 
 Everything lives in flat NumPy arrays, handed to the numba kernels as one
-:class:`OctreeArrays` (the :class:`Nodes`, the :class:`Blocks`, the :class:`Index` and
-the counters ``meta``; see :meth:`Octree.arrays`). Nodes are found through a per-level
+:class:`OctreeArrays` (the :class:`Nodes`, the :class:`Blocks`, the :class:`Index`, the
+counters ``meta`` and the change stamps :class:`Changes`; see :meth:`Octree.arrays`). Nodes are found through a per-level
 index, dense for levels of at most 128^3 cells (8 MB for the block level of a 1024^3
 map), an open-addressing hash of (level, x, y, z) above that. Pools grow by doubling
 (``np.zeros`` pages are only committed when first written); freed nodes and blocks are
@@ -46,7 +46,12 @@ BK_X, BK_Y, BK_Z, BK_SCALE, BK_NODE, BK_UNOBS = 0, 1, 2, 3, 4, 5  # bk_i (int32)
 # Entries of the meta array (int64).
 M_N, M_K, M_NODES_HW, M_NODES_FREE, M_BLOCKS_HW, M_BLOCKS_FREE, M_HASH_LIVE, M_HASH_TOMB = range(8)
 M_NODES_LIVE, M_BLOCKS_LIVE = 8, 9
+# The change stamp (incremented by every integration) and the tile level (see Changes).
+M_STAMP, M_TILE_LEVEL = 10, 11
 META_SIZE = 16
+
+#: Level of the change tiles: aligned cubes of 2^TILE_LEVEL voxels (32, 4^3 blocks).
+TILE_LEVEL = 5
 
 DENSE_MAX_CELLS = 128 ** 3
 HASH_EMPTY = -1
@@ -122,17 +127,40 @@ class Index(NamedTuple):
     hvals: np.ndarray
 
 
+class Changes(NamedTuple):
+    """Where the map changed, by change stamp (derived bookkeeping, never saved).
+
+    Every integration first increments ``meta[M_STAMP]``, then writes that stamp
+    wherever it may change a value: into the tiles (aligned cubes of 2^t voxels,
+    t = ``meta[M_TILE_LEVEL]``) it touches and into the blocks whose cells it updates
+    (or creates), so that incremental queries (:mod:`~pdcmap.mapping.volumes`) recount
+    only what changed since they last looked.
+
+    Attributes
+    ----------
+    tiles : (S^3,) int32
+        Stamp of the last change in each tile, S = 2^(K - t) tiles a side; tile
+        (x, y, z) is entry (x S + y) S + z.
+    blocks : (b,) int32
+        Stamp of the last change of each block's cells.
+    """
+
+    tiles: np.ndarray
+    blocks: np.ndarray
+
+
 class OctreeArrays(NamedTuple):
     """All arrays of one octree, as the compiled kernels take them.
 
-    ``meta`` (``META_SIZE`` int64) holds the cube (``M_N`` voxels, ``M_K`` levels) and
-    the pools' and hash's counters (the other ``M_*`` entries).
+    ``meta`` (``META_SIZE`` int64) holds the cube (``M_N`` voxels, ``M_K`` levels),
+    the pools' and hash's counters and the change stamp (the other ``M_*`` entries).
     """
 
     nodes: Nodes
     blocks: Blocks
     index: Index
     meta: np.ndarray
+    changes: Changes
 
 
 # ------------------------------------------------------------------ the index
@@ -262,6 +290,25 @@ def child_coords(x, y, z, c):
 def child_index(x, y, z):
     """Octant index of a cell within its parent."""
     return ((x & 1) << 2) | ((y & 1) << 1) | (z & 1)
+
+
+@njit(cache=True)
+def mark_changed(tiles, meta, level, x, y, z):
+    """Stamp the tiles covering the cube (level, x, y, z) with the current change stamp."""
+    t = meta[M_TILE_LEVEL]
+    side = np.int64(1) << (meta[M_K] - t)
+    stamp = np.int32(meta[M_STAMP])
+    if level >= t:
+        e = np.int64(1) << (level - t)
+        x0, y0, z0 = np.int64(x) * e, np.int64(y) * e, np.int64(z) * e
+        for a in range(x0, x0 + e):
+            for b in range(y0, y0 + e):
+                row = (a * side + b) * side
+                for c in range(z0, z0 + e):
+                    tiles[row + c] = stamp
+    else:
+        sh = t - level
+        tiles[((np.int64(x) >> sh) * side + (np.int64(y) >> sh)) * side + (np.int64(z) >> sh)] = stamp
 
 
 @njit(cache=True, inline="always")
@@ -632,6 +679,9 @@ class Octree:
         self.meta = np.zeros(META_SIZE, dtype=np.int64)
         self.meta[M_N] = self.size_voxels
         self.meta[M_K] = k
+        self.tile_level = min(TILE_LEVEL, k)
+        self.meta[M_TILE_LEVEL] = self.tile_level
+        self.tile_stamp = np.zeros((1 << (k - self.tile_level)) ** 3, np.int32)
         self._alloc_nodes(max(16, node_capacity))
         self._alloc_blocks(max(16, block_capacity))
         _add_root(self.arrays())
@@ -653,10 +703,12 @@ class Octree:
         bk_f = np.zeros((cap, 2), np.float32)
         bk_i = np.full((cap, 6), -1, np.int32)
         bk_free = np.zeros(cap, np.int32)
+        bk_stamp = np.zeros(cap, np.int32)
         if old is not None:
             n = old[0].shape[0]
-            bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n] = old
+            bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n], bk_stamp[:n] = old
         self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free = bk_o, bk_w, bk_f, bk_i, bk_free
+        self.bk_stamp = bk_stamp
 
     def reserve(self, n_nodes: int, n_blocks: int) -> None:
         """Make room for ``n_nodes`` more nodes and ``n_blocks`` more blocks."""
@@ -669,7 +721,7 @@ class Octree:
         need = int(meta[M_BLOCKS_HW]) + max(0, n_blocks - int(meta[M_BLOCKS_FREE]))
         cap = self.bk_o.shape[0]
         if need > cap:
-            old = (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free)
+            old = (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free, self.bk_stamp)
             self.bk_o = self.bk_w = None  # let the old pool go as early as possible
             self._alloc_blocks(max(need, 2 * cap), old)
             del old
@@ -691,7 +743,23 @@ class Octree:
         """
         return OctreeArrays(Nodes(self.nd_f, self.nd_u, self.nd_i, self.nd_free),
                             Blocks(self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free),
-                            Index(self.dense, self.linfo, self.hkeys, self.hvals), self.meta)
+                            Index(self.dense, self.linfo, self.hkeys, self.hvals), self.meta,
+                            Changes(self.tile_stamp, self.bk_stamp))
+
+    # -- changes ---------------------------------------------------------------
+    @property
+    def change_stamp(self) -> int:
+        """The current change stamp (see :class:`Changes`)."""
+        return int(self.meta[M_STAMP])
+
+    def begin_change(self) -> int:
+        """Start a new change (an integration): increment and return the stamp."""
+        self.meta[M_STAMP] += 1
+        return int(self.meta[M_STAMP])
+
+    def changed_tiles(self, since: int) -> np.ndarray:
+        """Ids of the tiles changed after stamp ``since`` (int64, ascending; all for -1)."""
+        return np.flatnonzero(self.tile_stamp > since)
 
     # -- inspection ------------------------------------------------------------
     @property
@@ -717,12 +785,12 @@ class Octree:
     def nbytes(self, live: bool = False) -> int:
         """Bytes held by the pools and index (``live``: only live nodes and blocks)."""
         if not live:
-            nodes, blocks, index, meta = self.arrays()
-            return sum(a.nbytes for a in (*nodes, *blocks, *index, meta))
+            nodes, blocks, index, meta, changes = self.arrays()
+            return sum(a.nbytes for a in (*nodes, *blocks, *index, meta, *changes))
         per_node = sum(a.itemsize * (a.size // a.shape[0]) for a in (self.nd_f, self.nd_u, self.nd_i, self.nd_free))
         per_block = sum(a.itemsize * (a.size // a.shape[0])
-                        for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free))
-        index = self.dense.nbytes + self.hkeys.nbytes + self.hvals.nbytes
+                        for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free, self.bk_stamp))
+        index = self.dense.nbytes + self.hkeys.nbytes + self.hvals.nbytes + self.tile_stamp.nbytes
         return self.n_nodes * per_node + self.n_blocks * per_block + index
 
     # -- compact export / import (exact round trip) ----------------------------------

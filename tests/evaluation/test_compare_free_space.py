@@ -11,6 +11,7 @@ from pdcmap.errors import ConfigError
 from pdcmap.evaluation.compare import (
     FREE_PROB_EVALUATED,
     FREE_PROB_REFERENCE,
+    FreeSpaceTracker,
     compare_free_space,
     free_intervals,
     free_volume_m3,
@@ -175,3 +176,27 @@ def test_real_maps_match_a_dense_count(tmp_path):
         assert r.incorrect_free_m3 == pytest.approx((free_e & ~free_r).sum() * v3, rel=1e-9)
         assert r.evaluated_free_m3 == pytest.approx(m.free_volume(FREE_PROB_EVALUATED), rel=1e-9)
     assert coarse_seen
+
+
+def test_tracker_equals_the_full_comparison_after_every_frame(tmp_path):
+    """FreeSpaceTracker (incremental) gives compare_free_space's numbers bit for bit,
+    frame after frame."""
+    from _eval_scene import OracleCompletion, map_config, room_sequence
+
+    from pdcmap.evaluation.runner import GROUND_TRUTH, SequenceMapper
+
+    cfg = map_config(voxel_size=0.05)
+    tracks = [GROUND_TRUTH, "R", "RC-maxdepth"]
+    trackers, correct = {}, []
+
+    def check(i, frame, maps, extra):
+        for name in tracks[1:]:
+            if name not in trackers:
+                trackers[name] = FreeSpaceTracker(maps[name], maps[GROUND_TRUTH])
+            got = trackers[name].comparison()
+            assert got == compare_free_space(maps[name], maps[GROUND_TRUTH]), (i, name)
+            correct.append(got.correct_free_m3)
+
+    SequenceMapper(room_sequence(6), tracks, cfg, tmp_path, completion=OracleCompletion(), volume_every=0,
+                   progress=False, on_step=check).run()
+    assert len(correct) == 12 and correct[-1] > 0 and correct[-1] >= correct[1]
