@@ -126,15 +126,11 @@ def common_extent(maps: Iterable[OccupancyMap], axis: str) -> tuple[float, float
     u, v = {"x": (1, 2), "y": (0, 2), "z": (0, 1)}[axis]
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for m in maps:
-        leaves = m.leaves()
-        seen = np.asarray(leaves.observed, dtype=bool)
-        if not seen.any():
+        bounds = m.observed_bounds()
+        if bounds is None:
             continue
-        corner = np.asarray(leaves.coords, dtype=np.int64)[seen]
-        size = np.asarray(leaves.size, dtype=np.int64)[seen]
-        origin = np.asarray(m.origin, dtype=np.float64)
-        lo = np.minimum(lo, origin + corner.min(axis=0) * m.voxel_size)
-        hi = np.maximum(hi, origin + (corner + size[:, None]).max(axis=0) * m.voxel_size)
+        lo = np.minimum(lo, bounds[0])
+        hi = np.maximum(hi, bounds[1])
     if not np.all(np.isfinite(lo)):
         return None
     return (float(lo[u]), float(hi[u]), float(lo[v]), float(hi[v]))

@@ -75,8 +75,8 @@ def mesh_map(
     Parameters
     ----------
     occupancy_map : OccupancyMap
-        Needs ``leaves()``, ``dense_grid(lo, hi)``, ``origin``, ``voxel_size`` and
-        ``size_voxels``.
+        Needs ``leaves()`` (or ``occupied_leaves()``), ``dense_grid(lo, hi)``,
+        ``origin``, ``voxel_size`` and ``size_voxels``.
     lo, hi : (3,) float, optional
         World box (m) to mesh; default the bounding box of the observed leaves.
     chunk_voxels : int
@@ -96,7 +96,9 @@ def mesh_map(
     voxel_size = float(occupancy_map.voxel_size)
     map_origin = np.asarray(occupancy_map.origin, dtype=np.float64).reshape(3)
     size = np.broadcast_to(np.asarray(occupancy_map.size_voxels, dtype=np.int64), (3,))
-    leaves = occupancy_map.leaves()
+    # Only occupied leaves matter here; OccupancyMap lists them much faster than all leaves.
+    occupied_leaves = getattr(occupancy_map, "occupied_leaves", None)
+    leaves = occupied_leaves() if callable(occupied_leaves) else occupancy_map.leaves()
     log_odds = np.asarray(leaves.log_odds).reshape(-1)
     seen = np.asarray(leaves.observed, dtype=bool).reshape(-1)
     occupied = seen & (log_odds > 0)

@@ -349,6 +349,14 @@ class OccupancyMap:
         coords, size, log_odds, observed = q.leaves_arrays(self._tree.arrays(), observed_only, a, b, merge)
         return Leaves(coords, size, log_odds, observed, self.voxel_size, self.origin.copy())
 
+    def occupied_leaves(self) -> Leaves:
+        """The observed leaves with o > 0 (cells of blocks, not merged): the part of
+        :meth:`leaves` a mesh can be made of, much cheaper to list."""
+        a = np.zeros(3, np.int64)
+        b = np.full(3, self.size_voxels, np.int64)
+        coords, size, log_odds, observed = q.leaves_arrays(self._tree.arrays(), True, a, b, False, True)
+        return Leaves(coords, size, log_odds, observed, self.voxel_size, self.origin.copy())
+
     def observed_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(lo, hi) world box (m) of the observed space, or None if nothing is observed."""
         a, b = q.observed_bounds(self._tree.arrays())

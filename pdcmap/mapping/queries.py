@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from pdcmap.mapping import octree as ot
-from pdcmap.mapping.octree import (BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, ND_BLOCK, ND_LEVEL,
+from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, ND_BLOCK, ND_LEVEL,
                                    ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
 
 
@@ -90,8 +90,11 @@ def volume_voxels(tree, threshold, mode):
 
 
 @njit(cache=True, inline="always")
-def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi):
-    """Append leaf (x, y, z, e) if it touches [lo, hi); returns the new count."""
+def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi, occupied_only):
+    """Append leaf (x, y, z, e) if it touches [lo, hi) (and, with ``occupied_only``, is
+    observed with o > 0); returns the new count."""
+    if occupied_only and not (seen and o > 0.0):
+        return k
     if x >= hi[0] or y >= hi[1] or z >= hi[2] or x + e <= lo[0] or y + e <= lo[1] or z + e <= lo[2]:
         return k
     if fill:
@@ -104,7 +107,7 @@ def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi
 
 @njit(cache=True)
 def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi, fill, k,
-                  coords, size, log_odds, observed, val, obs, uni, stack):
+                  coords, size, log_odds, observed, val, obs, uni, stack, occupied_only):
     """Leaves of one block: its cells, merged into aligned uniform cubes if ``merge``.
 
     A cube of 2^l cells merges when all its cells hold the same o and are all observed
@@ -151,7 +154,7 @@ def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi
                     q = (a * n + bb) * n + c
                     if obs[q] or not observed_only:
                         k = _emit(k, fill, coords, size, log_odds, observed, x0 + a * ce, y0 + bb * ce,
-                                  z0 + c * ce, ce, val[q], obs[q], lo, hi)
+                                  z0 + c * ce, ce, val[q], obs[q], lo, hi, occupied_only)
         return k
     stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = levels, 0, 0, 0
     top = 1
@@ -168,7 +171,7 @@ def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi
             if obs[p] or not observed_only:
                 e = ce << lev
                 k = _emit(k, fill, coords, size, log_odds, observed, x0 + a * e, y0 + bb * e, z0 + c * e, e,
-                          val[p], obs[p], lo, hi)
+                          val[p], obs[p], lo, hi, occupied_only)
             continue
         for d in range(8):
             stack[top, 0] = lev - 1
@@ -192,7 +195,7 @@ def _node_misses_box(nd_i, nid, lo, hi):
 
 
 @njit(cache=True)
-def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed):
+def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed, occupied_only):
     """Count (fill=False) or write the leaves intersecting voxel box [lo, hi)."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
@@ -210,9 +213,11 @@ def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds,
         e = 1 << lv
         if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
             b = nd_i[nid, ND_BLOCK]
+            if occupied_only and bk_f[b, BK_MAX] <= 0.0:
+                continue  # no cell above 0
             s = bk_i[b, BK_SCALE]
             k = _block_leaves(bk_o, bk_w, b, 8 >> s, 1 << s, x * 8, y * 8, z * 8, observed_only, merge, lo, hi,
-                              fill, k, coords, size, log_odds, observed, val, obs, uni, stack)
+                              fill, k, coords, size, log_odds, observed, val, obs, uni, stack, occupied_only)
             continue
         w = nd_u[nid, ND_W]
         if observed_only and w == 0:
@@ -220,29 +225,36 @@ def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds,
         o = nd_f[nid, ND_O]
         mask = nd_u[nid, ND_MASK]
         if mask == 0:
-            k = _emit(k, fill, coords, size, log_odds, observed, x * e, y * e, z * e, e, o, w > 0, lo, hi)
+            k = _emit(k, fill, coords, size, log_odds, observed, x * e, y * e, z * e, e, o, w > 0, lo, hi,
+                      occupied_only)
             continue
         h = e >> 1
         for c in range(8):
             if mask & (1 << c):
                 continue
             cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
-            k = _emit(k, fill, coords, size, log_odds, observed, cx_ * h, cy_ * h, cz_ * h, h, o, w > 0, lo, hi)
+            k = _emit(k, fill, coords, size, log_odds, observed, cx_ * h, cy_ * h, cz_ * h, h, o, w > 0, lo, hi,
+                      occupied_only)
     return k
 
 
-def leaves_arrays(tree, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge: bool = True):
-    """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32, observed (N,) bool)."""
+def leaves_arrays(tree, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge: bool = True,
+                  occupied_only: bool = False):
+    """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32, observed (N,) bool).
+
+    With ``occupied_only`` only observed leaves with o > 0 are listed.
+    """
     lo = np.asarray(lo, np.int64)
     hi = np.asarray(hi, np.int64)
     e3 = np.zeros((0, 3), np.int64)
     e1 = np.zeros(0, np.int64)
-    n = _leaf_pass(tree, observed_only, merge, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_))
+    n = _leaf_pass(tree, observed_only, merge, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_),
+                   occupied_only)
     coords = np.empty((n, 3), np.int64)
     size = np.empty(n, np.int64)
     log_odds = np.empty(n, np.float32)
     observed = np.empty(n, np.bool_)
-    _leaf_pass(tree, observed_only, merge, lo, hi, True, coords, size, log_odds, observed)
+    _leaf_pass(tree, observed_only, merge, lo, hi, True, coords, size, log_odds, observed, occupied_only)
     return coords, size, log_odds, observed
 
 

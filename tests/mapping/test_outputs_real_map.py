@@ -170,3 +170,34 @@ def test_octomap_export_agrees_with_the_map(room_map, tmp_path):
             got[i] = 2 if tree.isNodeOccupied(node) else 1
     assert {0, 1, 2} <= set(expected.tolist())
     np.testing.assert_array_equal(got, expected)
+
+
+class _LeavesOnly:
+    """The map seen through the generic interface (``leaves()``, no ``occupied_leaves``)."""
+
+    def __init__(self, m):
+        self._m = m
+        self.voxel_size, self.origin, self.size_voxels = m.voxel_size, m.origin, m.size_voxels
+
+    def leaves(self):
+        return self._m.leaves()
+
+    def dense_grid(self, lo=None, hi=None):
+        return self._m.dense_grid(lo, hi)
+
+    def observed_bounds(self):
+        return self._m.observed_bounds()
+
+
+def test_mesh_from_occupied_leaves_equals_mesh_from_all_leaves(room_map):
+    occ = room_map.occupied_leaves()
+    assert len(occ) and occ.observed.all() and (occ.log_odds > 0).all()
+    every = room_map.leaves(merge=False)
+    keep = every.observed & (every.log_odds > 0)
+    assert len(occ) == int(keep.sum())
+    for chunk in (128, 24):  # one chunk, and many chunks with shared borders
+        v1, f1 = mesh_map(room_map, chunk_voxels=chunk)
+        v2, f2 = mesh_map(_LeavesOnly(room_map), chunk_voxels=chunk)
+        assert len(f1) > 100
+        np.testing.assert_array_equal(v1, v2)
+        np.testing.assert_array_equal(f1, f2)
