@@ -113,8 +113,14 @@ def mesh_accuracy(source: Any, target: Any, n_samples: int = 100_000, seed: int 
         Mean distance; NaN when either mesh is empty (no surface to measure).
     """
     sv, sf = as_mesh(source)
+    return mean_distance_to_mesh(sample_surface(sv, sf, n_samples, seed), target)
+
+
+def mean_distance_to_mesh(points: np.ndarray, target: Any) -> float:
+    """Mean distance (m) from ``points`` (N, 3) to the ``target`` mesh; NaN when there
+    are no points or the mesh has no triangles (:func:`mesh_accuracy` with the points
+    already sampled, to sample a mesh once for several targets)."""
     tv, tf = as_mesh(target)
-    points = sample_surface(sv, sf, n_samples, seed)
     if len(points) == 0 or len(tf) == 0:
         return math.nan
     return float(point_to_mesh_distance(points, tv, tf).mean())

@@ -33,7 +33,7 @@ from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, FREE_PROB_REFERENCE, FreeSpaceTracker, prob_to_log_odds
 from pdcmap.evaluation.fusion import STRATEGIES, FusionConfig, parse_strategies
-from pdcmap.evaluation.mesh_accuracy import as_mesh, mesh_accuracy, read_mesh
+from pdcmap.evaluation.mesh_accuracy import as_mesh, mean_distance_to_mesh, read_mesh, sample_surface
 from pdcmap.evaluation.outputs import safe_name, save_sections, write_curves_csv, write_mesh, write_records_csv
 from pdcmap.evaluation.results import (
     DiscoverCurves,
@@ -260,10 +260,15 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
     if scene_mesh is not None:
         scene = read_mesh(scene_mesh) if isinstance(scene_mesh, (str, Path)) else as_mesh(scene_mesh)
 
-    def accuracy(source: tuple[np.ndarray, np.ndarray], target: tuple[np.ndarray, np.ndarray] | None) -> float | None:
+    samples: dict[str, np.ndarray] = {}  # points on each mesh, sampled once (same seed, same points)
+
+    def accuracy(source_name: str, source: tuple[np.ndarray, np.ndarray],
+                 target: tuple[np.ndarray, np.ndarray] | None) -> float | None:
         if target is None:
             return None
-        return _finite_or_none(mesh_accuracy(source, target, config.mesh_samples, config.seed))
+        if source_name not in samples:
+            samples[source_name] = sample_surface(*source, config.mesh_samples, config.seed)
+        return _finite_or_none(mean_distance_to_mesh(samples[source_name], target))
 
     maps_dir = out_dir / MAPS_DIR
     maps_dir.mkdir(exist_ok=True)
@@ -277,11 +282,11 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
         scores[name] = StrategyScores(
             correct_free_m3=correct,
             incorrect_free_m3=incorrect,
-            mesh_accuracy_m=accuracy(ref_mesh, mesh),
+            mesh_accuracy_m=accuracy(GROUND_TRUTH, ref_mesh, mesh),
             # The other direction (points on this map's mesh to the reference mesh):
             # penalises wrong surfaces but not missing ones.
-            mesh_accuracy_eval_to_ref_m=accuracy(mesh, ref_mesh),
-            scene_mesh_accuracy_m=accuracy(mesh, scene),
+            mesh_accuracy_eval_to_ref_m=accuracy(name, mesh, ref_mesh),
+            scene_mesh_accuracy_m=accuracy(name, mesh, scene),
             free_m3=maps[name].free_volume(config.evaluated_free_prob),
             occupied_m3=float(maps[name].occupied_volume()),
             mesh_faces=int(len(mesh[1])),
@@ -290,7 +295,7 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
     maps[GROUND_TRUTH].save(maps_dir / "reference.pdcmap")
     reference = ReferenceScores(free_m3=final["reference_free_m3"],
                                 occupied_m3=float(maps[GROUND_TRUTH].occupied_volume()),
-                                scene_mesh_accuracy_m=accuracy(ref_mesh, scene),
+                                scene_mesh_accuracy_m=accuracy(GROUND_TRUTH, ref_mesh, scene),
                                 mesh_faces=int(len(ref_mesh[1])))
     if "R" in scores and scores["R"].correct_free_m3 > 0:
         r = scores["R"].correct_free_m3

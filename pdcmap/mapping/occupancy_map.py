@@ -352,10 +352,8 @@ class OccupancyMap:
     def occupied_leaves(self) -> Leaves:
         """The observed leaves with o > 0 (cells of blocks, not merged): the part of
         :meth:`leaves` a mesh can be made of, much cheaper to list."""
-        a = np.zeros(3, np.int64)
-        b = np.full(3, self.size_voxels, np.int64)
-        coords, size, log_odds, observed = q.leaves_arrays(self._tree.arrays(), True, a, b, False, True)
-        return Leaves(coords, size, log_odds, observed, self.voxel_size, self.origin.copy())
+        coords, size, log_odds = q.occupied_leaves(self._tree.arrays())
+        return Leaves(coords, size, log_odds, np.ones(size.shape[0], np.bool_), self.voxel_size, self.origin.copy())
 
     def observed_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(lo, hi) world box (m) of the observed space, or None if nothing is observed."""
@@ -387,7 +385,7 @@ class OccupancyMap:
             if (a >= b).any():
                 return (np.zeros((0, 0, 0), np.float32), np.zeros((0, 0, 0), bool), self.origin.copy())
         else:
-            bounds = self.observed_bounds()
+            bounds = self.observed_bounds() if lo is None or hi is None else None
             if lo is None:
                 lo = bounds[0] if bounds else self.origin
             if hi is None:

@@ -258,6 +258,69 @@ def leaves_arrays(tree, observed_only: bool, lo: np.ndarray, hi: np.ndarray, mer
     return coords, size, log_odds, observed
 
 
+@njit(cache=True, inline="always")
+def _put_cell(fill, coords, size, log_odds, k, x, y, z, e, o):
+    if fill:
+        coords[k, 0], coords[k, 1], coords[k, 2] = x, y, z
+        size[k] = e
+        log_odds[k] = o
+    return k + 1
+
+
+@njit(cache=True)
+def _occupied_pass(tree, fill, coords, size, log_odds):
+    """Count (fill=False) or write the observed cells with o > 0 (see occupied_leaves)."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    meta = tree.meta
+    k = 0
+    for nid in range(meta[M_NODES_HW]):
+        lv = nd_i[nid, ND_LEVEL]
+        if lv < 0:
+            continue
+        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+        b = nd_i[nid, ND_BLOCK] if lv == BLOCK_LEVEL else -1
+        if b >= 0:
+            if bk_f[b, BK_MAX] <= 0.0:
+                continue
+            s = bk_i[b, BK_SCALE]
+            n = 8 >> s
+            ce = 1 << s
+            for i in range(n):
+                for j in range(n):
+                    for kk in range(n):
+                        c = (i * n + j) * n + kk
+                        if bk_w[b, c] > 0 and bk_o[b, c] > 0.0:
+                            k = _put_cell(fill, coords, size, log_odds, k, x * 8 + i * ce, y * 8 + j * ce,
+                                          z * 8 + kk * ce, ce, bk_o[b, c])
+            continue
+        o = nd_f[nid, ND_O]
+        if nd_u[nid, ND_W] == 0 or not o > 0.0:
+            continue
+        mask = nd_u[nid, ND_MASK]
+        e = 1 << lv
+        if mask == 0:
+            k = _put_cell(fill, coords, size, log_odds, k, x * e, y * e, z * e, e, o)
+            continue
+        h = e >> 1
+        for c in range(8):
+            if not mask & (1 << c):  # octants without a child node hold the node's value
+                cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+                k = _put_cell(fill, coords, size, log_odds, k, cx_ * h, cy_ * h, cz_ * h, h, o)
+    return k
+
+
+def occupied_leaves(tree):
+    """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32) of the observed cells
+    with o > 0: block cells (not merged) and the own regions of nodes."""
+    n = _occupied_pass(tree, False, np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0, np.float32))
+    coords = np.empty((n, 3), np.int64)
+    size = np.empty(n, np.int64)
+    log_odds = np.empty(n, np.float32)
+    _occupied_pass(tree, True, coords, size, log_odds)
+    return coords, size, log_odds
+
+
 # One row of a node's observed leaves: min corner x, y, z and edge (finest voxels), and
 # the block cell holding the value (-1: the node's own value).
 LEAF_X, LEAF_Y, LEAF_Z, LEAF_EDGE, LEAF_CELL = range(5)
@@ -496,6 +559,28 @@ def segments_free(tree, a, b, origin, voxel_size, threshold, out):
                                threshold)
 
 
+@njit(cache=True, inline="always")
+def _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
+    """Where voxel (vx, vy, vz) takes its value from (as :func:`~octree.voxel_value`).
+
+    Returns (level, block, o, w): the block (id >= 0) holding the voxel, level 3; or
+    block -1 and the value (o, w) of the whole cube at ``level`` around the voxel (a
+    node's own region: no finer node lies inside it).
+    """
+    nid = ot.find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, vx >> 3, vy >> 3, vz >> 3)
+    if nid >= 0:
+        bid = nd_i[nid, ND_BLOCK]
+        if bid >= 0:
+            return BLOCK_LEVEL, bid, np.float32(0.0), np.uint8(0)
+        return BLOCK_LEVEL, -1, nd_f[nid, ND_O], nd_u[nid, ND_W]
+    top = meta[M_K]
+    for lv in range(BLOCK_LEVEL + 1, top + 1):
+        nid = ot.find_node(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
+        if nid >= 0:  # the voxel's octant one level down has no node: the own region
+            return lv - 1, -1, nd_f[nid, ND_O], nd_u[nid, ND_W]
+    return top, -1, np.float32(0.0), np.uint8(0)
+
+
 @njit(parallel=True, cache=True)
 def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_min, threshold, out):
     """Camera depth z (m) of the first voxel with o > ``threshold`` along pixel rays.
@@ -524,16 +609,28 @@ def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_
         z = z_min
         hit = np.inf
         last = (-1, -1, -1)
+        # The region of the last lookup: a cube (level, x, y, z) read from one block, or of
+        # one value that does not stop the ray; voxels inside it need no index lookup.
+        r_lv, r_x, r_y, r_z, r_block = -1, 0, 0, 0, -1
         while z <= z_max[i]:
             vx = int(np.floor((c_W[0] + z * dx - origin[0]) / voxel_size))
             vy = int(np.floor((c_W[1] + z * dy - origin[1]) / voxel_size))
             vz = int(np.floor((c_W[2] + z * dz - origin[2]) / voxel_size))
             if (vx, vy, vz) != last and 0 <= vx < n_side and 0 <= vy < n_side and 0 <= vz < n_side:
-                o, w = ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals,
-                                      meta, vx, vy, vz)
-                if w > 0 and o > threshold:
-                    hit = z
-                    break
+                if not (r_lv >= 0 and (vx >> r_lv) == r_x and (vy >> r_lv) == r_y and (vz >> r_lv) == r_z):
+                    r_lv, r_block, o, w = _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta,
+                                                        vx, vy, vz)
+                    r_x, r_y, r_z = vx >> r_lv, vy >> r_lv, vz >> r_lv
+                    if r_block < 0 and w > 0 and o > threshold:
+                        hit = z
+                        break
+                if r_block >= 0:
+                    sc = bk_i[r_block, BK_SCALE]
+                    n = 8 >> sc
+                    c = ((((vx & 7) >> sc) * n) + ((vy & 7) >> sc)) * n + ((vz & 7) >> sc)
+                    if bk_w[r_block, c] > 0 and bk_o[r_block, c] > threshold:
+                        hit = z
+                        break
             last = (vx, vy, vz)
             z += step
         out[i] = hit
