@@ -345,8 +345,8 @@ class FreeSpaceTracker:
 
     def comparison(self) -> FreeSpaceComparison:
         """The comparison of the maps as they are now."""
-        both = self._both.voxels()
-        a = self.evaluated.volume_voxels(BELOW, self._evaluated_thr)
+        both, a = self._both.voxels(), self._both.voxels_a()
+        # The reference's own count is kept by the map, shared by every tracker of it.
         b = self.reference.volume_voxels(BELOW, self._reference_thr)
         v3 = float(self.evaluated.voxel_size) ** 3
         return FreeSpaceComparison(correct_free_m3=both * v3, incorrect_free_m3=(a - both) * v3,

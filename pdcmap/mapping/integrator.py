@@ -324,6 +324,16 @@ def classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor,
 # ------------------------------------------------------------------ bulk free space
 
 @njit(cache=True)
+def _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta, ch_modes,
+           ch_thr, ch_flips, nid, w_max, stack):
+    """:func:`~pdcmap.mapping.octree.prune_node`, stamping the watched predicates' flips."""
+    ot.watch_prune(ch_modes, ch_thr, ch_flips, meta, nd_i[nid, ND_LEVEL], nd_i[nid, ND_X], nd_i[nid, ND_Y],
+                   nd_i[nid, ND_Z], nd_f[nid, ND_MAX])
+    ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+                  nid, w_max, stack)
+
+
+@njit(cache=True)
 def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
     """Integrate octants as free in bulk: their value and everything already below.
 
@@ -338,8 +348,7 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
-    tiles, bk_stamp = tree.changes
-    stamp = np.int32(meta[ot.M_STAMP])
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     for i in range(levels.shape[0]):
         ot.mark_changed(tiles, meta, levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
         nid = ot.find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta,
@@ -360,13 +369,18 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
                         bk_o[bid, c] = o
                         bk_w[bid, c] = w
                     ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
-                    bk_stamp[bid] = stamp
+                    ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid,
+                                   True)
                     continue
             mask = nd_u[m, ND_MASK]
             if mask != 255:
-                o, w = fuse_o_nb(nd_f[m, ND_O], nd_u[m, ND_W], l_min, w_max)
+                o0, w0 = nd_f[m, ND_O], nd_u[m, ND_W]
+                o, w = fuse_o_nb(o0, w0, l_min, w_max)
                 nd_f[m, ND_O] = o
                 nd_u[m, ND_W] = w
+                if ch_modes.shape[0]:
+                    ot.watch_node_value(ch_modes, ch_thr, ch_flips, meta, lv, nd_i[m, ND_X], nd_i[m, ND_Y],
+                                        nd_i[m, ND_Z], mask, o0, w0, o, w)
             if mask != 0:
                 x, y, z = nd_i[m, ND_X], nd_i[m, ND_Y], nd_i[m, ND_Z]
                 for c in range(8):
@@ -375,8 +389,10 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
                         order[cnt] = ot.find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
                         cnt += 1
         for j in range(cnt - 1, -1, -1):
-            ot.refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
-                       meta, order[j], saturated, w_max, stack)
+            m = order[j]
+            if ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, m, saturated):
+                _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+                       ch_modes, ch_thr, ch_flips, m, w_max, stack)
 
 
 # ------------------------------------------------------------------ blocks
@@ -406,6 +422,7 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     R, t = camera.R_CW, camera.t_CW
     missing = 0
     for i in range(coords.shape[0]):  # fast path: existing blocks
@@ -425,7 +442,8 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
         s = scale_for_depth(z, z_thresholds, max_scale)
         bid, new = ot.find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo,
                                          hkeys, hvals, meta, bx, by, bz, s)
-        tree.changes.blocks[bid] = meta[ot.M_STAMP]  # a new block: any cached view of its slot is stale
+        if new:  # masks of the inherited value (its slot may hold an old block's)
+            ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, False)
         bids[i] = bid
         nids[i] = bk_i[bid, BK_NODE]
 
@@ -602,9 +620,8 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
-    tiles, bk_stamp = tree.changes
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     meta = tree.meta
-    stamp = np.int32(meta[ot.M_STAMP])
     R, t = camera.R_CW, camera.t_CW
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     pcells, pinfo = pyramid
@@ -619,6 +636,7 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
         b = bids[ii]
         bx, by, bz = bk_i[b, BK_X], bk_i[b, BK_Y], bk_i[b, BK_Z]
         s = bk_i[b, BK_SCALE]
+        rescaled = False
         if not is_new[ii]:
             zc = _block_centre_depth(bx, by, bz, R, t, origin, voxel_size)
             up = scale_for_depth(zc - hysteresis, z_thresholds, max_scale)
@@ -626,9 +644,11 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
             if up > s:
                 _coarsen(bk_o, bk_w, b, s)
                 s += 1
+                rescaled = True
             elif down < s:
                 _refine(bk_o, bk_w, b, s)
                 s -= 1
+                rescaled = True
             bk_i[b, BK_SCALE] = s
         n = 8 >> s
         cell = voxel_size * (1 << s)
@@ -674,8 +694,9 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
                                             c * m, c * m + m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
                                             image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max)
         n_updates[ii] = cnt
-        bk_stamp[b] = stamp
-        ot.mark_changed(tiles, meta, BLOCK_LEVEL, bx, by, bz)
+        if cnt or rescaled:
+            ot.mark_changed(tiles, meta, BLOCK_LEVEL, bx, by, bz)
+            ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, b, True)
         ot.block_summary(bk_o, bk_w, bk_f, bk_i, b)
         nid = bk_i[b, BK_NODE]  # the level-3 node's summary is its block's
         nd_f[nid, ND_MAX] = bk_f[b, BK_MAX]
@@ -694,23 +715,23 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     for i in range(bids.shape[0]):
         nid = nids[i]
         if is_new[i] and n_updates[i] == 0:
             ot.release_block(bk_i, bk_free, nd_i, meta, bids[i])  # the node's value stands for it
         elif nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= saturated:
-            ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
-                          hvals, meta, nid, w_max, stack)
+            _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+                   ch_modes, ch_thr, ch_flips, nid, w_max, stack)
     for i in range(split_levels.shape[0]):
         nid = ot.find_node(dense, linfo, hkeys, hvals, meta, split_levels[i], split_coords[i, 0],
                            split_coords[i, 1], split_coords[i, 2])
         if nid >= 0 and ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid,
                                      saturated):
             # Pruning raises cells to the region's max o: a change of value.
-            ot.mark_changed(tree.changes.tiles, meta, split_levels[i], split_coords[i, 0], split_coords[i, 1],
-                            split_coords[i, 2])
-            ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
-                          hvals, meta, nid, w_max, stack)
+            ot.mark_changed(tiles, meta, split_levels[i], split_coords[i, 0], split_coords[i, 1], split_coords[i, 2])
+            _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+                   ch_modes, ch_thr, ch_flips, nid, w_max, stack)
 
 
 # ------------------------------------------------------------------ driver

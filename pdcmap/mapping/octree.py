@@ -50,8 +50,8 @@ M_NODES_LIVE, M_BLOCKS_LIVE = 8, 9
 M_STAMP, M_TILE_LEVEL = 10, 11
 META_SIZE = 16
 
-#: Level of the change tiles: aligned cubes of 2^TILE_LEVEL voxels (32, 4^3 blocks).
-TILE_LEVEL = 5
+#: Level of the change tiles: aligned cubes of 2^TILE_LEVEL voxels (16, 2^3 blocks).
+TILE_LEVEL = 4
 
 DENSE_MAX_CELLS = 128 ** 3
 HASH_EMPTY = -1
@@ -130,23 +130,35 @@ class Index(NamedTuple):
 class Changes(NamedTuple):
     """Where the map changed, by change stamp (derived bookkeeping, never saved).
 
-    Every integration first increments ``meta[M_STAMP]``, then writes that stamp
-    wherever it may change a value: into the tiles (aligned cubes of 2^t voxels,
-    t = ``meta[M_TILE_LEVEL]``) it touches and into the blocks whose cells it updates
-    (or creates), so that incremental queries (:mod:`~pdcmap.mapping.volumes`) recount
-    only what changed since they last looked.
+    Every integration first increments ``meta[M_STAMP]``, then writes that stamp into
+    the *tiles* (aligned cubes of 2^t voxels, t = ``meta[M_TILE_LEVEL]``, S = 2^(K - t)
+    a side; tile (x, y, z) is entry (x S + y) S + z) where it may change a value.
+
+    It also keeps *watched predicates* up to date (:meth:`Octree.watch`): a predicate
+    selects observed cells by o (mode ``BELOW``: o < threshold, ``ABOVE``: o > threshold).
+    For each one, every block carries the bit mask of its finest voxels whose cell
+    satisfies it (voxel (i, j, k) of the block is bit 8 j + k of word i) and their
+    number, and the tiles where the answer of some voxel flipped carry the stamp of the
+    flip. Incremental volumes (:mod:`~pdcmap.mapping.volumes`) recount only those tiles.
 
     Attributes
     ----------
     tiles : (S^3,) int32
-        Stamp of the last change in each tile, S = 2^(K - t) tiles a side; tile
-        (x, y, z) is entry (x S + y) S + z.
-    blocks : (b,) int32
-        Stamp of the last change of each block's cells.
+        Stamp of the last change of any value in each tile.
+    modes : (P,) int64 ; thresholds : (P,) float64
+        The watched predicates.
+    masks : (P, b, 8) uint64 ; counts : (P, b) int64
+        Per predicate and block: the voxel bits and their number.
+    flips : (P, S^3) int32
+        Per predicate: stamp of the last flip in each tile.
     """
 
     tiles: np.ndarray
-    blocks: np.ndarray
+    modes: np.ndarray
+    thresholds: np.ndarray
+    masks: np.ndarray
+    counts: np.ndarray
+    flips: np.ndarray
 
 
 class OctreeArrays(NamedTuple):
@@ -294,7 +306,8 @@ def child_index(x, y, z):
 
 @njit(cache=True)
 def mark_changed(tiles, meta, level, x, y, z):
-    """Stamp the tiles covering the cube (level, x, y, z) with the current change stamp."""
+    """Stamp the tiles (a row of :class:`Changes` ``tiles`` or ``flips``) covering the
+    cube (level, x, y, z) with the current change stamp."""
     t = meta[M_TILE_LEVEL]
     side = np.int64(1) << (meta[M_K] - t)
     stamp = np.int32(meta[M_STAMP])
@@ -309,6 +322,94 @@ def mark_changed(tiles, meta, level, x, y, z):
     else:
         sh = t - level
         tiles[((np.int64(x) >> sh) * side + (np.int64(y) >> sh)) * side + (np.int64(z) >> sh)] = stamp
+
+
+# ------------------------------------------------------------------ watched predicates
+
+BELOW, ABOVE = 0, 1
+
+
+@njit(cache=True, inline="always")
+def hit(o, w, mode, threshold):
+    """Whether a cell (o, w) satisfies the predicate (mode, threshold): observed, and
+    o < threshold (``BELOW``) or o > threshold (``ABOVE``)."""
+    if w == 0:
+        return False
+    return o < threshold if mode == BELOW else o > threshold
+
+
+@njit(cache=True, inline="always")
+def popcount(x):
+    """Number of bits set in a uint64."""
+    x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
+    x = (x & np.uint64(0x3333333333333333)) + ((x >> np.uint64(2)) & np.uint64(0x3333333333333333))
+    x = (x + (x >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    return np.int64((x * np.uint64(0x0101010101010101)) >> np.uint64(56))
+
+
+@njit(cache=True, inline="always")
+def watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, b, flip):
+    """Recompute block ``b``'s masks and counts of every watched predicate.
+
+    With ``flip``, the block's tile is stamped in ``ch_flips`` of each predicate whose
+    mask changed (without, the block is new and holds its node's value: nothing flips).
+    """
+    s = bk_i[b, BK_SCALE]
+    n = 8 >> s
+    for p in range(ch_modes.shape[0]):
+        mode, thr = ch_modes[p], ch_thr[p]
+        changed = False
+        count = np.int64(0)
+        for i in range(8):
+            base_a = (i >> s) * n
+            word = np.uint64(0)
+            for j in range(8):
+                base = (base_a + (j >> s)) * n
+                for k in range(8):
+                    c = base + (k >> s)
+                    if hit(bk_o[b, c], bk_w[b, c], mode, thr):
+                        word |= np.uint64(1) << np.uint64(8 * j + k)
+            if word != ch_masks[p, b, i]:
+                changed = True
+                ch_masks[p, b, i] = word
+            count += popcount(word)
+        ch_counts[p, b] = count
+        if changed and flip:
+            mark_changed(ch_flips[p], meta, BLOCK_LEVEL, bk_i[b, BK_X], bk_i[b, BK_Y], bk_i[b, BK_Z])
+
+
+@njit(cache=True)
+def watch_node_value(ch_modes, ch_thr, ch_flips, meta, level, x, y, z, mask, o_old, w_old, o_new, w_new):
+    """Stamp the flips of a node's own-region value change (o_old, w_old) -> (o_new, w_new).
+
+    The own region is the node's cube less its children (``mask``).
+    """
+    for p in range(ch_modes.shape[0]):
+        if hit(o_old, w_old, ch_modes[p], ch_thr[p]) == hit(o_new, w_new, ch_modes[p], ch_thr[p]):
+            continue
+        if mask == 0:
+            mark_changed(ch_flips[p], meta, level, x, y, z)
+            continue
+        for c in range(8):
+            if not mask & (1 << c):
+                cx, cy, cz = child_coords(x, y, z, c)
+                mark_changed(ch_flips[p], meta, level - 1, cx, cy, cz)
+
+
+@njit(cache=True)
+def watch_prune(ch_modes, ch_thr, ch_flips, meta, level, x, y, z, mx):
+    """Stamp the flips of pruning a node (every voxel of its fully observed cube takes
+    o = ``mx``, its summary max): only where some voxel below ``mx`` may flip."""
+    for p in range(ch_modes.shape[0]):
+        if (ch_modes[p] == BELOW and mx >= ch_thr[p]) or (ch_modes[p] == ABOVE and mx > ch_thr[p]):
+            mark_changed(ch_flips[p], meta, level, x, y, z)
+
+
+@njit(cache=True)
+def _watch_all_blocks(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta):
+    for b in range(meta[M_BLOCKS_HW]):
+        if bk_i[b, BK_NODE] >= 0:
+            watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, b, False)
 
 
 @njit(cache=True, inline="always")
@@ -679,9 +780,16 @@ class Octree:
         self.meta = np.zeros(META_SIZE, dtype=np.int64)
         self.meta[M_N] = self.size_voxels
         self.meta[M_K] = k
-        self.tile_level = min(TILE_LEVEL, k)
+        # Tiles of 2^4 voxels (2^3 blocks), at most 128^3 of them.
+        self.tile_level = min(k, max(TILE_LEVEL, k - 7))
         self.meta[M_TILE_LEVEL] = self.tile_level
-        self.tile_stamp = np.zeros((1 << (k - self.tile_level)) ** 3, np.int32)
+        n_tiles = (1 << (k - self.tile_level)) ** 3
+        self.tile_stamp = np.zeros(n_tiles, np.int32)
+        self.watch_modes = np.zeros(0, np.int64)
+        self.watch_thresholds = np.zeros(0, np.float64)
+        self.watch_flips = np.zeros((0, n_tiles), np.int32)
+        self.watch_masks = np.zeros((0, 0, 8), np.uint64)
+        self.watch_counts = np.zeros((0, 0), np.int64)
         self._alloc_nodes(max(16, node_capacity))
         self._alloc_blocks(max(16, block_capacity))
         _add_root(self.arrays())
@@ -703,12 +811,12 @@ class Octree:
         bk_f = np.zeros((cap, 2), np.float32)
         bk_i = np.full((cap, 6), -1, np.int32)
         bk_free = np.zeros(cap, np.int32)
-        bk_stamp = np.zeros(cap, np.int32)
         if old is not None:
             n = old[0].shape[0]
-            bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n], bk_stamp[:n] = old
+            bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n] = old
         self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free = bk_o, bk_w, bk_f, bk_i, bk_free
-        self.bk_stamp = bk_stamp
+        if hasattr(self, "watch_masks"):
+            self._grow_watch(cap)
 
     def reserve(self, n_nodes: int, n_blocks: int) -> None:
         """Make room for ``n_nodes`` more nodes and ``n_blocks`` more blocks."""
@@ -721,7 +829,7 @@ class Octree:
         need = int(meta[M_BLOCKS_HW]) + max(0, n_blocks - int(meta[M_BLOCKS_FREE]))
         cap = self.bk_o.shape[0]
         if need > cap:
-            old = (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free, self.bk_stamp)
+            old = (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free)
             self.bk_o = self.bk_w = None  # let the old pool go as early as possible
             self._alloc_blocks(max(need, 2 * cap), old)
             del old
@@ -744,7 +852,8 @@ class Octree:
         return OctreeArrays(Nodes(self.nd_f, self.nd_u, self.nd_i, self.nd_free),
                             Blocks(self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free),
                             Index(self.dense, self.linfo, self.hkeys, self.hvals), self.meta,
-                            Changes(self.tile_stamp, self.bk_stamp))
+                            Changes(self.tile_stamp, self.watch_modes, self.watch_thresholds, self.watch_masks,
+                                    self.watch_counts, self.watch_flips))
 
     # -- changes ---------------------------------------------------------------
     @property
@@ -760,6 +869,41 @@ class Octree:
     def changed_tiles(self, since: int) -> np.ndarray:
         """Ids of the tiles changed after stamp ``since`` (int64, ascending; all for -1)."""
         return np.flatnonzero(self.tile_stamp > since)
+
+    def watch(self, mode: int, threshold: float) -> int:
+        """Index of the watched predicate (mode, threshold), added if new (see :class:`Changes`).
+
+        Adding one computes its masks for every block; from then on the integrator keeps
+        them up to date (a cost of one pass over each block it changes).
+        """
+        mode, threshold = int(mode), float(threshold)
+        if mode not in (BELOW, ABOVE):
+            raise ValueError(f"predicate mode must be BELOW (0) or ABOVE (1), got {mode}")
+        for p in range(self.watch_modes.shape[0]):
+            if self.watch_modes[p] == mode and self.watch_thresholds[p] == threshold:
+                return p
+        cap = self.bk_o.shape[0]
+        p = self.watch_modes.shape[0]
+        self.watch_modes = np.append(self.watch_modes, mode)
+        self.watch_thresholds = np.append(self.watch_thresholds, threshold)
+        self.watch_flips = np.concatenate([self.watch_flips, np.zeros((1, self.tile_stamp.shape[0]), np.int32)])
+        masks = np.zeros((p + 1, cap, 8), np.uint64)
+        counts = np.zeros((p + 1, cap), np.int64)
+        masks[:p], counts[:p] = self.watch_masks, self.watch_counts
+        self.watch_masks, self.watch_counts = masks, counts
+        one = slice(p, p + 1)
+        _watch_all_blocks(self.bk_o, self.bk_w, self.bk_i, self.watch_modes[one], self.watch_thresholds[one],
+                          self.watch_masks[one], self.watch_counts[one], self.watch_flips[one], self.meta)
+        return p
+
+    def _grow_watch(self, cap: int) -> None:
+        p, n = self.watch_masks.shape[:2]
+        if n >= cap:
+            return
+        masks = np.zeros((p, cap, 8), np.uint64)
+        counts = np.zeros((p, cap), np.int64)
+        masks[:, :n], counts[:, :n] = self.watch_masks, self.watch_counts
+        self.watch_masks, self.watch_counts = masks, counts
 
     # -- inspection ------------------------------------------------------------
     @property
@@ -789,8 +933,10 @@ class Octree:
             return sum(a.nbytes for a in (*nodes, *blocks, *index, meta, *changes))
         per_node = sum(a.itemsize * (a.size // a.shape[0]) for a in (self.nd_f, self.nd_u, self.nd_i, self.nd_free))
         per_block = sum(a.itemsize * (a.size // a.shape[0])
-                        for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free, self.bk_stamp))
-        index = self.dense.nbytes + self.hkeys.nbytes + self.hvals.nbytes + self.tile_stamp.nbytes
+                        for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free))
+        per_block += self.watch_modes.shape[0] * (8 * 8 + 8)
+        index = (self.dense.nbytes + self.hkeys.nbytes + self.hvals.nbytes + self.tile_stamp.nbytes
+                 + self.watch_flips.nbytes)
         return self.n_nodes * per_node + self.n_blocks * per_block + index
 
     # -- compact export / import (exact round trip) ----------------------------------

@@ -8,147 +8,33 @@ threshold 0). Two counters use it:
   predicate (``OccupancyMap.free_volume`` and friends);
 - :class:`OverlapCounter`: the number of finest voxels that satisfy one predicate in a
   map *and* another in a second map on the same grid (correct free space: free in the
-  evaluated map and in the reference).
+  evaluated map and in the reference), and of each alone.
 
-Both keep one exact integer count per *tile* (an aligned cube of 2^5 voxels, see
-:class:`~pdcmap.mapping.octree.Changes`) and, when asked, recount only the tiles the
-integrator stamped since they last looked; the totals are the sums of the tiles, so
-they equal a full scan of the maps exactly. Recounting a tile walks both octrees over
-it together: uniform nodes count at their size, pairs of blocks through per-block
-bit masks of the cells that satisfy the predicate (one bit per finest voxel, 512 a
-block, refreshed only for blocks whose change stamp moved; :class:`BlockMasks`, shared
-by every counter of a map and predicate).
+A counter has its predicates *watched* by the octrees (:meth:`Octree.watch
+<pdcmap.mapping.octree.Octree.watch>`): the integrator then keeps, per block, the bit
+mask of the voxels that satisfy each one, and stamps the tiles (aligned cubes of 2^4
+voxels) where the answer of some voxel flipped. The counter keeps one exact integer
+count per tile and, when asked, recounts only the tiles flipped since it last looked,
+so its totals equal a full scan of the maps exactly. Recounting a tile walks the
+octrees over it together: uniform nodes count at their size, pairs of blocks through
+their masks (one AND and popcount per 64 voxels).
 """
 
 from __future__ import annotations
 
-import weakref
-
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from pdcmap.mapping import octree as ot
-from pdcmap.mapping.octree import (BK_NODE, BK_SCALE, BLOCK_LEVEL, M_BLOCKS_HW, M_K, M_TILE_LEVEL, ND_BLOCK,
-                                   ND_MASK, ND_O, ND_W, Octree)
+from pdcmap.mapping.octree import (ABOVE, BELOW, BLOCK_LEVEL, M_K, M_TILE_LEVEL, ND_BLOCK, ND_MASK, ND_O, ND_W,
+                                   Octree, hit)
 
-#: Predicate modes: observed cells with o < threshold, or with o > threshold.
-BELOW, ABOVE = 0, 1
+__all__ = ["ABOVE", "BELOW", "OverlapCounter", "VolumeCounter", "count_tiles", "free_overlap"]
 
 # States of one map over a cube in the joint walk: a node id (>= 0, the node exists at
 # the cube's level and has parts there), or the whole cube uniformly outside / inside
 # the predicate.
 _NONE, _ALL = -1, -2
-
-
-# ------------------------------------------------------------------ block masks
-
-@njit(cache=True, inline="always")
-def _hit(o, w, mode, threshold):
-    """Whether a cell (o, w) satisfies the predicate (mode, threshold)."""
-    if w == 0:
-        return False
-    return o < threshold if mode == BELOW else o > threshold
-
-
-@njit(cache=True, inline="always")
-def _popcount(x):
-    x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
-    x = (x & np.uint64(0x3333333333333333)) + ((x >> np.uint64(2)) & np.uint64(0x3333333333333333))
-    x = (x + (x >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
-    return np.int64((x * np.uint64(0x0101010101010101)) >> np.uint64(56))
-
-
-@njit(cache=True, inline="always")
-def _block_mask(bk_o, bk_w, b, s, mode, threshold, masks):
-    """Bits of the finest voxels of block ``b`` (scale ``s``) whose cell satisfies the predicate.
-
-    Voxel (i, j, k) of the block is bit 8 j + k of word i. Returns the number of bits set.
-    """
-    n = 8 >> s
-    e = 1 << s
-    run = np.uint64((1 << e) - 1)
-    count = 0
-    for i in range(8):
-        masks[b, i] = np.uint64(0)
-    for a in range(n):
-        for bb in range(n):
-            base = (a * n + bb) * n
-            row = np.uint64(0)
-            for c in range(n):
-                if _hit(bk_o[b, base + c], bk_w[b, base + c], mode, threshold):
-                    row |= run << np.uint64(c * e)
-            if row == np.uint64(0):
-                continue
-            for dj in range(e):
-                shifted = row << np.uint64(8 * (bb * e + dj))
-                for di in range(e):
-                    masks[b, a * e + di] |= shifted
-            count += _popcount(row) * e * e
-    return count
-
-
-@njit(cache=True, parallel=True)
-def _refresh_masks(bk_o, bk_w, bk_i, bk_stamp, n_blocks, mode, threshold, masks, counts, seen_stamp, seen_node):
-    for b in prange(n_blocks):
-        node = bk_i[b, BK_NODE]
-        if node < 0 or (seen_stamp[b] == bk_stamp[b] and seen_node[b] == node):
-            continue
-        counts[b] = _block_mask(bk_o, bk_w, b, bk_i[b, BK_SCALE], mode, threshold, masks)
-        seen_stamp[b] = bk_stamp[b]
-        seen_node[b] = node
-
-
-class BlockMasks:
-    """Per-block bit masks (and counts) of the finest voxels that satisfy a predicate.
-
-    One per octree and predicate (:func:`block_masks`); :meth:`refresh` recomputes the
-    blocks whose change stamp (or owner) moved since it last saw them.
-    """
-
-    def __init__(self, tree: Octree, mode: int, threshold: float):
-        self.tree = tree
-        self.mode = int(mode)
-        self.threshold = float(threshold)
-        self.masks = np.zeros((0, 8), np.uint64)
-        self.counts = np.zeros(0, np.int64)
-        self.seen_stamp = np.zeros(0, np.int32)
-        self.seen_node = np.zeros(0, np.int32)
-        self._refreshed = None
-
-    def _grow(self, cap: int) -> None:
-        n = self.masks.shape[0]
-        if cap <= n:
-            return
-        for name, fill in (("masks", 0), ("counts", 0), ("seen_stamp", -1), ("seen_node", -1)):
-            old = getattr(self, name)
-            new = np.full((cap,) + old.shape[1:], fill, old.dtype)
-            new[:n] = old
-            setattr(self, name, new)
-
-    def refresh(self) -> None:
-        """Bring every live block's mask up to date (a no-op when nothing changed)."""
-        tree = self.tree
-        key = (tree.change_stamp, tree.bk_o.shape[0], int(tree.meta[M_BLOCKS_HW]))
-        if key == self._refreshed:
-            return
-        self._grow(tree.bk_o.shape[0])
-        _refresh_masks(tree.bk_o, tree.bk_w, tree.bk_i, tree.bk_stamp, int(tree.meta[M_BLOCKS_HW]), self.mode,
-                       self.threshold, self.masks, self.counts, self.seen_stamp, self.seen_node)
-        self._refreshed = key
-
-
-_MASKS: "weakref.WeakKeyDictionary[Octree, dict]" = weakref.WeakKeyDictionary()
-
-
-def block_masks(tree: Octree, mode: int, threshold: float) -> BlockMasks:
-    """The shared, refreshed :class:`BlockMasks` of ``tree`` for a predicate."""
-    per_tree = _MASKS.setdefault(tree, {})
-    key = (int(mode), float(threshold))
-    masks = per_tree.get(key)
-    if masks is None:
-        masks = per_tree[key] = BlockMasks(tree, mode, threshold)
-    masks.refresh()
-    return masks
 
 
 # ------------------------------------------------------------------ counting cubes
@@ -159,7 +45,7 @@ def _node_state(nd_f, nd_u, nd_i, mode, threshold, nid, lv):
     (children or a block), else _ALL / _NONE from its value."""
     if (nd_i[nid, ND_BLOCK] >= 0) if lv == BLOCK_LEVEL else (nd_u[nid, ND_MASK] != 0):
         return np.int64(nid)
-    return np.int64(_ALL if _hit(nd_f[nid, ND_O], nd_u[nid, ND_W], mode, threshold) else _NONE)
+    return np.int64(_ALL if hit(nd_f[nid, ND_O], nd_u[nid, ND_W], mode, threshold) else _NONE)
 
 
 @njit(cache=True, inline="always")
@@ -173,7 +59,7 @@ def _cube_state(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, mode, thresh
         if nid >= 0:
             if lv == level:
                 return _node_state(nd_f, nd_u, nd_i, mode, threshold, nid, lv)
-            return np.int64(_ALL if _hit(nd_f[nid, ND_O], nd_u[nid, ND_W], mode, threshold) else _NONE)
+            return np.int64(_ALL if hit(nd_f[nid, ND_O], nd_u[nid, ND_W], mode, threshold) else _NONE)
     return np.int64(_NONE)
 
 
@@ -185,123 +71,154 @@ def _child_state(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, mode, thres
     if nd_u[state, ND_MASK] & (1 << c):
         cid = ot.find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
         return _node_state(nd_f, nd_u, nd_i, mode, threshold, cid, lv - 1)
-    return np.int64(_ALL if _hit(nd_f[state, ND_O], nd_u[state, ND_W], mode, threshold) else _NONE)
+    return np.int64(_ALL if hit(nd_f[state, ND_O], nd_u[state, ND_W], mode, threshold) else _NONE)
 
 
 @njit(cache=True)
 def _count_cubes(a_nd_f, a_nd_u, a_nd_i, a_dense, a_linfo, a_hkeys, a_hvals, a_meta, a_masks, a_counts, a_mode,
                  a_thr, b_nd_f, b_nd_u, b_nd_i, b_dense, b_linfo, b_hkeys, b_hvals, b_meta, b_masks, b_counts,
-                 b_mode, b_thr, single, tiles, out):
-    """Voxels of each tile satisfying A's predicate in map A and B's in map B.
+                 b_mode, b_thr, with_b, want_b, tiles, out):
+    """Per tile: voxels satisfying A's predicate in map A and B's in map B, A's alone, B's alone.
 
-    With ``single`` only map A is counted (B is taken as satisfied everywhere).
-    ``tiles`` are ids of tiles at ``a_meta[M_TILE_LEVEL]``; counts go to ``out``.
+    ``tiles`` are ids of tiles at ``a_meta[M_TILE_LEVEL]``; row q of ``out`` (n, 3) gets
+    the three counts of ``tiles[q]``. Without ``with_b`` map B is not read (taken as
+    satisfied everywhere: the first two counts are A's); the third count is only made
+    with ``want_b`` (0 otherwise). Both octrees are walked together down to where each
+    is uniform over a cube, or to pairs of blocks (bit masks).
     """
     t = a_meta[M_TILE_LEVEL]
     side = np.int64(1) << (a_meta[M_K] - t)
-    k_top = a_meta[M_K]
-    stack = np.empty((8 * (k_top + 2), 6), np.int64)
+    stack = np.empty((8 * (a_meta[M_K] + 2), 6), np.int64)
     for q in range(tiles.shape[0]):
         tid = tiles[q]
         tx = tid // (side * side)
         ty = (tid // side) % side
         tz = tid % side
-        sa = _cube_state(a_nd_f, a_nd_u, a_nd_i, a_dense, a_linfo, a_hkeys, a_hvals, a_meta, a_mode, a_thr, t, tx, ty, tz)
+        sa = _cube_state(a_nd_f, a_nd_u, a_nd_i, a_dense, a_linfo, a_hkeys, a_hvals, a_meta, a_mode, a_thr, t,
+                         tx, ty, tz)
         sb = np.int64(_ALL)
-        if not single:
+        if with_b:
             sb = _cube_state(b_nd_f, b_nd_u, b_nd_i, b_dense, b_linfo, b_hkeys, b_hvals, b_meta, b_mode, b_thr, t,
                              tx, ty, tz)
-        total = np.int64(0)
-        top = 0
+        n_both = np.int64(0)
+        n_a = np.int64(0)
+        n_b = np.int64(0)
         stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4], stack[0, 5] = t, tx, ty, tz, sa, sb
         top = 1
         while top > 0:
             top -= 1
             lv, x, y, z, sa, sb = (stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], stack[top, 4],
                                    stack[top, 5])
-            if sa == _NONE or sb == _NONE:
-                continue
-            if sa == _ALL and sb == _ALL:
-                total += np.int64(1) << (3 * lv)
+            if sa < 0 and sb < 0:  # both uniform over the cube
+                vol = np.int64(1) << (3 * lv)
+                if sa == _ALL:
+                    n_a += vol
+                    if sb == _ALL:
+                        n_both += vol
+                if sb == _ALL:
+                    n_b += vol
                 continue
             if lv == BLOCK_LEVEL:
                 # A node state at block level has a block; the other side may be uniform.
                 ba = a_nd_i[sa, ND_BLOCK] if sa >= 0 else -1
                 bb = b_nd_i[sb, ND_BLOCK] if sb >= 0 else -1
+                ca = a_counts[ba] if ba >= 0 else (512 if sa == _ALL else 0)
+                cb = b_counts[bb] if bb >= 0 else (512 if sb == _ALL else 0)
+                n_a += ca
+                n_b += cb
                 if ba >= 0 and bb >= 0:
                     for i in range(8):
-                        total += _popcount(a_masks[ba, i] & b_masks[bb, i])
+                        n_both += ot.popcount(a_masks[ba, i] & b_masks[bb, i])
                 elif ba >= 0:
-                    total += a_counts[ba]
-                elif bb >= 0:
-                    total += b_counts[bb]
+                    n_both += ca if sb == _ALL else 0
+                else:
+                    n_both += cb if sa == _ALL else 0
                 continue
             for c in range(8):
                 cx, cy, cz = ot.child_coords(x, y, z, c)
                 ca = _child_state(a_nd_f, a_nd_u, a_nd_i, a_dense, a_linfo, a_hkeys, a_hvals, a_meta, a_mode,
                                   a_thr, sa, lv, cx, cy, cz, c)
-                if ca == _NONE:
-                    continue
                 cb = _child_state(b_nd_f, b_nd_u, b_nd_i, b_dense, b_linfo, b_hkeys, b_hvals, b_meta, b_mode,
                                   b_thr, sb, lv, cx, cy, cz, c)
-                if cb == _NONE:
-                    continue
+                if ca == _NONE and (cb == _NONE or not want_b):
+                    continue  # adds nothing to any wanted count
                 stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3] = lv - 1, cx, cy, cz
                 stack[top, 4], stack[top, 5] = ca, cb
                 top += 1
-        out[q] = total
+        out[q, 0] = n_both
+        out[q, 1] = n_a
+        out[q, 2] = n_b if want_b else 0
 
 
-def _map_args(tree: Octree, masks: BlockMasks) -> tuple:
+def _map_args(tree: Octree, mode: int, threshold: float) -> tuple:
+    p = tree.watch(mode, threshold)
     return (tree.nd_f, tree.nd_u, tree.nd_i, tree.dense, tree.linfo, tree.hkeys, tree.hvals, tree.meta,
-            masks.masks, masks.counts, masks.mode, masks.threshold)
+            tree.watch_masks[p], tree.watch_counts[p], int(mode), float(threshold))
 
 
 def count_tiles(tree: Octree, mode: int, threshold: float, tiles: np.ndarray,
-                other: Octree | None = None, other_mode: int = BELOW, other_threshold: float = 0.0) -> np.ndarray:
+                other: Octree | None = None, other_mode: int = BELOW, other_threshold: float = 0.0,
+                other_alone: bool = False) -> np.ndarray:
     """Voxels of each tile (ids, see :class:`~pdcmap.mapping.octree.Changes`) that satisfy
-    the predicate in ``tree`` (and, given ``other``, the other predicate in ``other``)."""
+    the predicate in ``tree`` (and, given ``other``, the other predicate in ``other``).
+
+    Returns
+    -------
+    (n, 3) int64
+        Per tile: voxels satisfying both predicates (``tree``'s alone without
+        ``other``), ``tree``'s predicate, and ``other``'s (only with ``other_alone``,
+        else 0).
+    """
     tiles = np.ascontiguousarray(tiles, np.int64)
-    out = np.zeros(tiles.shape[0], np.int64)
+    out = np.zeros((tiles.shape[0], 3), np.int64)
     if tiles.shape[0] == 0:
         return out
-    a = _map_args(tree, block_masks(tree, mode, threshold))
+    a = _map_args(tree, mode, threshold)
     if other is None:
-        b, single = a, True
+        b, with_b = a, False
     else:
-        b, single = _map_args(other, block_masks(other, other_mode, other_threshold)), False
-    _count_cubes(*a, *b, single, tiles, out)
+        b, with_b = _map_args(other, other_mode, other_threshold), True
+    _count_cubes(*a, *b, with_b, with_b and other_alone, tiles, out)
     return out
 
 
 # ------------------------------------------------------------------ counters
 
 class _TileCounter:
-    """Per-tile counts and their total, recounted where the maps changed."""
+    """Per-tile counts and their totals, recounted where the predicates flipped.
 
-    def __init__(self, trees: tuple[Octree, ...]):
-        self.trees = trees
-        self.tile_counts = np.zeros(trees[0].tile_stamp.shape[0], np.int64)
-        self.total = 0
-        self.seen = [-1] * len(trees)
+    ``watched`` holds (tree, mode, threshold) of each octree and its predicate.
+    """
+
+    def __init__(self, watched: tuple[tuple[Octree, int, float], ...]):
+        self.trees = tuple(w[0] for w in watched)
+        self._watch = [(tree, tree.watch(mode, threshold)) for tree, mode, threshold in watched]
+        self.tile_counts = np.zeros((self.trees[0].tile_stamp.shape[0], 3), np.int64)
+        self.totals = np.zeros(3, np.int64)
+        self.seen = [-1] * len(self.trees)
 
     def _count(self, tiles: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def voxels(self) -> int:
-        """The count now: recounts the tiles changed since the last call."""
+    def update(self) -> np.ndarray:
+        """The three totals now (see :func:`count_tiles`): recounts the tiles flipped
+        since the last call."""
         stamps = [t.change_stamp for t in self.trees]
-        if stamps == self.seen:
-            return self.total
-        changed = self.trees[0].tile_stamp > self.seen[0]
-        for tree, seen in zip(self.trees[1:], self.seen[1:]):
-            changed |= tree.tile_stamp > seen
-        tiles = np.flatnonzero(changed)
-        new = self._count(tiles)
-        self.total += int(new.sum()) - int(self.tile_counts[tiles].sum())
-        self.tile_counts[tiles] = new
-        self.seen = stamps
-        return self.total
+        if stamps != self.seen:
+            changed = None
+            for (tree, p), seen in zip(self._watch, self.seen):
+                flipped = tree.watch_flips[p] > seen
+                changed = flipped if changed is None else changed | flipped
+            tiles = np.flatnonzero(changed)
+            new = self._count(tiles)
+            self.totals += new.sum(axis=0) - self.tile_counts[tiles].sum(axis=0)
+            self.tile_counts[tiles] = new
+            self.seen = stamps
+        return self.totals
+
+    def voxels(self) -> int:
+        """Voxels satisfying every predicate, now."""
+        return int(self.update()[0])
 
 
 class VolumeCounter(_TileCounter):
@@ -317,7 +234,7 @@ class VolumeCounter(_TileCounter):
     """
 
     def __init__(self, tree: Octree, mode: int, threshold: float):
-        super().__init__((tree,))
+        super().__init__(((tree, mode, threshold),))
         self.mode = int(mode)
         self.threshold = float(threshold)
 
@@ -327,7 +244,9 @@ class VolumeCounter(_TileCounter):
 
 class OverlapCounter(_TileCounter):
     """Finest voxels satisfying (mode_a, threshold_a) in one octree and (mode_b,
-    threshold_b) in another of the same size (e.g. free in both maps).
+    threshold_b) in another of the same size (e.g. free in both maps); also those
+    satisfying the first alone (:meth:`voxels_a`) and, with ``count_b``, the second
+    alone (:meth:`voxels_b`), in the same walk.
 
     Raises
     ------
@@ -336,18 +255,29 @@ class OverlapCounter(_TileCounter):
     """
 
     def __init__(self, tree_a: Octree, mode_a: int, threshold_a: float, tree_b: Octree, mode_b: int,
-                 threshold_b: float):
+                 threshold_b: float, count_b: bool = False):
         if tree_a.size_voxels != tree_b.size_voxels:
             raise ValueError(f"maps of {tree_a.size_voxels} and {tree_b.size_voxels} voxels cannot be overlaid")
-        super().__init__((tree_a, tree_b))
+        super().__init__(((tree_a, mode_a, threshold_a), (tree_b, mode_b, threshold_b)))
         self.a = (int(mode_a), float(threshold_a))
         self.b = (int(mode_b), float(threshold_b))
+        self.count_b = bool(count_b)
 
     def _count(self, tiles: np.ndarray) -> np.ndarray:
-        return count_tiles(self.trees[0], *self.a, tiles, self.trees[1], *self.b)
+        return count_tiles(self.trees[0], *self.a, tiles, self.trees[1], *self.b, other_alone=self.count_b)
+
+    def voxels_a(self) -> int:
+        """Voxels satisfying the first predicate in the first octree, now."""
+        return int(self.update()[1])
+
+    def voxels_b(self) -> int:
+        """Voxels satisfying the second predicate in the second octree, now (needs ``count_b``)."""
+        if not self.count_b:
+            raise ValueError("this counter was made without count_b")
+        return int(self.update()[2])
 
 
-def free_overlap(map_a, threshold_a: float, map_b, threshold_b: float) -> OverlapCounter:
+def free_overlap(map_a, threshold_a: float, map_b, threshold_b: float, count_b: bool = False) -> OverlapCounter:
     """An :class:`OverlapCounter` of the voxels free in both of two
     :class:`~pdcmap.mapping.OccupancyMap` s: observed with o < ``threshold_a`` in
     ``map_a`` and with o < ``threshold_b`` in ``map_b`` (log-odds).
@@ -355,4 +285,4 @@ def free_overlap(map_a, threshold_a: float, map_b, threshold_b: float) -> Overla
     The maps must share their grid (voxel size and origin); only their sizes are
     checked here.
     """
-    return OverlapCounter(map_a._tree, BELOW, threshold_a, map_b._tree, BELOW, threshold_b)
+    return OverlapCounter(map_a._tree, BELOW, threshold_a, map_b._tree, BELOW, threshold_b, count_b=count_b)

@@ -50,7 +50,7 @@ CONFIGS = [
 def test_tracked_volumes_equal_full_scans_after_every_frame(config):
     intr, frames = random_frames(1, 10)
     ref, ev = OccupancyMap(config), OccupancyMap(config)
-    both = OverlapCounter(ev._tree, BELOW, THR_EVAL, ref._tree, BELOW, THR_REF)
+    both = OverlapCounter(ev._tree, BELOW, THR_EVAL, ref._tree, BELOW, THR_REF, count_b=True)
     scales = set()
     for i, (depth, noisy, sigma, free_only, T) in enumerate(frames):
         ref.integrate(depth, T, intr)
@@ -58,8 +58,9 @@ def test_tracked_volumes_equal_full_scans_after_every_frame(config):
         for m in (ref, ev):
             for mode, thr in PREDICATES:
                 assert m.volume_voxels(mode, thr) == q.volume_voxels(m._tree.arrays(), thr, mode), (i, mode, thr)
-        expected = int((dense_hits(ev, BELOW, THR_EVAL) & dense_hits(ref, BELOW, THR_REF)).sum())
-        assert both.voxels() == expected, i
+        free_ev, free_ref = dense_hits(ev, BELOW, THR_EVAL), dense_hits(ref, BELOW, THR_REF)
+        assert both.voxels() == int((free_ev & free_ref).sum()), i
+        assert both.voxels_a() == int(free_ev.sum()) and both.voxels_b() == int(free_ref.sum()), i
         t = ev._tree
         scales.update(t.bk_i[t.live_block_ids(), 3].tolist())
     assert both.voxels() > 0
@@ -83,7 +84,7 @@ def test_counts_follow_each_frame_and_free_volume_is_exact():
     # Per tile, the counts are those of the dense grid.
     side = m.size_voxels >> m._tree.tile_level
     tiles = np.arange(side ** 3)
-    per_tile = count_tiles(m._tree, BELOW, THR_EVAL, tiles)
+    per_tile = count_tiles(m._tree, BELOW, THR_EVAL, tiles)[:, 0]
     e = 1 << m._tree.tile_level
     dense = dense_hits(m, BELOW, THR_EVAL).reshape(side, e, side, e, side, e).sum(axis=(1, 3, 5)).ravel()
     np.testing.assert_array_equal(per_tile, dense)
@@ -133,3 +134,22 @@ def test_loaded_map_counts_from_scratch(tmp_path):
         loaded.integrate(noisy, T, intr, sigma=sigma, free_only=free_only)
         assert loaded.free_volume(0.0004) == m.free_volume(0.0004)
         assert loaded.occupied_volume() == m.occupied_volume()
+
+
+def test_flips_cover_every_voxel_whose_answer_changed():
+    config = CONFIGS[0]
+    intr, frames = random_frames(5, 4)
+    m = OccupancyMap(config)
+    tree = m._tree
+    p = tree.watch(BELOW, THR_EVAL)
+    assert tree.watch(BELOW, THR_EVAL) == p  # watched once
+    side = m.size_voxels >> tree.tile_level
+    e = 1 << tree.tile_level
+    for depth, noisy, sigma, free_only, T in frames:
+        before = dense_hits(m, BELOW, THR_EVAL)
+        stamp = m.change_stamp
+        m.integrate(noisy, T, intr, sigma=sigma, free_only=free_only)
+        flipped = (dense_hits(m, BELOW, THR_EVAL) != before).reshape(side, e, side, e, side, e).any(axis=(1, 3, 5))
+        stamped = tree.watch_flips[p] > stamp
+        assert not (flipped.ravel() & ~stamped).any()
+    assert stamped.sum() < stamped.size // 2  # and flips are far fewer than the tiles
