@@ -83,8 +83,9 @@ def add_evaluation_options(parser: argparse.ArgumentParser, default_strategies: 
     p.add_argument("--strategies", default=default_strategies,
                    help=f"comma-separated fusion strategies (default {default_strategies})")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--curve-every", type=int, default=10, metavar="N",
-                   help="measure the curves every N frames (default 10)")
+    p.add_argument("--curve-every", type=int, default=1, metavar="N",
+                   help="measure the curves every N frames (default 1: every frame; the volumes are kept "
+                        "up to date as the maps change, so this costs a few %% of the mapping)")
     p.add_argument("--every", type=int, default=50, metavar="N", help="checkpoint every N frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="use only the first N frames")

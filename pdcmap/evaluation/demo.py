@@ -70,7 +70,7 @@ def run_demo(out_dir: Path, family: str = "hall", seed: int = 7, n_frames: int =
     t = time.perf_counter()
     print(f"[3/4] mapping with the reference and {', '.join(STRATEGIES)} at {voxel_size} m ...", flush=True)
     map_config = build_map_config(sequence, preset="interiornet", voxel_size=voxel_size)
-    config = EvaluationConfig(strategies=list(STRATEGIES), curve_every=max(1, n_frames // 40),
+    config = EvaluationConfig(strategies=list(STRATEGIES), curve_every=1,
                               save_every=max(1, n_frames // 4), mesh_samples=50_000)
     results = evaluate(sequence, map_config, out_dir, completion=CompletedFolder(comp_dir), config=config,
                        scene_mesh=sequence.scene_mesh_path, progress=progress)

@@ -66,6 +66,9 @@ class EvaluationConfig:
         Fusion strategies to map with (:data:`pdcmap.evaluation.fusion.STRATEGIES`).
     curve_every : int
         Measure the free-space curves every this many frames (and at the last frame).
+        Default 1: the volumes are kept up to date as the maps change
+        (:class:`~pdcmap.evaluation.compare.FreeSpaceTracker`), so a point costs a few
+        % of a frame's mapping.
     save_every : int
         Checkpoint all maps every this many frames (0 = only at the end).
     mesh_samples : int
@@ -85,7 +88,7 @@ class EvaluationConfig:
     """
 
     strategies: list[str] = field(default_factory=lambda: list(STRATEGIES))
-    curve_every: int = 10
+    curve_every: int = 1
     save_every: int = 50
     mesh_samples: int = 100_000
     seed: int = 0

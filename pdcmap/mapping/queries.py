@@ -581,6 +581,21 @@ def _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz
     return top, -1, np.float32(0.0), np.uint8(0)
 
 
+@njit(cache=True, inline="always")
+def _exit_depth(c_W, dx, dy, dz, origin, voxel_size, level, x, y, z):
+    """Camera depth at which the ray c_W + z d leaves the cube (level, x, y, z)."""
+    e = voxel_size * (1 << level)
+    best = np.inf
+    for a in range(3):
+        d = dx if a == 0 else (dy if a == 1 else dz)
+        cell = x if a == 0 else (y if a == 1 else z)
+        if d > 0.0:
+            best = min(best, (origin[a] + (cell + 1) * e - c_W[a]) / d)
+        elif d < 0.0:
+            best = min(best, (origin[a] + cell * e - c_W[a]) / d)
+    return best
+
+
 @njit(parallel=True, cache=True)
 def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_min, threshold, out):
     """Camera depth z (m) of the first voxel with o > ``threshold`` along pixel rays.
@@ -609,8 +624,10 @@ def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_
         z = z_min
         hit = np.inf
         last = (-1, -1, -1)
-        # The region of the last lookup: a cube (level, x, y, z) read from one block, or of
-        # one value that does not stop the ray; voxels inside it need no index lookup.
+        # The region of the last lookup: a cube (level, x, y, z) read from one block
+        # (r_block >= 0), or where no voxel can stop the ray; voxels inside it need no
+        # index lookup, and samples well inside a region of the second kind not even
+        # their voxel (they still advance z one step at a time: the same samples).
         r_lv, r_x, r_y, r_z, r_block = -1, 0, 0, 0, -1
         while z <= z_max[i]:
             vx = int(np.floor((c_W[0] + z * dx - origin[0]) / voxel_size))
@@ -620,10 +637,27 @@ def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_
                 if not (r_lv >= 0 and (vx >> r_lv) == r_x and (vy >> r_lv) == r_y and (vz >> r_lv) == r_z):
                     r_lv, r_block, o, w = _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta,
                                                         vx, vy, vz)
-                    r_x, r_y, r_z = vx >> r_lv, vy >> r_lv, vz >> r_lv
                     if r_block < 0 and w > 0 and o > threshold:
                         hit = z
                         break
+                    clear = r_block < 0 or bk_f[r_block, BK_MAX] <= threshold
+                    if clear:  # grow to the coarsest ancestor whose maximum cannot stop the ray
+                        r_block = -1
+                        lv = r_lv + 1
+                        while lv <= meta[M_K]:
+                            nid = ot.find_node(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
+                            if nid < 0 or nd_f[nid, ND_MAX] > threshold:
+                                break
+                            r_lv = lv
+                            lv += 1
+                    r_x, r_y, r_z = vx >> r_lv, vy >> r_lv, vz >> r_lv
+                    if clear:
+                        z_skip = _exit_depth(c_W, dx, dy, dz, origin, voxel_size, r_lv, r_x, r_y, r_z) - 1e-6 * step
+                        last = (vx, vy, vz)
+                        z += step
+                        while z < z_skip and z <= z_max[i]:
+                            z += step
+                        continue
                 if r_block >= 0:
                     sc = bk_i[r_block, BK_SCALE]
                     n = 8 >> sc

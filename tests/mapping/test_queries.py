@@ -251,27 +251,28 @@ def test_first_occupied_depth_equals_a_voxel_by_voxel_march(room_map):
     """The marcher skips index lookups inside regions read from one place; its answers
     are those of looking every sample up, exactly."""
     m, o, obs, origin, (scene, intr, frames) = room_map
-    T = frames[3][1]
     h, w = 12, 16
     small = (intr[0] / 10, intr[1] / 10, intr[2] / 10, intr[3] / 10)
     rng = np.random.default_rng(0)
-    z_max = rng.uniform(0.5, 6.0, (h, w))
-    got = m.first_occupied_depth(T, small, np.ones((h, w), bool), z_max, threshold=-1.0)
-    R, c = T[:3, :3], T[:3, 3]
     fx, fy, cx, cy = small
-    expected = np.full((h, w), np.inf)
-    for v in range(h):
-        for u in range(w):
-            d = R @ np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
-            step = VOXEL / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            zs, z = [], m.config.near_plane
-            while z <= z_max[v, u]:
-                zs.append(z)
-                z += step
-            zs = np.array(zs)
-            pts = c[None, :] + zs[:, None] * d[None, :]
-            hit = (m.weights(pts) > 0) & (m.log_odds(pts) > -1.0)
-            if hit.any():
-                expected[v, u] = zs[np.argmax(hit)]
-    assert np.isfinite(expected).sum() > 20 and np.isinf(expected).sum() > 5
-    np.testing.assert_array_equal(got, expected.astype(np.float32))
+    for k, threshold in ((3, -1.0), (6, 0.0), (1, 4.0), (5, -6.0)):
+        T = frames[k][1]
+        z_max = rng.uniform(0.5, 6.0, (h, w))
+        got = m.first_occupied_depth(T, small, np.ones((h, w), bool), z_max, threshold=threshold)
+        R, c = T[:3, :3], T[:3, 3]
+        expected = np.full((h, w), np.inf)
+        for v in range(h):
+            for u in range(w):
+                d = R @ np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+                step = VOXEL / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+                zs, z = [], m.config.near_plane
+                while z <= z_max[v, u]:
+                    zs.append(z)
+                    z += step
+                zs = np.array(zs)
+                pts = c[None, :] + zs[:, None] * d[None, :]
+                hit = (m.weights(pts) > 0) & (m.log_odds(pts) > threshold)
+                if hit.any():
+                    expected[v, u] = zs[np.argmax(hit)]
+        assert np.isfinite(expected).sum() > 20 and np.isinf(expected).sum() > 5, threshold
+        np.testing.assert_array_equal(got, expected.astype(np.float32))
