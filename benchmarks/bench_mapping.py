@@ -11,13 +11,20 @@ final free / occupied volume. Then:
   memory and observed volume at the half-way point and at the end;
 - OctoMap (pyoctomap, the ``bench`` extra) inserts the same frames' point clouds at the
   OctoMap resolution for ``--octomap-frames`` frames; the speed ratio is against our
-  median at that resolution from this run.
+  median at that resolution from this run;
+- real data, the standard camera-rate case (issue 16): the 95 640x480 frames of TUM
+  fr3/teddy (``../shared/data/real``), raw depth (strategy R) with the paper's TUM sensor
+  preset, the cube centred on the cameras as ``pdcmap map --preset tum`` places it, at
+  ``--teddy-resolutions`` (targets: 33 ms median at 2 cm, 50 ms at 1.46 cm with 2
+  threads on a quiet machine), with the same figures and the stage split. Skipped when
+  the data is absent (``--teddy-resolutions ""`` skips it too).
 
 The machine is shared: wall times depend on what else runs, so the load average is
 reported with them and CPU time per frame is given too. Usage::
 
     python benchmarks/bench_mapping.py --frames 200 --resolutions 0.0146,0.02,0.01 \\
         --octomap-frames 20 --json out/bench/mapping.json
+    python benchmarks/bench_mapping.py --frames 0 --growth-frames 0 --octomap-frames 0   # teddy only
 """
 
 from __future__ import annotations
@@ -42,6 +49,8 @@ WIDTH, HEIGHT = 640, 480
 INTRINSICS = (525.0, 525.0, 319.5, 239.5)
 TARGETS_MS = {0.0146: 100.0, 0.02: 60.0}
 RSS_TARGET_MB = 1536.0
+TEDDY = ROOT.parent / "shared" / "data" / "real" / "rgbd_dataset_freiburg3_teddy"
+TEDDY_TARGETS_MS = {0.0146: 50.0, 0.02: 33.0}
 
 
 # ------------------------------------------------------------------ the sequence
@@ -189,6 +198,48 @@ def worker_map(args) -> dict:
     }
 
 
+def worker_teddy(args) -> dict:
+    """Map TUM fr3/teddy (raw depth, TUM preset) at one voxel size; as :func:`worker_map`."""
+    from pdcmap.data import open_sequence
+    from pdcmap.evaluation.fusion import fuse_raw
+    from pdcmap.evaluation.map_setup import build_map_config
+    from pdcmap.mapping import OccupancyMap
+
+    seq = open_sequence(args.depth)
+    n = min(args.frames, len(seq)) if args.frames else len(seq)
+    cfg = build_map_config(seq, preset="tum", voxel_size=args.voxel)
+    intr = seq.intrinsics
+    frames = []
+    for i in range(n):  # decoded before timing: integrate() alone is measured
+        f = seq[i]
+        frames.append((fuse_raw(f.depth).depth, np.asarray(f.T_WC, np.float64)))
+    warm = OccupancyMap(cfg.with_(map_size=2.0, origin=None))
+    warm.integrate(frames[0][0], np.eye(4), intr)
+    del warm
+    rss_start = rss_mb()
+    m = OccupancyMap(cfg)
+    m.timings = {}
+    wall, cpu = [], []
+    for depth, T in frames:
+        t0, c0 = time.perf_counter(), time.process_time()
+        m.integrate(depth, T, intr)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    wall_ms, cpu_ms = 1000 * np.asarray(wall), 1000 * np.asarray(cpu)
+    return {
+        "voxel_size": args.voxel, "frames": n, "cube_voxels": m.size_voxels,
+        "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count() or 1)),
+        "median_ms": round(float(np.median(wall_ms)), 1), "p90_ms": round(float(np.percentile(wall_ms, 90)), 1),
+        "mean_ms": round(float(np.mean(wall_ms)), 1), "cpu_median_ms": round(float(np.median(cpu_ms)), 1),
+        "stages_ms": {k: {"wall": round(1000 * v[0] / n, 1), "cpu": round(1000 * v[1] / n, 1)}
+                      for k, v in m.timings.items()},
+        "peak_rss_mb": round(peak_rss_mb(), 1), "rss_before_mapping_mb": round(rss_start, 1),
+        "map_mb": round(m.memory_bytes(live=True) / 2 ** 20, 1), "blocks": m.n_blocks, "nodes": m.n_nodes,
+        "free_m3_p0.0004": round(m.free_volume(0.0004), 3), "free_m3_p0.03": round(m.free_volume(0.03), 3),
+        "occupied_m3": round(m.occupied_volume(), 3),
+    }
+
+
 def worker_octomap(args) -> dict:
     """Insert the frames' point clouds into pyoctomap; ms per frame."""
     import pyoctomap
@@ -219,11 +270,14 @@ def worker_octomap(args) -> dict:
 
 
 def run_worker(kind: str, seq: dict, voxel: float, frames: int, checkpoints: str = "",
-               timeout: float = 3600) -> dict:
+               timeout: float = 3600, threads: int | None = None) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", kind, "--depth", seq["depth"],
            "--poses", seq["poses"], "--bounds", json.dumps(seq["bounds"]), "--voxel", str(voxel),
            "--frames", str(frames), "--checkpoints", checkpoints]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    env = dict(os.environ)
+    if threads:
+        env["NUMBA_NUM_THREADS"] = str(threads)
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     if out.returncode != 0:
         raise RuntimeError(f"{kind} worker failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -238,7 +292,23 @@ def load() -> list[float]:
         return []
 
 
+def print_teddy(rows: list[dict]) -> None:
+    print("\nCamera rate: TUM fr3/teddy, 640x480, raw depth, TUM preset")
+    print(f"{'voxel m':>8} {'cube':>6} {'frames':>6} {'threads':>7} {'median ms':>9} {'p90 ms':>7} {'cpu ms':>7} "
+          f"{'target':>7} {'blocks':>7} {'free m3 (.0004/.03)':>20} {'occ m3':>7}")
+    for r in rows:
+        target = TEDDY_TARGETS_MS.get(r["voxel_size"])
+        print(f"{r['voxel_size']:>8} {r['cube_voxels']:>6} {r['frames']:>6} {r['threads']:>7} {r['median_ms']:>9} "
+              f"{r['p90_ms']:>7} {r['cpu_median_ms']:>7} {('<= %g' % target) if target else '':>7} {r['blocks']:>7} "
+              f"{r['free_m3_p0.0004']:>9}/{r['free_m3_p0.03']:<10} {r['occupied_m3']:>7}")
+    for r in rows:
+        stages = ", ".join(f"{k} {v['wall']}" for k, v in r["stages_ms"].items())
+        print(f"  {r['voxel_size']} m stages (wall ms/frame): {stages}")
+
+
 def print_table(result: dict) -> None:
+    if not result["resolutions"]:
+        return
     print("\nOccupancy mapping, 640x480 frames of", result["sequence"]["source"],
           f"({result['sequence']['scene']}, seed {result['sequence']['seed']})")
     print(f"{'voxel m':>8} {'cube':>6} {'frames':>6} {'median ms':>9} {'p90 ms':>7} {'cpu ms':>7} "
@@ -272,11 +342,14 @@ def main(argv=None) -> int:
     p.add_argument("--octomap-resolution", type=float, default=0.02)
     p.add_argument("--growth-frames", type=int, default=None,
                    help="frames of the memory-growth run at 0.0146 m (default 2 x --frames; 0 skips)")
+    p.add_argument("--teddy-resolutions", default="0.02,0.0146",
+                   help="voxel sizes (m) of the TUM fr3/teddy case ('' skips it)")
+    p.add_argument("--teddy-threads", type=int, default=2, help="numba threads of the teddy case")
     p.add_argument("--scene", default="office")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="write all figures here")
     # internal: worker mode
-    p.add_argument("--worker", choices=["map", "octomap"], help=argparse.SUPPRESS)
+    p.add_argument("--worker", choices=["map", "octomap", "teddy"], help=argparse.SUPPRESS)
     p.add_argument("--depth", help=argparse.SUPPRESS)
     p.add_argument("--poses", help=argparse.SUPPRESS)
     p.add_argument("--bounds", help=argparse.SUPPRESS)
@@ -285,16 +358,34 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     if args.worker:
-        out = worker_map(args) if args.worker == "map" else worker_octomap(args)
+        out = {"map": worker_map, "octomap": worker_octomap, "teddy": worker_teddy}[args.worker](args)
         print(json.dumps(out))
         return 0
 
-    resolutions = [float(r) for r in args.resolutions.split(",") if r]
+    resolutions = [float(r) for r in args.resolutions.split(",") if r] if args.frames else []
     growth = 2 * args.frames if args.growth_frames is None else args.growth_frames
     n_render = max([args.frames, growth, args.octomap_frames])
     result = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                           "python": platform.python_version()},
-              "load_start": load(), "intrinsics": INTRINSICS, "size": [WIDTH, HEIGHT]}
+              "load_start": load(), "intrinsics": INTRINSICS, "size": [WIDTH, HEIGHT], "resolutions": []}
+    teddy = [float(r) for r in args.teddy_resolutions.split(",") if r]
+    if teddy and TEDDY.is_dir():
+        result["teddy"] = []
+        for voxel in teddy:
+            print(f"[bench_mapping] TUM fr3/teddy at {voxel} m, {args.teddy_threads} threads ...", flush=True)
+            r = run_worker("teddy", {"depth": str(TEDDY), "poses": "", "bounds": [[0, 0, 0], [1, 1, 1]]}, voxel, 0,
+                           threads=args.teddy_threads)
+            result["teddy"].append(r)
+            print(f"  median {r['median_ms']} ms (target {TEDDY_TARGETS_MS.get(voxel, '-')}), "
+                  f"cpu {r['cpu_median_ms']} ms", flush=True)
+    elif teddy:
+        print(f"[bench_mapping] TUM fr3/teddy not found at {TEDDY}: skipped", flush=True)
+    if n_render == 0:
+        result["load_end"] = load()
+        if result.get("teddy"):
+            print_teddy(result["teddy"])
+        _write_json(args.json, result)
+        return 0
     with tempfile.TemporaryDirectory(prefix="pdcmap-bench-") as tmp:
         print(f"[bench_mapping] rendering {n_render} frames of {args.scene} (seed {args.seed}) ...", flush=True)
         seq = make_sequence(n_render, args.scene, args.seed, Path(tmp))
@@ -328,12 +419,18 @@ def main(argv=None) -> int:
                 result["octomap"] = o
     result["load_end"] = load()
     print_table(result)
-    if args.json:
-        path = Path(args.json)
+    if result.get("teddy"):
+        print_teddy(result["teddy"])
+    _write_json(args.json, result)
+    return 0
+
+
+def _write_json(path: str | None, result: dict) -> None:
+    if path:
+        path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(result, indent=2))
         print(f"[bench_mapping] wrote {path}")
-    return 0
 
 
 if __name__ == "__main__":

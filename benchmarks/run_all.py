@@ -22,7 +22,7 @@ BENCHMARKS = {
 }
 QUICK_ARGS = {
     "synth": ["--repeats", "3"],
-    "mapping": ["--frames", "40", "--resolutions", "0.02,0.0146", "--octomap-frames", "2"],
+    "mapping": ["--frames", "40", "--resolutions", "0.02,0.0146", "--octomap-frames", "2", "--teddy-resolutions", "0.02"],
     "completion": ["--repeats", "5"],
 }
 
