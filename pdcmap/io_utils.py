@@ -1,5 +1,5 @@
-"""Small file helpers shared by every part: atomic writes, PNG images and figures, optional
-YAML files, JSON-plain values.
+"""Small file helpers shared by every part: atomic writes, PNG images, PNG or JPEG figures,
+text files read with errors that name the file, optional YAML files, JSON-plain values.
 
 Writing to a temporary file in the destination folder and renaming it means a crash or
 kill mid-write never leaves a half-written file where a good one was.
@@ -65,6 +65,37 @@ def write_figure_png(path: str | Path, fig, **savefig_kwargs) -> Path:
     return Path(path)
 
 
+#: The image formats :func:`write_figure` writes, by file suffix (lower case).
+FIGURE_FORMATS = {".png": "png", ".jpg": "jpeg", ".jpeg": "jpeg"}
+
+
+def figure_format(path: str | Path) -> str:
+    """The format :func:`write_figure` writes ``path`` in, from its suffix: ``"png"``
+    or ``"jpeg"``.
+
+    Raises
+    ------
+    DataError
+        For any other suffix.
+    """
+    path = Path(path)
+    try:
+        return FIGURE_FORMATS[path.suffix.lower()]
+    except KeyError:
+        raise DataError(path, f"cannot write a figure as {path.suffix or 'a file without suffix'!r}: "
+                              f"name it {', '.join(FIGURE_FORMATS)}") from None
+
+
+def write_figure(path: str | Path, fig, **savefig_kwargs) -> Path:
+    """Save a matplotlib figure at ``path`` atomically, as PNG or JPEG according to the
+    suffix (:func:`figure_format`); ``savefig_kwargs`` go to ``Figure.savefig``."""
+    fmt = figure_format(path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=fmt, **savefig_kwargs)
+    atomic_write_bytes(path, buffer.getvalue())
+    return Path(path)
+
+
 def write_image_png(path: str | Path, image: np.ndarray) -> Path:
     """Save an image array as PNG at ``path`` atomically (PIL's encoder).
 
@@ -85,6 +116,31 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def read_text(path: str | Path, what: str = "file") -> str:
+    """The text (UTF-8) of the file ``path``, ``what`` naming it in errors.
+
+    Raises
+    ------
+    DataError
+        Naming the file and why it cannot be read: it does not exist, is a folder,
+        permission is denied (on the file or a folder above it), any other operating
+        system error, or it is not text.
+    """
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DataError(path, f"{what} does not exist") from None
+    except IsADirectoryError:
+        raise DataError(path, f"expected the {what}, found a folder") from None
+    except PermissionError:
+        raise DataError(path, f"permission denied: cannot read the {what}") from None
+    except OSError as exc:
+        raise DataError(path, f"cannot read the {what} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(path, f"{what} is not text (byte {exc.start} is not UTF-8)") from None
+
+
 def read_optional_yaml_dict(path: str | Path) -> dict:
     """The mapping an optional YAML file holds; ``{}`` if the file is absent or holds no mapping.
 
@@ -97,7 +153,7 @@ def read_optional_yaml_dict(path: str | Path) -> dict:
     if not path.is_file():
         return {}
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(read_text(path, "YAML file"))
     except yaml.YAMLError as exc:
         raise DataError(path, f"not valid YAML ({exc})") from None
     return data if isinstance(data, dict) else {}
