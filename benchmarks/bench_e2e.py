@@ -17,21 +17,26 @@ then the bars are checked on its ``results.json``:
 "Headroom" is the reference map's free space over ``R``'s correct free space, the most
 any strategy can reach; "found" is the share of the free space that raw depth misses
 which ``RC`` recovers. Steps already done (a sequence, its completion, its evaluation)
-are kept, so an interrupted run continues where it stopped. At 3 cm one sequence takes
+are kept, so an interrupted run continues where it stopped. ``--workers N`` runs N
+sequences at a time, each with its share of the cores (numba / torch threads); the
+table keeps the order of ``--sequences``. At 3 cm one sequence takes
 about 3-8 minutes on the 2-core development machine. Usage::
 
     python benchmarks/bench_e2e.py --json out/bench/e2e.json            # the README's 15
     python benchmarks/bench_e2e.py --sequences hall:3000001,office:3000008 --checkpoint runs/x/model.pt \
         --out out/e2e_x
+    python benchmarks/bench_e2e.py --workers 2 --json out/bench/e2e.json            # two at a time
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,13 +105,47 @@ TABLE_HEADER = (
 )
 
 
-def run(cmd: list[str], log: Path) -> None:
+def run(cmd: list[str], log: Path, env: dict[str, str] | None = None) -> None:
+    """Run ``cmd``, its output appended to ``log``; SystemExit naming the log when it fails."""
     with open(log, "a") as fh:
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
-        rc = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT)
+        rc = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
     if rc:
         raise SystemExit(f"command failed (exit {rc}), see {log}: {' '.join(cmd)}")
+
+
+def thread_env(workers: int) -> dict[str, str]:
+    """The environment of one worker's commands: the machine's cores shared among the
+    ``workers`` (numba, torch and BLAS threads), so parallel sequences do not oversubscribe."""
+    env = dict(os.environ)
+    if workers > 1:
+        per = str(max(1, (os.cpu_count() or 1) // workers))
+        for key in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+            env[key] = per
+    return env
+
+
+def run_sequence(family: str, seed: int, args: argparse.Namespace, env: dict[str, str]) -> tuple[dict, dict]:
+    """Make, complete and evaluate one sequence under ``args.out`` (steps already done are
+    kept); its ``results.json`` as a dict and its bars (with ``seconds``)."""
+    pdcmap = [sys.executable, "-m", "pdcmap"]
+    folder = Path(args.out) / f"{family}_{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    seq, comp, ev, log = folder / "seq", folder / "completion", folder / "eval", folder / "bench_e2e.log"
+    t0 = time.perf_counter()
+    if not (seq / "meta.yaml").is_file():
+        run(pdcmap + ["synth", "--scene", family, "--seed", str(seed), "--frames", str(args.frames),
+                      "--size", args.size, "--out", str(seq), "--no-progress", "--overwrite"], log, env)
+    complete = pdcmap + ["complete", str(seq), "--out", str(comp), "--no-progress"]
+    run(complete + (["--checkpoint", args.checkpoint] if args.checkpoint else []), log, env)  # resumes / no-op
+    if not (ev / "results.json").is_file():
+        run(pdcmap + ["evaluate", str(seq), "--completion", str(comp), "--voxel-size", args.voxel_size,
+                      "--out", str(ev), "--no-progress"], log, env)
+    results = json.loads((ev / "results.json").read_text())
+    bars = check_bars(results)
+    bars["seconds"] = time.perf_counter() - t0
+    return results, bars
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,40 +157,40 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--voxel-size", default="0.03")
     parser.add_argument("--checkpoint", default="", help="completion checkpoint (default: the shipped model); give it its own --out, since "
                              "finished completions and evaluations in --out are reused")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="sequences run at the same time, each in its own processes with its share of the "
+                             "cores (default 1)")
     parser.add_argument("--json", default="", help="write every sequence's bars here")
     args = parser.parse_args(argv)
-    pdcmap = [sys.executable, "-m", "pdcmap"]
-    out = Path(args.out)
+    if args.workers < 1:
+        raise SystemExit(f"--workers: expected at least 1, got {args.workers}")
+    sequences = parse_sequences(args.sequences)
+    env = thread_env(args.workers)
+    done: dict[str, tuple[dict, dict]] = {}
+    with ThreadPoolExecutor(max_workers=args.workers) as pool:  # threads wait on the commands' processes
+        futures = {pool.submit(run_sequence, family, seed, args, env): f"{family}_{seed}" for family, seed in sequences}
+        for future in as_completed(futures):
+            name = futures[future]
+            results, bars = done[name] = future.result()
+            held = [k[4:] for k, v in bars.items() if k.startswith("bar_") and v]
+            print(f"[e2e] {name}: RC {bars['rc_over_r']:.2f}x R, headroom {bars['headroom']:.2f}x, "
+                  f"bars held: {', '.join(held) or 'none'} ({bars['seconds']:.0f} s)", flush=True)
     rows, report = [], {}
-    for family, seed in parse_sequences(args.sequences):
+    for family, seed in sequences:  # the table in the order asked, however the workers finished
         name = f"{family}_{seed}"
-        folder = out / name
-        folder.mkdir(parents=True, exist_ok=True)
-        seq, comp, ev, log = folder / "seq", folder / "completion", folder / "eval", folder / "bench_e2e.log"
-        t0 = time.perf_counter()
-        if not (seq / "meta.yaml").is_file():
-            run(pdcmap + ["synth", "--scene", family, "--seed", str(seed), "--frames", str(args.frames),
-                          "--size", args.size, "--out", str(seq), "--no-progress", "--overwrite"], log)
-        complete = pdcmap + ["complete", str(seq), "--out", str(comp), "--no-progress"]
-        run(complete + (["--checkpoint", args.checkpoint] if args.checkpoint else []), log)  # resumes / no-op
-        if not (ev / "results.json").is_file():
-            run(pdcmap + ["evaluate", str(seq), "--completion", str(comp), "--voxel-size", args.voxel_size,
-                          "--out", str(ev), "--no-progress"], log)
-        results = json.loads((ev / "results.json").read_text())
-        bars = check_bars(results)
-        bars["seconds"] = time.perf_counter() - t0
+        results, bars = done[name]
         report[name] = bars
         rows.append(table_row(f"{family.replace('_', ' ')} {seed}", results, bars))
-        held = [k[4:] for k, v in bars.items() if k.startswith("bar_") and v]
-        print(f"[e2e] {name}: RC {bars['rc_over_r']:.2f}x R, headroom {bars['headroom']:.2f}x, "
-              f"bars held: {', '.join(held) or 'none'} ({bars['seconds']:.0f} s)", flush=True)
     print("\n" + TABLE_HEADER + "\n" + "\n".join(rows))
     passing = sorted({n.rsplit("_", 1)[0] for n, b in report.items()
                       if all(v for k, v in b.items() if k.startswith("bar_"))})
     print(f"\nfamilies with a sequence that holds every bar: {', '.join(passing) or 'none'}")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"sequences": report, "families_passing": passing}, indent=2))
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps({"sequences": report, "families_passing": passing}, indent=2))
+        os.replace(tmp, path)
     return 0
 
 

@@ -2,7 +2,10 @@
 
 Each benchmark is its own script with its own options; this runner calls them in turn
 with the settings that the README documents and collects their JSON output under
-``out/bench/``. Pass ``--quick`` for a short smoke run.
+``out/bench/``: synthetic frames, occupancy mapping (synthetic frames and the TUM
+fr3/teddy camera-rate case), depth completion and the end-to-end bars (``bench_e2e.py
+--workers 2``, which resumes in ``out/bench/e2e``). Pass ``--quick`` for a short smoke
+run, ``--only mapping,e2e`` for a subset.
 """
 
 from __future__ import annotations
@@ -19,11 +22,18 @@ BENCHMARKS = {
     "synth": ["bench_synth.py"],
     "mapping": ["bench_mapping.py"],
     "completion": ["bench_completion.py"],
+    "e2e": ["bench_e2e.py"],
+}
+#: Arguments every run gets; ``{out}`` is the --out folder. The end-to-end bars run two
+#: sequences at a time and resume in their folder (an hour or more on 2 cores).
+RUN_ARGS = {
+    "e2e": ["--workers", "2", "--out", "{out}/e2e"],
 }
 QUICK_ARGS = {
     "synth": ["--repeats", "3"],
     "mapping": ["--frames", "40", "--resolutions", "0.02,0.0146", "--octomap-frames", "2", "--teddy-resolutions", "0.02"],
     "completion": ["--repeats", "5"],
+    "e2e": ["--sequences", "hall:3000001,office:3000008", "--frames", "20", "--out", "{out}/e2e_quick"],
 }
 
 
@@ -42,8 +52,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[bench] {name}: {script.name} not found, skipped")
             continue
         cmd = [sys.executable, str(script), "--json", str(out / f"{name}.json")]
-        if args.quick:
-            cmd += QUICK_ARGS[name]
+        extra = RUN_ARGS.get(name, []) + (QUICK_ARGS[name] if args.quick else [])
+        cmd += [a.format(out=out) for a in extra]  # a later --out (quick) wins
         print(f"\n[bench] {name}: {' '.join(cmd[1:])}", flush=True)
         t0 = time.perf_counter()
         rc = subprocess.call(cmd)
