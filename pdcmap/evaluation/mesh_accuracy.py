@@ -56,8 +56,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     faces = np.asarray(faces, dtype=np.int64)
     if len(faces) == 0 or n <= 0:
         return np.zeros((0, 3))
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    area = _triangle_areas(vertices, faces)
     total = area.sum()
     if not np.isfinite(total) or total <= 0:
         return np.zeros((0, 3))
@@ -66,7 +65,19 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     u, v = rng.random(n), rng.random(n)
     flip = u + v > 1.0
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    return a[tri] + u[:, None] * (b[tri] - a[tri]) + v[:, None] * (c[tri] - a[tri])
+    a, b, c = (vertices[faces[tri, i]] for i in range(3))  # the sampled triangles only
+    return a + u[:, None] * (b - a) + v[:, None] * (c - a)
+
+
+def _triangle_areas(vertices: np.ndarray, faces: np.ndarray, chunk: int = 1 << 18) -> np.ndarray:
+    """(F,) float64 triangle areas, computed ``chunk`` faces at a time (the corner
+    arrays of a mesh with millions of faces would take gigabytes at once)."""
+    area = np.empty(len(faces), np.float64)
+    for start in range(0, len(faces), chunk):
+        f = faces[start:start + chunk]
+        a, b, c = (vertices[f[:, i]] for i in range(3))
+        area[start:start + len(f)] = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    return area
 
 
 def point_to_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

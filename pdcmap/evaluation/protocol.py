@@ -296,6 +296,11 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
             mesh_faces=int(len(mesh[1])),
             incorrect_share=incorrect / correct if correct > 0 else None,
         )
+        # Scored and saved: let its map, tracker, mesh and samples go (at 0.0146 m the
+        # maps of the R+C baselines hold most of the memory).
+        del maps[name], mesh
+        trackers.pop(name, None)
+        samples.pop(name, None)
     maps[GROUND_TRUTH].save(maps_dir / "reference.pdcmap")
     reference = ReferenceScores(free_m3=final["reference_free_m3"],
                                 occupied_m3=float(maps[GROUND_TRUTH].occupied_volume()),

@@ -342,15 +342,23 @@ def _mesh_pieces(
 def _merge_pieces(
     keys: list[np.ndarray], positions: list[np.ndarray], faces: list[np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Concatenate blocks, share vertices with equal keys, drop degenerate faces."""
+    """Concatenate blocks, share vertices with equal keys, drop degenerate faces.
+
+    The lists are emptied as they are concatenated (their pieces are not kept twice).
+    """
     if not faces or not sum(len(f) for f in faces):
         return _empty_mesh()
     base = np.cumsum([0] + [len(k) for k in keys[:-1]])
     all_faces = np.concatenate([f + b for f, b in zip(faces, base)])
+    faces.clear()
     all_keys = np.concatenate(keys)
+    keys.clear()
     all_positions = np.concatenate(positions)
-    unique_keys, first, inverse = np.unique(all_keys, return_index=True, return_inverse=True)
+    positions.clear()
+    _, first, inverse = np.unique(all_keys, return_index=True, return_inverse=True)
+    del all_keys
     all_faces = inverse.reshape(-1)[all_faces]
+    del inverse
     degenerate = (all_faces[:, 0] == all_faces[:, 1]) | (all_faces[:, 1] == all_faces[:, 2]) | (
         all_faces[:, 0] == all_faces[:, 2])
     all_faces = all_faces[~degenerate]
@@ -358,8 +366,10 @@ def _merge_pieces(
     corners = np.sort(all_faces, axis=1)
     order = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
     ordered = corners[order]
+    del corners
     repeat = np.zeros(len(order), bool)
     repeat[1:] = np.all(ordered[1:] == ordered[:-1], axis=1)
+    del ordered
     all_faces = all_faces[np.sort(order[~repeat])]
     used, remap = np.unique(all_faces, return_inverse=True)
     vertices = all_positions[first[used]]

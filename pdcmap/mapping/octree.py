@@ -956,24 +956,25 @@ class Octree:
         blocks = node_block[has_block].astype(np.int64)
         new_block_id = np.full(ni.shape[0], -1, np.int32)
         new_block_id[has_block] = np.arange(int(has_block.sum()), dtype=np.int32)
-        bk_o = self.bk_o[blocks].copy()
-        bk_w = self.bk_w[blocks].copy()
-        bk_i = self.bk_i[blocks].copy()
-        scale = bk_i[:, BK_SCALE].astype(np.int64)
-        used = (8 >> scale) ** 3
-        cell = np.arange(BLOCK_CELLS)[None, :]
-        unused = cell >= used[:, None]
-        bk_o[unused] = 0.0
-        bk_w[unused] = 0
+        bk_o = self.bk_o[blocks]  # fancy indexing: already copies
+        bk_w = self.bk_w[blocks]
+        bk_i = self.bk_i[blocks]
+        scale = bk_i[:, BK_SCALE]
+        for s in range(1, 4):  # cells past a coarse block's (8 >> s)^3 are unused (no full-size mask)
+            rows = np.flatnonzero(scale == s)
+            if rows.size:
+                used = (8 >> s) ** 3
+                bk_o[rows, used:] = 0.0
+                bk_w[rows, used:] = 0
         bk_i[:, BK_NODE] = np.flatnonzero(has_block).astype(np.int32)
         ni[:, ND_BLOCK] = new_block_id
         return {
-            "node_f": self.nd_f[nodes].copy(),
-            "node_u": self.nd_u[nodes].copy(),
+            "node_f": self.nd_f[nodes],
+            "node_u": self.nd_u[nodes],
             "node_i": ni,
             "block_o": bk_o,
             "block_w": bk_w,
-            "block_f": self.bk_f[blocks].copy(),
+            "block_f": self.bk_f[blocks],
             "block_i": bk_i,
         }
 
