@@ -279,9 +279,9 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
     write_mesh(maps_dir / "reference.ply", ref_mesh)
     scores: dict[str, StrategyScores] = {}
     for name in strategies:
+        maps[name].save(maps_dir / f"{safe_name(name)}.pdcmap")  # before its mesh exists: peaks apart
         mesh = _mesh_of(maps[name])
         write_mesh(maps_dir / f"{safe_name(name)}.ply", mesh)
-        maps[name].save(maps_dir / f"{safe_name(name)}.pdcmap")
         correct, incorrect = final[name]["correct_free_m3"], final[name]["incorrect_free_m3"]
         scores[name] = StrategyScores(
             correct_free_m3=correct,

@@ -371,9 +371,14 @@ def _merge_pieces(
     repeat[1:] = np.all(ordered[1:] == ordered[:-1], axis=1)
     del ordered
     all_faces = all_faces[np.sort(order[~repeat])]
-    used, remap = np.unique(all_faces, return_inverse=True)
+    del order, repeat
+    # The vertices the faces use, in ascending order, renumbered 0.. (what np.unique with
+    # return_inverse gives, without sorting every face corner).
+    used = np.flatnonzero(np.bincount(all_faces.reshape(-1), minlength=len(first)))
+    number = np.full(len(first), -1, np.int64)
+    number[used] = np.arange(len(used))
     vertices = all_positions[first[used]]
-    return vertices, remap.reshape(-1, 3).astype(np.int64)
+    return vertices, number[all_faces]
 
 
 def _chunks_with_occupied(
