@@ -4,8 +4,7 @@ Per frame:
 
 1. :func:`prepare_frame` cleans the inputs into one packed (depth, 1 / (3 sigma)) image
    (invalid pixels -> depth 0, free-space-only pixels -> negative second value);
-   :func:`pdcmap.mapping.pyramid.build_pyramid_packed` pools it
-   (:func:`prepare_frame_pyramid` does both, the image-sized levels in parallel).
+   :func:`pdcmap.mapping.pyramid.build_pyramid_packed` pools it.
 2. :func:`classify_octants` (one pass per level, top-down from the root, parallel for
    long work lists) labels each octant SKIP, FREE, SPLIT or FRONT against the pooled
    depth of its image footprint (:func:`classify_box_nb`). Split octants' children
@@ -42,8 +41,7 @@ from pdcmap.mapping.camera import Camera, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.octree import (BK_MAX, BK_MIN, BK_NODE, BK_SCALE, BK_UNOBS, BK_X, BK_Y, BK_Z,
                                    BLOCK_LEVEL, ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_MIN, ND_O,
                                    ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
-from pdcmap.mapping.pyramid import (FULLY_VALID, NO_DATA, DepthPyramid, build_pyramid_packed, pool_cell,
-                                    pool_levels, pyramid_shapes, query_rect_nb, set_image_cell)
+from pdcmap.mapping.pyramid import FULLY_VALID, NO_DATA, build_pyramid_packed, query_rect_nb
 from pdcmap.mapping.sensor_model import (SensorParams, fuse_o_nb, inverse_sensor_model_inv_nb, sensor_params,
                                          sigma_nb, tau_nb)
 
@@ -63,27 +61,6 @@ _CHILD_OFFSETS = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)
 
 # ------------------------------------------------------------------ inputs
 
-@njit(cache=True, inline="always")
-def _prepare_pixel(depth, sigma_in, has_sigma, free_in, has_free, model, k_sigma, s_min, s_max, near, far,
-                   out, v, u):
-    """Clean pixel (v, u) into ``out``; whether it is valid."""
-    z = depth[v, u]
-    ok = z >= near and z <= far  # False for NaN
-    if has_sigma:
-        s = sigma_in[v, u]
-        ok = ok and s > 0.0 and s < np.inf
-    else:
-        s = sigma_nb(z, model, k_sigma, s_min, s_max) if ok else 0.0
-    if ok:
-        inv3 = 1.0 / (3.0 * s)
-        out[v, u, 0] = z
-        out[v, u, 1] = -inv3 if (has_free and free_in[v, u]) else inv3
-        return True
-    out[v, u, 0] = 0.0
-    out[v, u, 1] = 0.0
-    return False
-
-
 @njit(cache=True)
 def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
     model, k_sigma, s_min, s_max = sensor.sigma_model_id, sensor.k_sigma, sensor.sigma_min, sensor.sigma_max
@@ -92,62 +69,22 @@ def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
     n_valid = 0
     for v in range(h):
         for u in range(w):
-            n_valid += _prepare_pixel(depth, sigma_in, has_sigma, free_in, has_free, model, k_sigma, s_min, s_max,
-                                      near, far, out, v, u)
+            z = depth[v, u]
+            ok = z >= near and z <= far  # False for NaN
+            if has_sigma:
+                s = sigma_in[v, u]
+                ok = ok and s > 0.0 and s < np.inf
+            else:
+                s = sigma_nb(z, model, k_sigma, s_min, s_max) if ok else 0.0
+            if ok:
+                inv3 = 1.0 / (3.0 * s)
+                out[v, u, 0] = z
+                out[v, u, 1] = -inv3 if (has_free and free_in[v, u]) else inv3
+                n_valid += 1
+            else:
+                out[v, u, 0] = 0.0
+                out[v, u, 1] = 0.0
     return n_valid
-
-
-@njit(cache=True, parallel=True)
-def _prepare_pooled(depth, sigma_in, has_sigma, free_in, has_free, sensor, out, info, cells):
-    """:func:`_prepare` and the pyramid's levels 0 and 1 in one parallel pass.
-
-    Iteration ``a`` cleans image rows 2a and 2a + 1, writes their level-0 cells and
-    then row ``a`` of level 1 from them (the same values as
-    :func:`pdcmap.mapping.pyramid.build_pyramid_packed`).
-    """
-    model, k_sigma, s_min, s_max = sensor.sigma_model_id, sensor.k_sigma, sensor.sigma_min, sensor.sigma_max
-    near, far = sensor.near_plane, sensor.far_plane
-    h, w = depth.shape
-    n_valid = 0
-    for a in prange(info[1, 1]):
-        for v in range(2 * a, min(2 * a + 2, h)):
-            for u in range(w):
-                n_valid += _prepare_pixel(depth, sigma_in, has_sigma, free_in, has_free, model, k_sigma, s_min,
-                                          s_max, near, far, out, v, u)
-                set_image_cell(cells, v * w + u, out[v, u, 0], out[v, u, 1])
-        for b in range(info[1, 2]):
-            pool_cell(cells, info, 1, a, b)
-    return n_valid
-
-
-def _check_inputs(depth, sigma, free_only):
-    """The integrator's input images, checked and contiguous; see :func:`prepare_frame`."""
-    depth = np.asarray(depth)
-    if depth.ndim != 2 or depth.size == 0:
-        raise ValueError(f"depth must be a non-empty 2-D image, got shape {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating):
-        raise ValueError(f"depth must be floating point metres, got dtype {depth.dtype}")
-    depth = np.ascontiguousarray(depth, dtype=np.float32)
-    with np.errstate(invalid="ignore"):
-        if (depth < 0).any():
-            raise ValueError("depth has negative values (invalid pixels must be 0 or NaN)")
-    has_sigma = sigma is not None
-    if has_sigma:
-        sigma = np.asarray(sigma)
-        if sigma.shape != depth.shape:
-            raise ValueError(f"sigma has shape {sigma.shape}, depth {depth.shape}")
-        sigma = np.ascontiguousarray(sigma, dtype=np.float32)
-    else:
-        sigma = depth
-    has_free = free_only is not None
-    if has_free:
-        free_only = np.asarray(free_only)
-        if free_only.shape != depth.shape:
-            raise ValueError(f"free_only has shape {free_only.shape}, depth {depth.shape}")
-        free_only = np.ascontiguousarray(free_only, dtype=bool)
-    else:
-        free_only = np.zeros((1, 1), bool)
-    return depth, sigma, has_sigma, free_only, has_free
 
 
 def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.ndarray | None,
@@ -178,35 +115,35 @@ def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.nda
     ValueError
         On wrong shapes or negative depth.
     """
-    depth, sigma, has_sigma, free_only, has_free = _check_inputs(depth, sigma, free_only)
-    out = np.empty(depth.shape + (2,), np.float32)
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or depth.size == 0:
+        raise ValueError(f"depth must be a non-empty 2-D image, got shape {depth.shape}")
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth must be floating point metres, got dtype {depth.dtype}")
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        if (depth < 0).any():
+            raise ValueError("depth has negative values (invalid pixels must be 0 or NaN)")
+    h, w = depth.shape
+    has_sigma = sigma is not None
+    if has_sigma:
+        sigma = np.asarray(sigma)
+        if sigma.shape != depth.shape:
+            raise ValueError(f"sigma has shape {sigma.shape}, depth {depth.shape}")
+        sigma = np.ascontiguousarray(sigma, dtype=np.float32)
+    else:
+        sigma = depth
+    has_free = free_only is not None
+    if has_free:
+        free_only = np.asarray(free_only)
+        if free_only.shape != depth.shape:
+            raise ValueError(f"free_only has shape {free_only.shape}, depth {depth.shape}")
+        free_only = np.ascontiguousarray(free_only, dtype=bool)
+    else:
+        free_only = np.zeros((1, 1), bool)
+    out = np.empty((h, w, 2), np.float32)
     n_valid = _prepare(depth, sigma, has_sigma, free_only, has_free, sensor, out)
     return out, int(n_valid)
-
-
-def prepare_frame_pyramid(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.ndarray | None,
-                          sensor: SensorParams):
-    """:func:`prepare_frame` and :func:`~pdcmap.mapping.pyramid.build_pyramid_packed` of
-    its image at once (the two image-sized levels in one parallel pass).
-
-    Returns
-    -------
-    image : (H, W, 2) float32 ; n_valid : int
-        As :func:`prepare_frame`.
-    pyramid : DepthPyramid
-        Equal to ``build_pyramid_packed(image)``.
-    """
-    depth, sigma, has_sigma, free_only, has_free = _check_inputs(depth, sigma, free_only)
-    h, w = depth.shape
-    out = np.empty((h, w, 2), np.float32)
-    info = pyramid_shapes(h, w)
-    if info.shape[0] < 2:  # a single pixel: no level to pool
-        n_valid = _prepare(depth, sigma, has_sigma, free_only, has_free, sensor, out)
-        return out, int(n_valid), build_pyramid_packed(out)
-    cells = np.empty((int(info[-1, 0] + 1), 4), np.float32)
-    n_valid = _prepare_pooled(depth, sigma, has_sigma, free_only, has_free, sensor, out, info, cells)
-    pool_levels(info, cells, 2)
-    return out, int(n_valid), DepthPyramid(cells, info)
 
 
 # ------------------------------------------------------------------ traversal
@@ -889,12 +826,13 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
     sensor = sensor_params(config.sensor, config.near_plane, config.far_plane)
     R_CW, t_CW = pose_world_to_camera(T_WC)
     intr = intrinsics_tuple(intrinsics)
-    image, n_valid, pyr = prepare_frame_pyramid(depth, sigma, free_only, sensor)
+    image, n_valid = prepare_frame(depth, sigma, free_only, sensor)
     stats = {"valid_pixels": n_valid, "free_octants": 0, "voxel_blocks": 0, "new_blocks": 0, "voxel_updates": 0}
     if n_valid == 0:
         return stats
     height, width = image.shape[:2]
     camera = Camera.from_pose(R_CW, t_CW, intr, width, height)
+    pyr = build_pyramid_packed(image)
     clock.lap("prepare")
     free_l, free_c, voxel_c, voxel_front, split_l, split_c = traverse(tree, config, camera, sensor, pyr)
     clock.lap("traverse")

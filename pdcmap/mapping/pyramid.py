@@ -67,78 +67,63 @@ def pyramid_shapes(height: int, width: int) -> np.ndarray:
     return np.asarray(rows, dtype=np.int64)
 
 
-@njit(cache=True, inline="always")
-def set_image_cell(cells, i, z, inv3):
-    """Level-0 cell ``i`` of a pixel with depth ``z`` (0 = invalid) and 1 / (3 sigma) ``inv3``."""
-    if z > 0.0:
-        cells[i, Z_MIN] = z
-        cells[i, Z_MAX] = z
-        cells[i, S_MAX] = 1.0 / (3.0 * abs(inv3))
-        cells[i, STATUS] = FULLY_VALID
-    else:
-        cells[i, Z_MIN] = np.float32(np.inf)
-        cells[i, Z_MAX] = np.float32(-np.inf)
-        cells[i, S_MAX] = 0.0
-        cells[i, STATUS] = NO_DATA
-
-
-@njit(cache=True, inline="always")
-def pool_cell(cells, info, j, a, b):
-    """Cell (a, b) of level ``j`` from its (up to) 2 x 2 cells of level ``j - 1``."""
-    po, ph, pw = info[j - 1, 0], info[j - 1, 1], info[j - 1, 2]
-    off, w = info[j, 0], info[j, 2]
-    mn = np.float32(np.inf)
-    mx = np.float32(-np.inf)
-    sm = np.float32(0.0)
-    n_full = 0
-    n_none = 0
-    n = 0
-    for da in range(2):
-        pa = 2 * a + da
-        if pa >= ph:
-            continue
-        for db in range(2):
-            pb = 2 * b + db
-            if pb >= pw:
-                continue
-            k = po + pa * pw + pb
-            n += 1
-            st = cells[k, STATUS]
-            if st == FULLY_VALID:
-                n_full += 1
-            elif st == NO_DATA:
-                n_none += 1
-            mn = min(mn, cells[k, Z_MIN])
-            mx = max(mx, cells[k, Z_MAX])
-            sm = max(sm, cells[k, S_MAX])
-    i = off + a * w + b
-    cells[i, Z_MIN] = mn
-    cells[i, Z_MAX] = mx
-    cells[i, S_MAX] = sm
-    if n_full == n:
-        cells[i, STATUS] = FULLY_VALID
-    elif n_none == n:
-        cells[i, STATUS] = NO_DATA
-    else:
-        cells[i, STATUS] = PARTLY_VALID
-
-
-@njit(cache=True)
-def pool_levels(info, cells, first):
-    """Levels ``first`` .. last of the pyramid from the levels below them."""
-    for j in range(first, info.shape[0]):
-        for a in range(info[j, 1]):
-            for b in range(info[j, 2]):
-                pool_cell(cells, info, j, a, b)
-
-
 @njit(cache=True)
 def _build(image, info, cells):
     h0, w0 = image.shape[0], image.shape[1]
+    inf = np.float32(np.inf)
     for v in range(h0):
         for u in range(w0):
-            set_image_cell(cells, v * w0 + u, image[v, u, 0], image[v, u, 1])
-    pool_levels(info, cells, 1)
+            i = v * w0 + u
+            z = image[v, u, 0]
+            if z > 0.0:
+                cells[i, Z_MIN] = z
+                cells[i, Z_MAX] = z
+                cells[i, S_MAX] = 1.0 / (3.0 * abs(image[v, u, 1]))
+                cells[i, STATUS] = FULLY_VALID
+            else:
+                cells[i, Z_MIN] = inf
+                cells[i, Z_MAX] = -inf
+                cells[i, S_MAX] = 0.0
+                cells[i, STATUS] = NO_DATA
+    for j in range(1, info.shape[0]):
+        po, ph, pw = info[j - 1, 0], info[j - 1, 1], info[j - 1, 2]
+        off, h, w = info[j, 0], info[j, 1], info[j, 2]
+        for a in range(h):
+            for b in range(w):
+                mn = inf
+                mx = -inf
+                sm = np.float32(0.0)
+                n_full = 0
+                n_none = 0
+                n = 0
+                for da in range(2):
+                    pa = 2 * a + da
+                    if pa >= ph:
+                        continue
+                    for db in range(2):
+                        pb = 2 * b + db
+                        if pb >= pw:
+                            continue
+                        k = po + pa * pw + pb
+                        n += 1
+                        st = cells[k, STATUS]
+                        if st == FULLY_VALID:
+                            n_full += 1
+                        elif st == NO_DATA:
+                            n_none += 1
+                        mn = min(mn, cells[k, Z_MIN])
+                        mx = max(mx, cells[k, Z_MAX])
+                        sm = max(sm, cells[k, S_MAX])
+                i = off + a * w + b
+                cells[i, Z_MIN] = mn
+                cells[i, Z_MAX] = mx
+                cells[i, S_MAX] = sm
+                if n_full == n:
+                    cells[i, STATUS] = FULLY_VALID
+                elif n_none == n:
+                    cells[i, STATUS] = NO_DATA
+                else:
+                    cells[i, STATUS] = PARTLY_VALID
 
 
 def build_pyramid_packed(image: np.ndarray) -> DepthPyramid:

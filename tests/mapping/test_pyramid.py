@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from pdcmap.mapping.config import SensorConfig
-from pdcmap.mapping.integrator import prepare_frame, prepare_frame_pyramid
-from pdcmap.mapping.pyramid import (FULLY_VALID, NO_DATA, PARTLY_VALID, build_pyramid, build_pyramid_packed,
-                                    pyramid_shapes, query_rect_nb)
-from pdcmap.mapping.sensor_model import sensor_params
+from pdcmap.mapping.pyramid import (FULLY_VALID, NO_DATA, PARTLY_VALID, build_pyramid, pyramid_shapes,
+                                    query_rect_nb)
 
 
 def test_shapes_go_down_to_one_cell():
@@ -72,25 +68,3 @@ def test_queries_are_conservative_supersets():
     # A rectangle well inside the large hole is reported empty.
     st, *_ = query_rect_nb(pyr.cells, pyr.info, 32, 35, 12, 15)
     assert st == NO_DATA
-
-
-@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (5, 1), (7, 9), (48, 64)])
-@pytest.mark.parametrize("with_sigma", [False, True])
-def test_prepare_frame_pyramid_equals_prepare_then_build(shape, with_sigma):
-    # The integrator's fused parallel pass (clean + levels 0-1) must give exactly the
-    # image and pyramid of the two separate steps.
-    rng = np.random.default_rng(sum(shape) + with_sigma)
-    depth = rng.uniform(0.0, 9.0, shape).astype(np.float32)
-    depth[rng.random(shape) < 0.3] = 0.0
-    depth[rng.random(shape) < 0.05] = np.nan
-    sigma = rng.uniform(-0.01, 0.2, shape).astype(np.float32) if with_sigma else None
-    free_only = rng.random(shape) < 0.2
-    sensor = sensor_params(SensorConfig(), 0.3, 6.0)
-    image, n_valid = prepare_frame(depth, sigma, free_only, sensor)
-    image2, n_valid2, pyr2 = prepare_frame_pyramid(depth, sigma, free_only, sensor)
-    pyr = build_pyramid_packed(image)
-    assert n_valid2 == n_valid
-    assert depth.size < 40 or 0 < n_valid < depth.size  # the larger images mix valid and invalid pixels
-    np.testing.assert_array_equal(image2, image)
-    np.testing.assert_array_equal(pyr2.info, pyr.info)
-    np.testing.assert_array_equal(pyr2.cells, pyr.cells)
