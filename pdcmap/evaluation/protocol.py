@@ -31,16 +31,9 @@ import numpy as np
 from pdcmap.completion.sources import CompletionSource
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.evaluation.compare import (
-    FREE_PROB_EVALUATED,
-    FREE_PROB_REFERENCE,
-    compare_free_space,
-    free_volume_m3,
-    prob_to_log_odds,
-    reference_intervals,
-)
+from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, FREE_PROB_REFERENCE, FreeSpaceTracker, prob_to_log_odds
 from pdcmap.evaluation.fusion import STRATEGIES, FusionConfig, parse_strategies
-from pdcmap.evaluation.mesh_accuracy import as_mesh, mesh_accuracy, read_mesh
+from pdcmap.evaluation.mesh_accuracy import as_mesh, mean_distance_to_mesh, read_mesh, sample_surface
 from pdcmap.evaluation.outputs import safe_name, save_sections, write_curves_csv, write_mesh, write_records_csv
 from pdcmap.evaluation.results import (
     DiscoverCurves,
@@ -73,6 +66,9 @@ class EvaluationConfig:
         Fusion strategies to map with (:data:`pdcmap.evaluation.fusion.STRATEGIES`).
     curve_every : int
         Measure the free-space curves every this many frames (and at the last frame).
+        Default 1: the volumes are kept up to date as the maps change
+        (:class:`~pdcmap.evaluation.compare.FreeSpaceTracker`), so a point costs a few
+        % of a frame's mapping.
     save_every : int
         Checkpoint all maps every this many frames (0 = only at the end).
     mesh_samples : int
@@ -92,7 +88,7 @@ class EvaluationConfig:
     """
 
     strategies: list[str] = field(default_factory=lambda: list(STRATEGIES))
-    curve_every: int = 10
+    curve_every: int = 1
     save_every: int = 50
     mesh_samples: int = 100_000
     seed: int = 0
@@ -237,13 +233,17 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
                         "has no ground-truth depth (depth_gt): `pdcmap evaluate` needs a synthetic "
                         "sequence; use `pdcmap discover` for real data")
     strategies = list(config.strategies)
+    trackers: dict[str, FreeSpaceTracker] = {}
 
     def measure(maps: dict[str, OccupancyMap]) -> dict[str, Any]:
-        ref = reference_intervals(maps[GROUND_TRUTH], config.reference_free_prob)
-        row: dict[str, Any] = {"reference_free_m3": ref.volume_m3}
+        ref = maps[GROUND_TRUTH]
+        row: dict[str, Any] = {"reference_free_m3": ref.free_volume(config.reference_free_prob)}
         for name in strategies:
-            cmp = compare_free_space(maps[name], ref, evaluated_prob=config.evaluated_free_prob,
-                                     voxel_size=float(maps[name].voxel_size))
+            tracker = trackers.get(name)
+            if tracker is None or tracker.evaluated is not maps[name] or tracker.reference is not ref:
+                tracker = trackers[name] = FreeSpaceTracker(maps[name], ref, config.evaluated_free_prob,
+                                                            config.reference_free_prob)
+            cmp = tracker.comparison()
             row[name] = {"correct_free_m3": cmp.correct_free_m3, "incorrect_free_m3": cmp.incorrect_free_m3}
         return row
 
@@ -264,37 +264,47 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
     if scene_mesh is not None:
         scene = read_mesh(scene_mesh) if isinstance(scene_mesh, (str, Path)) else as_mesh(scene_mesh)
 
-    def accuracy(source: tuple[np.ndarray, np.ndarray], target: tuple[np.ndarray, np.ndarray] | None) -> float | None:
+    samples: dict[str, np.ndarray] = {}  # points on each mesh, sampled once (same seed, same points)
+
+    def accuracy(source_name: str, source: tuple[np.ndarray, np.ndarray],
+                 target: tuple[np.ndarray, np.ndarray] | None) -> float | None:
         if target is None:
             return None
-        return _finite_or_none(mesh_accuracy(source, target, config.mesh_samples, config.seed))
+        if source_name not in samples:
+            samples[source_name] = sample_surface(*source, config.mesh_samples, config.seed)
+        return _finite_or_none(mean_distance_to_mesh(samples[source_name], target))
 
     maps_dir = out_dir / MAPS_DIR
     maps_dir.mkdir(exist_ok=True)
     write_mesh(maps_dir / "reference.ply", ref_mesh)
     scores: dict[str, StrategyScores] = {}
     for name in strategies:
+        maps[name].save(maps_dir / f"{safe_name(name)}.pdcmap")  # before its mesh exists: peaks apart
         mesh = _mesh_of(maps[name])
         write_mesh(maps_dir / f"{safe_name(name)}.ply", mesh)
-        maps[name].save(maps_dir / f"{safe_name(name)}.pdcmap")
         correct, incorrect = final[name]["correct_free_m3"], final[name]["incorrect_free_m3"]
         scores[name] = StrategyScores(
             correct_free_m3=correct,
             incorrect_free_m3=incorrect,
-            mesh_accuracy_m=accuracy(ref_mesh, mesh),
+            mesh_accuracy_m=accuracy(GROUND_TRUTH, ref_mesh, mesh),
             # The other direction (points on this map's mesh to the reference mesh):
             # penalises wrong surfaces but not missing ones.
-            mesh_accuracy_eval_to_ref_m=accuracy(mesh, ref_mesh),
-            scene_mesh_accuracy_m=accuracy(mesh, scene),
-            free_m3=free_volume_m3(maps[name], config.evaluated_free_prob),
+            mesh_accuracy_eval_to_ref_m=accuracy(name, mesh, ref_mesh),
+            scene_mesh_accuracy_m=accuracy(name, mesh, scene),
+            free_m3=maps[name].free_volume(config.evaluated_free_prob),
             occupied_m3=float(maps[name].occupied_volume()),
             mesh_faces=int(len(mesh[1])),
             incorrect_share=incorrect / correct if correct > 0 else None,
         )
+        # Scored and saved: let its map, tracker, mesh and samples go (at 0.0146 m the
+        # maps of the R+C baselines hold most of the memory).
+        del maps[name], mesh
+        trackers.pop(name, None)
+        samples.pop(name, None)
     maps[GROUND_TRUTH].save(maps_dir / "reference.pdcmap")
     reference = ReferenceScores(free_m3=final["reference_free_m3"],
                                 occupied_m3=float(maps[GROUND_TRUTH].occupied_volume()),
-                                scene_mesh_accuracy_m=accuracy(ref_mesh, scene),
+                                scene_mesh_accuracy_m=accuracy(GROUND_TRUTH, ref_mesh, scene),
                                 mesh_faces=int(len(ref_mesh[1])))
     if "R" in scores and scores["R"].correct_free_m3 > 0:
         r = scores["R"].correct_free_m3
@@ -350,7 +360,7 @@ def discover(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
     strategies = list(config.strategies)
 
     def measure(maps: dict[str, OccupancyMap]) -> dict[str, Any]:
-        return {name: free_volume_m3(maps[name], config.evaluated_free_prob) for name in strategies}
+        return {name: maps[name].free_volume(config.evaluated_free_prob) for name in strategies}
 
     mapper, run = _map_and_measure(
         sequence, strategies, map_config, out_dir, completion, config,

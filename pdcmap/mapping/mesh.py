@@ -75,8 +75,8 @@ def mesh_map(
     Parameters
     ----------
     occupancy_map : OccupancyMap
-        Needs ``leaves()``, ``dense_grid(lo, hi)``, ``origin``, ``voxel_size`` and
-        ``size_voxels``.
+        Needs ``leaves()`` (or ``occupied_leaves()``), ``dense_grid(lo, hi)``,
+        ``origin``, ``voxel_size`` and ``size_voxels``.
     lo, hi : (3,) float, optional
         World box (m) to mesh; default the bounding box of the observed leaves.
     chunk_voxels : int
@@ -96,7 +96,9 @@ def mesh_map(
     voxel_size = float(occupancy_map.voxel_size)
     map_origin = np.asarray(occupancy_map.origin, dtype=np.float64).reshape(3)
     size = np.broadcast_to(np.asarray(occupancy_map.size_voxels, dtype=np.int64), (3,))
-    leaves = occupancy_map.leaves()
+    # Only occupied leaves matter here; OccupancyMap lists them much faster than all leaves.
+    occupied_leaves = getattr(occupancy_map, "occupied_leaves", None)
+    leaves = occupied_leaves() if callable(occupied_leaves) else occupancy_map.leaves()
     log_odds = np.asarray(leaves.log_odds).reshape(-1)
     seen = np.asarray(leaves.observed, dtype=bool).reshape(-1)
     occupied = seen & (log_odds > 0)
@@ -340,15 +342,23 @@ def _mesh_pieces(
 def _merge_pieces(
     keys: list[np.ndarray], positions: list[np.ndarray], faces: list[np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Concatenate blocks, share vertices with equal keys, drop degenerate faces."""
+    """Concatenate blocks, share vertices with equal keys, drop degenerate faces.
+
+    The lists are emptied as they are concatenated (their pieces are not kept twice).
+    """
     if not faces or not sum(len(f) for f in faces):
         return _empty_mesh()
     base = np.cumsum([0] + [len(k) for k in keys[:-1]])
     all_faces = np.concatenate([f + b for f, b in zip(faces, base)])
+    faces.clear()
     all_keys = np.concatenate(keys)
+    keys.clear()
     all_positions = np.concatenate(positions)
-    unique_keys, first, inverse = np.unique(all_keys, return_index=True, return_inverse=True)
+    positions.clear()
+    _, first, inverse = np.unique(all_keys, return_index=True, return_inverse=True)
+    del all_keys
     all_faces = inverse.reshape(-1)[all_faces]
+    del inverse
     degenerate = (all_faces[:, 0] == all_faces[:, 1]) | (all_faces[:, 1] == all_faces[:, 2]) | (
         all_faces[:, 0] == all_faces[:, 2])
     all_faces = all_faces[~degenerate]
@@ -356,12 +366,19 @@ def _merge_pieces(
     corners = np.sort(all_faces, axis=1)
     order = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
     ordered = corners[order]
+    del corners
     repeat = np.zeros(len(order), bool)
     repeat[1:] = np.all(ordered[1:] == ordered[:-1], axis=1)
+    del ordered
     all_faces = all_faces[np.sort(order[~repeat])]
-    used, remap = np.unique(all_faces, return_inverse=True)
+    del order, repeat
+    # The vertices the faces use, in ascending order, renumbered 0.. (what np.unique with
+    # return_inverse gives, without sorting every face corner).
+    used = np.flatnonzero(np.bincount(all_faces.reshape(-1), minlength=len(first)))
+    number = np.full(len(first), -1, np.int64)
+    number[used] = np.arange(len(used))
     vertices = all_positions[first[used]]
-    return vertices, remap.reshape(-1, 3).astype(np.int64)
+    return vertices, number[all_faces]
 
 
 def _chunks_with_occupied(

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from pdcmap.mapping import octree as ot
-from pdcmap.mapping.octree import (BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, ND_BLOCK, ND_LEVEL,
+from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, ND_BLOCK, ND_LEVEL,
                                    ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
 
 
@@ -90,8 +90,11 @@ def volume_voxels(tree, threshold, mode):
 
 
 @njit(cache=True, inline="always")
-def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi):
-    """Append leaf (x, y, z, e) if it touches [lo, hi); returns the new count."""
+def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi, occupied_only):
+    """Append leaf (x, y, z, e) if it touches [lo, hi) (and, with ``occupied_only``, is
+    observed with o > 0); returns the new count."""
+    if occupied_only and not (seen and o > 0.0):
+        return k
     if x >= hi[0] or y >= hi[1] or z >= hi[2] or x + e <= lo[0] or y + e <= lo[1] or z + e <= lo[2]:
         return k
     if fill:
@@ -104,7 +107,7 @@ def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi
 
 @njit(cache=True)
 def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi, fill, k,
-                  coords, size, log_odds, observed, val, obs, uni, stack):
+                  coords, size, log_odds, observed, val, obs, uni, stack, occupied_only):
     """Leaves of one block: its cells, merged into aligned uniform cubes if ``merge``.
 
     A cube of 2^l cells merges when all its cells hold the same o and are all observed
@@ -151,7 +154,7 @@ def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi
                     q = (a * n + bb) * n + c
                     if obs[q] or not observed_only:
                         k = _emit(k, fill, coords, size, log_odds, observed, x0 + a * ce, y0 + bb * ce,
-                                  z0 + c * ce, ce, val[q], obs[q], lo, hi)
+                                  z0 + c * ce, ce, val[q], obs[q], lo, hi, occupied_only)
         return k
     stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = levels, 0, 0, 0
     top = 1
@@ -168,7 +171,7 @@ def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi
             if obs[p] or not observed_only:
                 e = ce << lev
                 k = _emit(k, fill, coords, size, log_odds, observed, x0 + a * e, y0 + bb * e, z0 + c * e, e,
-                          val[p], obs[p], lo, hi)
+                          val[p], obs[p], lo, hi, occupied_only)
             continue
         for d in range(8):
             stack[top, 0] = lev - 1
@@ -192,7 +195,7 @@ def _node_misses_box(nd_i, nid, lo, hi):
 
 
 @njit(cache=True)
-def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed):
+def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed, occupied_only):
     """Count (fill=False) or write the leaves intersecting voxel box [lo, hi)."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
@@ -210,9 +213,11 @@ def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds,
         e = 1 << lv
         if lv == BLOCK_LEVEL and nd_i[nid, ND_BLOCK] >= 0:
             b = nd_i[nid, ND_BLOCK]
+            if occupied_only and bk_f[b, BK_MAX] <= 0.0:
+                continue  # no cell above 0
             s = bk_i[b, BK_SCALE]
             k = _block_leaves(bk_o, bk_w, b, 8 >> s, 1 << s, x * 8, y * 8, z * 8, observed_only, merge, lo, hi,
-                              fill, k, coords, size, log_odds, observed, val, obs, uni, stack)
+                              fill, k, coords, size, log_odds, observed, val, obs, uni, stack, occupied_only)
             continue
         w = nd_u[nid, ND_W]
         if observed_only and w == 0:
@@ -220,30 +225,100 @@ def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds,
         o = nd_f[nid, ND_O]
         mask = nd_u[nid, ND_MASK]
         if mask == 0:
-            k = _emit(k, fill, coords, size, log_odds, observed, x * e, y * e, z * e, e, o, w > 0, lo, hi)
+            k = _emit(k, fill, coords, size, log_odds, observed, x * e, y * e, z * e, e, o, w > 0, lo, hi,
+                      occupied_only)
             continue
         h = e >> 1
         for c in range(8):
             if mask & (1 << c):
                 continue
             cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
-            k = _emit(k, fill, coords, size, log_odds, observed, cx_ * h, cy_ * h, cz_ * h, h, o, w > 0, lo, hi)
+            k = _emit(k, fill, coords, size, log_odds, observed, cx_ * h, cy_ * h, cz_ * h, h, o, w > 0, lo, hi,
+                      occupied_only)
     return k
 
 
-def leaves_arrays(tree, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge: bool = True):
-    """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32, observed (N,) bool)."""
+def leaves_arrays(tree, observed_only: bool, lo: np.ndarray, hi: np.ndarray, merge: bool = True,
+                  occupied_only: bool = False):
+    """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32, observed (N,) bool).
+
+    With ``occupied_only`` only observed leaves with o > 0 are listed.
+    """
     lo = np.asarray(lo, np.int64)
     hi = np.asarray(hi, np.int64)
     e3 = np.zeros((0, 3), np.int64)
     e1 = np.zeros(0, np.int64)
-    n = _leaf_pass(tree, observed_only, merge, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_))
+    n = _leaf_pass(tree, observed_only, merge, lo, hi, False, e3, e1, np.zeros(0, np.float32), np.zeros(0, np.bool_),
+                   occupied_only)
     coords = np.empty((n, 3), np.int64)
     size = np.empty(n, np.int64)
     log_odds = np.empty(n, np.float32)
     observed = np.empty(n, np.bool_)
-    _leaf_pass(tree, observed_only, merge, lo, hi, True, coords, size, log_odds, observed)
+    _leaf_pass(tree, observed_only, merge, lo, hi, True, coords, size, log_odds, observed, occupied_only)
     return coords, size, log_odds, observed
+
+
+@njit(cache=True, inline="always")
+def _put_cell(fill, coords, size, log_odds, k, x, y, z, e, o):
+    if fill:
+        coords[k, 0], coords[k, 1], coords[k, 2] = x, y, z
+        size[k] = e
+        log_odds[k] = o
+    return k + 1
+
+
+@njit(cache=True)
+def _occupied_pass(tree, fill, coords, size, log_odds):
+    """Count (fill=False) or write the observed cells with o > 0 (see occupied_leaves)."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    meta = tree.meta
+    k = 0
+    for nid in range(meta[M_NODES_HW]):
+        lv = nd_i[nid, ND_LEVEL]
+        if lv < 0:
+            continue
+        x, y, z = nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z]
+        b = nd_i[nid, ND_BLOCK] if lv == BLOCK_LEVEL else -1
+        if b >= 0:
+            if bk_f[b, BK_MAX] <= 0.0:
+                continue
+            s = bk_i[b, BK_SCALE]
+            n = 8 >> s
+            ce = 1 << s
+            for i in range(n):
+                for j in range(n):
+                    for kk in range(n):
+                        c = (i * n + j) * n + kk
+                        if bk_w[b, c] > 0 and bk_o[b, c] > 0.0:
+                            k = _put_cell(fill, coords, size, log_odds, k, x * 8 + i * ce, y * 8 + j * ce,
+                                          z * 8 + kk * ce, ce, bk_o[b, c])
+            continue
+        o = nd_f[nid, ND_O]
+        if nd_u[nid, ND_W] == 0 or not o > 0.0:
+            continue
+        mask = nd_u[nid, ND_MASK]
+        e = 1 << lv
+        if mask == 0:
+            k = _put_cell(fill, coords, size, log_odds, k, x * e, y * e, z * e, e, o)
+            continue
+        h = e >> 1
+        for c in range(8):
+            if not mask & (1 << c):  # octants without a child node hold the node's value
+                cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
+                k = _put_cell(fill, coords, size, log_odds, k, cx_ * h, cy_ * h, cz_ * h, h, o)
+    return k
+
+
+def occupied_leaves(tree):
+    """(coords (N,3) int64, size (N,) int64, log_odds (N,) float32) of the observed cells
+    with o > 0: block cells (not merged) and the own regions of nodes."""
+    n = _occupied_pass(tree, False, np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0, np.float32))
+    coords = np.empty((n, 3), np.int64)
+    size = np.empty(n, np.int64)
+    log_odds = np.empty(n, np.float32)
+    _occupied_pass(tree, True, coords, size, log_odds)
+    return coords, size, log_odds
 
 
 # One row of a node's observed leaves: min corner x, y, z and edge (finest voxels), and
@@ -484,6 +559,43 @@ def segments_free(tree, a, b, origin, voxel_size, threshold, out):
                                threshold)
 
 
+@njit(cache=True, inline="always")
+def _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
+    """Where voxel (vx, vy, vz) takes its value from (as :func:`~octree.voxel_value`).
+
+    Returns (level, block, o, w): the block (id >= 0) holding the voxel, level 3; or
+    block -1 and the value (o, w) of the whole cube at ``level`` around the voxel (a
+    node's own region: no finer node lies inside it).
+    """
+    nid = ot.find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, vx >> 3, vy >> 3, vz >> 3)
+    if nid >= 0:
+        bid = nd_i[nid, ND_BLOCK]
+        if bid >= 0:
+            return BLOCK_LEVEL, bid, np.float32(0.0), np.uint8(0)
+        return BLOCK_LEVEL, -1, nd_f[nid, ND_O], nd_u[nid, ND_W]
+    top = meta[M_K]
+    for lv in range(BLOCK_LEVEL + 1, top + 1):
+        nid = ot.find_node(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
+        if nid >= 0:  # the voxel's octant one level down has no node: the own region
+            return lv - 1, -1, nd_f[nid, ND_O], nd_u[nid, ND_W]
+    return top, -1, np.float32(0.0), np.uint8(0)
+
+
+@njit(cache=True, inline="always")
+def _exit_depth(c_W, dx, dy, dz, origin, voxel_size, level, x, y, z):
+    """Camera depth at which the ray c_W + z d leaves the cube (level, x, y, z)."""
+    e = voxel_size * (1 << level)
+    best = np.inf
+    for a in range(3):
+        d = dx if a == 0 else (dy if a == 1 else dz)
+        cell = x if a == 0 else (y if a == 1 else z)
+        if d > 0.0:
+            best = min(best, (origin[a] + (cell + 1) * e - c_W[a]) / d)
+        elif d < 0.0:
+            best = min(best, (origin[a] + cell * e - c_W[a]) / d)
+    return best
+
+
 @njit(parallel=True, cache=True)
 def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_min, threshold, out):
     """Camera depth z (m) of the first voxel with o > ``threshold`` along pixel rays.
@@ -512,16 +624,47 @@ def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_
         z = z_min
         hit = np.inf
         last = (-1, -1, -1)
+        # The region of the last lookup: a cube (level, x, y, z) read from one block
+        # (r_block >= 0), or where no voxel can stop the ray; voxels inside it need no
+        # index lookup, and samples well inside a region of the second kind not even
+        # their voxel (they still advance z one step at a time: the same samples).
+        r_lv, r_x, r_y, r_z, r_block = -1, 0, 0, 0, -1
         while z <= z_max[i]:
             vx = int(np.floor((c_W[0] + z * dx - origin[0]) / voxel_size))
             vy = int(np.floor((c_W[1] + z * dy - origin[1]) / voxel_size))
             vz = int(np.floor((c_W[2] + z * dz - origin[2]) / voxel_size))
             if (vx, vy, vz) != last and 0 <= vx < n_side and 0 <= vy < n_side and 0 <= vz < n_side:
-                o, w = ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals,
-                                      meta, vx, vy, vz)
-                if w > 0 and o > threshold:
-                    hit = z
-                    break
+                if not (r_lv >= 0 and (vx >> r_lv) == r_x and (vy >> r_lv) == r_y and (vz >> r_lv) == r_z):
+                    r_lv, r_block, o, w = _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta,
+                                                        vx, vy, vz)
+                    if r_block < 0 and w > 0 and o > threshold:
+                        hit = z
+                        break
+                    clear = r_block < 0 or bk_f[r_block, BK_MAX] <= threshold
+                    if clear:  # grow to the coarsest ancestor whose maximum cannot stop the ray
+                        r_block = -1
+                        lv = r_lv + 1
+                        while lv <= meta[M_K]:
+                            nid = ot.find_node(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
+                            if nid < 0 or nd_f[nid, ND_MAX] > threshold:
+                                break
+                            r_lv = lv
+                            lv += 1
+                    r_x, r_y, r_z = vx >> r_lv, vy >> r_lv, vz >> r_lv
+                    if clear:
+                        z_skip = _exit_depth(c_W, dx, dy, dz, origin, voxel_size, r_lv, r_x, r_y, r_z) - 1e-6 * step
+                        last = (vx, vy, vz)
+                        z += step
+                        while z < z_skip and z <= z_max[i]:
+                            z += step
+                        continue
+                if r_block >= 0:
+                    sc = bk_i[r_block, BK_SCALE]
+                    n = 8 >> sc
+                    c = ((((vx & 7) >> sc) * n) + ((vy & 7) >> sc)) * n + ((vz & 7) >> sc)
+                    if bk_w[r_block, c] > 0 and bk_o[r_block, c] > threshold:
+                        hit = z
+                        break
             last = (vx, vy, vz)
             z += step
         out[i] = hit
