@@ -30,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pdcmap.completion.geometry import back_project  # noqa: E402
 from pdcmap.completion.sources import completion_source  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 from pdcmap.evaluation.fusion import model_sigma, valid_depth_mask  # noqa: E402
@@ -37,14 +38,6 @@ from pdcmap.mapping.config import sensor_preset  # noqa: E402
 
 #: Pixels drawn per frame pair and source, to bound the work.
 MAX_PIXELS_PER_PAIR = 4000
-
-
-def camera_points(depth: np.ndarray, intrinsics) -> np.ndarray:
-    """(H, W, 3) camera-frame points (m) of a depth image."""
-    h, w = depth.shape
-    v, u = np.mgrid[0:h, 0:w]
-    return np.stack([(u - intrinsics.cx) / intrinsics.fx * depth, (v - intrinsics.cy) / intrinsics.fy * depth,
-                     depth], -1)
 
 
 def frame_errors(frame, depth_c, sigma_c, sensor):
@@ -61,7 +54,7 @@ def frame_errors(frame, depth_c, sigma_c, sensor):
 def error_pairs(a, b, rng) -> dict[str, np.ndarray]:
     """(n, 2) error pairs of the same surface points seen by frames ``a`` and ``b``."""
     (fa, gta, srca), (fb, gtb, srcb) = a, b
-    points = camera_points(gta, fa.intrinsics)
+    points = back_project(gta, fa.intrinsics)
     T_ba = np.linalg.inv(fb.T_WC) @ fa.T_WC
     h, w = gtb.shape
     out = {}

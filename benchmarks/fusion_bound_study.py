@@ -60,8 +60,7 @@ def stop_at_sensor_surfaces(fused: FusedFrame, sensor_map: OccupancyMap, T_WC, i
     library's ``integrate_fused`` stops at the surfaces of the map it integrates into)."""
     if fused.free_only is None or not fused.free_only.any():
         return fused
-    K = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
-    hits = sensor_map.first_occupied_depth(T_WC, K, fused.free_only, np.where(fused.free_only, fused.depth, 0),
+    hits = sensor_map.first_occupied_depth(T_WC, intrinsics, fused.free_only, np.where(fused.free_only, fused.depth, 0),
                                            fusion.known_surface_log_odds)
     return stop_at_surfaces(fused, hits, sensor_map.config.sensor, sensor_map.voxel_size)
 

@@ -149,7 +149,7 @@ class FreeSpaceGrid:
 
     def distance_at(self, xy: np.ndarray) -> np.ndarray:
         """Bilinearly interpolated :attr:`distance` at world points (N, 2); 0 outside the grid."""
-        g = (np.asarray(xy, dtype=np.float64) - self.origin) / self.resolution - 0.5
+        g = (np.asarray(xy, dtype=np.float64).reshape(-1, 2) - self.origin) / self.resolution - 0.5
         return ndimage.map_coordinates(self.distance, g.T, order=1, mode="constant", cval=0.0)
 
 

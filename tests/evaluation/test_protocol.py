@@ -73,6 +73,27 @@ def test_curves_grow_with_the_frames(evaluated):
     assert rc[-1] > rc[0]
 
 
+def dying_map_factory(cfg, at_call: int, error):
+    """A map factory whose maps, together, raise ``error`` at their ``at_call``-th integrate
+    (a run killed part-way)."""
+    calls = {"n": 0}
+
+    def factory():
+        m = OccupancyMap(cfg)
+        real = m.integrate
+
+        def integrate(*a, **k):
+            calls["n"] += 1
+            if calls["n"] == at_call:
+                raise error
+            return real(*a, **k)
+
+        m.integrate = integrate
+        return m
+
+    return factory
+
+
 def test_evaluate_resumes_to_the_same_results(tmp_path):
     seq = room_sequence(7)
     cfg = map_config()
@@ -82,21 +103,7 @@ def test_evaluate_resumes_to_the_same_results(tmp_path):
     class Boom(Exception):
         pass
 
-    calls = {"n": 0}
-
-    def factory():
-        m = OccupancyMap(cfg)
-        real = m.integrate
-
-        def integrate(*a, **k):
-            calls["n"] += 1
-            if calls["n"] == 3 * 5 + 1:  # during frame 5 (three maps per frame)
-                raise Boom
-            return real(*a, **k)
-
-        m.integrate = integrate
-        return m
-
+    factory = dying_map_factory(cfg, 3 * 5 + 1, Boom)  # during frame 5 (three maps per frame)
     with pytest.raises(Boom):
         evaluate(seq, cfg, tmp_path / "b", completion=OracleCompletion(), config=config, progress=False,
                  map_factory=factory)
@@ -160,26 +167,9 @@ def test_discover_frames_csv_uses_the_configured_threshold(tmp_path):
 def test_discover_resume_refuses_a_changed_sequence(tmp_path):
     config = EvaluationConfig(strategies=["R"], curve_every=2, save_every=2)
 
-    def kill_at_4(*args, **kwargs):
-        raise RuntimeError("killed")
-
     seq = room_sequence(6)
     cfg = map_config()
-    calls = {"n": 0}
-
-    def factory():
-        m = OccupancyMap(cfg)
-        real = m.integrate
-
-        def integrate(*a, **k):
-            calls["n"] += 1
-            if calls["n"] == 5:  # during frame 4, after the checkpoint at 4
-                kill_at_4()
-            return real(*a, **k)
-
-        m.integrate = integrate
-        return m
-
+    factory = dying_map_factory(cfg, 5, RuntimeError("killed"))  # during frame 4, after the checkpoint at 4
     with pytest.raises(RuntimeError, match="killed"):
         discover(seq, cfg, tmp_path, config=config, progress=False, map_factory=factory)
     with pytest.raises(DataError, match="changed"):

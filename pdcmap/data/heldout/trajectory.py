@@ -34,7 +34,7 @@ from skimage.graph import MCP_Geometric
 
 from pdcmap.data.heldout.builder import HeldoutScene
 from pdcmap.data.heldout.geometry import points_in_polygon
-from pdcmap.data.trajectory import Trajectory, camera_pose
+from pdcmap.data.trajectory import FreeSpaceGrid, Trajectory, camera_pose
 
 HELDOUT_MODES = ("rover", "orbit", "scan")
 
@@ -83,39 +83,7 @@ class HeldoutTrajectoryConfig:
     scan_pitch_deg: tuple[float, float] = (-25.0, 15.0)
 
 
-@dataclass
-class FreeRaster:
-    """Free floor cells of a held-out scene for one camera height band.
-
-    Attributes
-    ----------
-    free : ndarray, (NX, NY) bool
-        Inside the room polygon and off every obstacle footprint in the band.
-    distance : ndarray, (NX, NY) float64
-        Conservative distance in metres from each cell centre to the nearest blocked cell.
-    origin : ndarray, (2,)
-        World position of the corner of cell (0, 0).
-    resolution : float
-    """
-
-    free: np.ndarray
-    distance: np.ndarray
-    origin: np.ndarray
-    resolution: float
-
-    def cell(self, xy: np.ndarray) -> np.ndarray:
-        return np.floor((np.asarray(xy) - self.origin) / self.resolution).astype(np.int64)
-
-    def centre(self, ij: np.ndarray) -> np.ndarray:
-        return self.origin + (np.asarray(ij, dtype=np.float64) + 0.5) * self.resolution
-
-    def distance_at(self, xy: np.ndarray) -> np.ndarray:
-        """Distance (N,) at world points (N, 2), bilinear; 0 outside the raster."""
-        g = (np.asarray(xy, dtype=np.float64).reshape(-1, 2) - self.origin) / self.resolution - 0.5
-        return ndimage.map_coordinates(self.distance, g.T, order=1, mode="constant", cval=0.0)
-
-
-def free_raster(scene: HeldoutScene, z_band: tuple[float, float], resolution: float = 0.05) -> FreeRaster:
+def free_raster(scene: HeldoutScene, z_band: tuple[float, float], resolution: float = 0.05) -> FreeSpaceGrid:
     """Rasterise the room polygon minus the footprints of obstacles overlapping ``z_band``."""
     lo = scene.outline.min(axis=0) - 2 * resolution
     hi = scene.outline.max(axis=0) + 2 * resolution
@@ -143,7 +111,7 @@ def free_raster(scene: HeldoutScene, z_band: tuple[float, float], resolution: fl
                 inside &= ((px - ax) * (by - ay) - (py - ay) * (bx - ax)) / length <= pad
         free[i0:i1, j0:j1] &= ~inside.reshape(i1 - i0, j1 - j0)
     distance = np.maximum(ndimage.distance_transform_edt(free) * resolution - pad, 0.0) * free
-    return FreeRaster(free, distance, lo, resolution)
+    return FreeSpaceGrid(free, distance, lo, resolution)
 
 
 # ---- motion primitives (sampled at the frame rate) -------------------------------------------
@@ -171,7 +139,7 @@ def trapezoid(distance: float, v_max: float, accel: float, fps: float) -> np.nda
     return np.clip(s, 0.0, distance)
 
 
-def _line_of_sight(safe: np.ndarray, grid: FreeRaster, a: np.ndarray, b: np.ndarray) -> bool:
+def _line_of_sight(safe: np.ndarray, grid: FreeSpaceGrid, a: np.ndarray, b: np.ndarray) -> bool:
     n = max(2, int(np.linalg.norm(b - a) / (0.5 * grid.resolution)) + 1)
     pts = a + (b - a) * np.linspace(0, 1, n)[:, None]
     ij = grid.cell(pts)
@@ -179,7 +147,7 @@ def _line_of_sight(safe: np.ndarray, grid: FreeRaster, a: np.ndarray, b: np.ndar
     return bool(ok.all() and safe[ij[:, 0], ij[:, 1]].all())
 
 
-def _straight_legs(path: np.ndarray, safe: np.ndarray, grid: FreeRaster) -> np.ndarray:
+def _straight_legs(path: np.ndarray, safe: np.ndarray, grid: FreeSpaceGrid) -> np.ndarray:
     """Corner points of a grid path reduced to straight, collision-free legs."""
     out = [path[0]]
     i = 0
@@ -192,7 +160,7 @@ def _straight_legs(path: np.ndarray, safe: np.ndarray, grid: FreeRaster) -> np.n
     return np.array(out)
 
 
-def _next_goal(grid: FreeRaster, safe: np.ndarray, open_cells: np.ndarray, current: np.ndarray,
+def _next_goal(grid: FreeSpaceGrid, safe: np.ndarray, open_cells: np.ndarray, current: np.ndarray,
                visited: list[np.ndarray], rng: np.random.Generator, min_leg: float) -> np.ndarray | None:
     """An open-space goal: weight ~ sqrt(distance from here) x distance from past goals x openness."""
     if len(open_cells) == 0:
@@ -207,7 +175,7 @@ def _next_goal(grid: FreeRaster, safe: np.ndarray, open_cells: np.ndarray, curre
     return pts[rng.choice(len(pts), p=w / w.sum())]
 
 
-def _route(grid: FreeRaster, safe: np.ndarray, cost: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _route(grid: FreeSpaceGrid, safe: np.ndarray, cost: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Straight legs from ``a`` to ``b`` (world points) through the safe cells."""
     mcp = MCP_Geometric(cost)
     ia, ib = tuple(grid.cell(a[None])[0]), tuple(grid.cell(b[None])[0])
