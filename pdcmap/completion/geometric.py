@@ -1,0 +1,427 @@
+"""Geometry-first completion: room planes, hole normals and a normal-guided solve.
+
+The method ``geometry`` (:class:`GeometryCompletion`) completes a depth image without
+anything learned, so it does not depend on the scene generator a network was trained on:
+
+1. Normals: plane fits to the raw depth on measured pixels
+   (:func:`~pdcmap.completion.geometry.depth_normals`); in the holes, the normal of the
+   room boundary (floor, ceiling, wall; :func:`~pdcmap.completion.geometry.room_planes`)
+   that the pixel's ray meets first, where the measured rim of its hole lies on that
+   boundary; elsewhere the normal of the nearest plane fit (:func:`hole_normals`).
+2. Depth: the normal-guided least-squares solve of :mod:`pdcmap.completion.solve`, with
+   the boundary plane's depth as a prior where a hole pixel was given one, pairs across
+   occlusion boundaries (depth jumps of the raw depth) weighted down, and the result
+   capped by the first boundary depth (an upper bound of the true depth).
+3. Sigma: grows with the distance to the nearest measurement and with the disagreement
+   between the solve and the nearest-valid fill (:class:`GeometrySigma`).
+
+The method needs the frame's intrinsics and camera pose (for gravity); it takes them as
+keyword arguments of :meth:`GeometryCompletion.complete` (see
+:func:`pdcmap.completion.methods.complete_many`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from pdcmap.completion.baselines import check_depth_input
+from pdcmap.completion.geometry import (Plane, PlaneSearch, as_intrinsics_tuple, back_project, depth_normals,
+                                        first_boundary_depth, pixel_rays, room_planes, valid_depth, WALL, FLOOR, CEILING,
+                                        _horizontal_basis)
+from pdcmap.completion.solve import SolveSettings, pair_weights_from_image, solve_holes
+from pdcmap.data.frame import Intrinsics
+from pdcmap.errors import ConfigError
+
+#: Name of the method in :func:`pdcmap.completion.methods.load_method`.
+GEOMETRY = "geometry"
+
+
+@dataclass(frozen=True)
+class HoleNormals:
+    """Normals of every pixel of a frame and the boundary plane assigned to each hole pixel.
+
+    Attributes
+    ----------
+    normals : ndarray, (H, W, 3) float64
+        Camera frame, facing the camera; 0 where nothing is known.
+    plane : ndarray, (H, W) int16
+        Index into ``planes`` of the boundary plane a hole pixel lies on, -1 for none
+        (and for measured pixels).
+    planes : list of Plane
+    boundary_depth : ndarray, (H, W) float64
+        Depth at which each ray first meets a boundary (``inf`` for none): an upper bound.
+    """
+
+    normals: np.ndarray
+    plane: np.ndarray
+    planes: list[Plane]
+    boundary_depth: np.ndarray
+    far: np.ndarray
+
+
+def plane_labels(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.ndarray, planes: list[Plane],
+                 search: PlaneSearch | None = None) -> np.ndarray:
+    """Which boundary plane each measured pixel lies on.
+
+    Returns
+    -------
+    ndarray, (H, W) int16
+        Index of the nearest plane within the tolerance of
+        :class:`~pdcmap.completion.geometry.PlaneSearch` (grows with the square of the
+        depth), -1 where none or unmeasured.
+    """
+    search = search or PlaneSearch()
+    depth = np.asarray(depth, dtype=np.float64)
+    valid = valid_depth(depth)
+    labels = np.full(depth.shape, -1, dtype=np.int16)
+    if not planes or not valid.any():
+        return labels
+    T_WC = np.asarray(T_WC, dtype=np.float64)
+    pts_c = back_project(depth, intrinsics)[valid]
+    pts = pts_c @ T_WC[:3, :3].T + T_WC[:3, 3]
+    tolerance = search.tolerance_m + search.tolerance_per_m2 * pts_c[:, 2] ** 2
+    distance = np.abs(np.stack([p.signed_distance(pts) for p in planes], axis=1))
+    best = np.argmin(distance, axis=1)
+    on = distance[np.arange(len(best)), best] < tolerance
+    labels[valid] = np.where(on, best, -1)
+    return labels
+
+
+def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.ndarray,
+                 rgb: np.ndarray | None = None, up: tuple[float, float, float] = (0.0, 0.0, 1.0),
+                 min_rim_pixels: int = 5, rim_px: int = 4, colour_std: float = 3.0, colour_floor: float = 12.0,
+                 colour_blur_px: float = 1.5, search: PlaneSearch | None = None, facing_walls: bool = True,
+                 far_share: float = 0.8, end_wall: bool = True, max_depth_ratio: float = 2.5) -> HoleNormals:
+    """Normals of a depth frame, holes included, from its own geometry.
+
+    Measured pixels take their plane fit (:func:`~pdcmap.completion.geometry.depth_normals`;
+    where it is undefined, the nearest fit). A hole pixel takes the normal of the
+    boundary plane its ray meets first, when that plane is *supported* by the hole: at
+    least ``min_rim_share`` (and ``min_rim_pixels``) of the measured pixels on the rim of
+    its hole (8-connected component of unmeasured pixels) lie on it; otherwise the normal
+    of the nearest measured pixel with a plane fit.
+
+    Parameters
+    ----------
+    depth : ndarray, (H, W)
+        Raw depth (m; 0 / NaN = none).
+    intrinsics : Intrinsics or (fx, fy, cx, cy)
+    T_WC : ndarray, (4, 4)
+        Camera-to-world pose.
+    up : (3,) float
+        World up (against gravity).
+    min_rim_share : float
+    min_rim_pixels : int
+    search : PlaneSearch, optional
+        Settings of :func:`~pdcmap.completion.geometry.room_planes`.
+
+    Returns
+    -------
+    HoleNormals
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    T_WC = np.asarray(T_WC, dtype=np.float64)
+    valid = valid_depth(depth)
+    fitted, defined = depth_normals(np.where(valid, depth, 0.0), intrinsics)
+    if defined.any():
+        _, (rows, cols) = ndimage.distance_transform_edt(~defined, return_indices=True)
+        normals = fitted[rows, cols]
+    else:
+        normals = np.zeros(depth.shape + (3,))
+    planes = room_planes(depth, intrinsics, T_WC, up=up, search=search)
+    boundary, first = first_boundary_depth(planes, intrinsics, T_WC, depth.shape)
+    assigned = np.full(depth.shape, -1, dtype=np.int16)
+    holes = ~valid
+    far_depth = float(np.percentile(depth[valid], 99)) if valid.any() else 0.0
+    if planes and holes.any() and valid.any():
+        labels = plane_labels(depth, intrinsics, T_WC, planes, search)
+        near_hole = valid & ndimage.binary_dilation(holes, iterations=rim_px)
+        colour = None if rgb is None else ndimage.gaussian_filter(
+            np.asarray(rgb, dtype=np.float32), sigma=(colour_blur_px, colour_blur_px, 0))
+        for k in range(len(planes)):
+            seeds = near_hole & (labels == k)
+            if seeds.sum() < min_rim_pixels:
+                continue
+            candidates = holes & (first == k)
+            if colour is not None:
+                mean, std = colour[seeds].mean(axis=0), colour[seeds].std(axis=0)
+                candidates &= np.all(np.abs(colour - mean) <= colour_std * std + colour_floor, axis=-1)
+            regions, _ = ndimage.label(seeds | candidates)
+            seeded = np.unique(regions[seeds])
+            grown = candidates & np.isin(regions, seeded[seeded > 0])
+            assigned[grown & (assigned < 0)] = k
+        if end_wall:
+            wall = _end_wall(planes, assigned, boundary, holes, depth, intrinsics, T_WC, up, fitted, defined,
+                             max_depth_ratio * far_depth)
+            if wall is not None:
+                planes = [*planes, wall]
+                boundary, new_first = first_boundary_depth(planes, intrinsics, T_WC, depth.shape)
+                k_end = len(planes) - 1
+                assigned = np.where(holes & (new_first == k_end), k_end,
+                                    np.where(new_first == assigned, assigned, -1)).astype(np.int16)
+        # A plane continued far beyond the sensor's range is a guess, not an estimate.
+        assigned[boundary > max_depth_ratio * far_depth] = -1
+        R = T_WC[:3, :3]
+        for k, plane in enumerate(planes):
+            normals[assigned == k] = R.T @ plane.normal
+    far = np.zeros(depth.shape, dtype=bool)
+    if facing_walls and valid.any() and holes.any():
+        _, (rr, cc) = ndimage.distance_transform_edt(holes, return_indices=True)
+        far = holes & (assigned < 0) & (depth[rr, cc] >= far_share * far_depth)
+        if far.any():
+            normals[far] = _facing_wall_normals(intrinsics, T_WC, depth.shape, up, planes, fitted, defined)[far]
+    normals = np.where(valid[..., None] & defined[..., None], fitted, normals)
+    return HoleNormals(normals=normals, plane=assigned, planes=planes, boundary_depth=boundary, far=far)
+
+
+def _manhattan_directions(planes, up_v, R, fitted, defined) -> list[np.ndarray]:
+    """Horizontal world directions of the walls (two perpendicular ones and their
+    opposites): from the boundary walls found, else from the wall-like plane fits of the
+    measured pixels; empty if neither has any."""
+    walls = [p.normal for p in planes if p.kind == WALL]
+    if not walls:
+        wn = fitted[defined] @ R.T
+        wn = wn[np.abs(wn @ up_v) < 0.17]
+        if len(wn) < 100:
+            return []
+        e1, e2 = _horizontal_basis(up_v)
+        az = np.mod(4 * np.arctan2(wn @ e2, wn @ e1), 2 * np.pi)  # directions modulo 90 deg
+        mean = np.arctan2(np.sin(az).mean(), np.cos(az).mean()) / 4
+        walls = [np.cos(mean) * e1 + np.sin(mean) * e2]
+    w0 = walls[0] - (walls[0] @ up_v) * up_v
+    w0 /= np.linalg.norm(w0)
+    w1 = np.cross(up_v, w0)
+    return [w0, -w0, w1, -w1]
+
+
+def _end_wall(planes, assigned, boundary, holes, depth, intrinsics, T_WC, up, fitted, defined,
+              max_depth_m: float, percentile: float = 50.0, margin_m: float = 0.3) -> Plane | None:
+    """The wall ahead where the floor (or ceiling) seen in the holes ends.
+
+    The floor and ceiling grown into the holes (by colour) stop where another surface
+    begins; in a Manhattan room that is a wall perpendicular to the found walls, facing
+    the camera. Its offset is the far end (a high percentile) of the grown floor and
+    ceiling along the wall direction closest to the camera's forward one; None if no
+    floor/ceiling reaches into the holes, a found wall already faces the camera, or the
+    grown region does not reach beyond the measured points.
+    """
+    T_WC = np.asarray(T_WC, dtype=np.float64)
+    R, c = T_WC[:3, :3], T_WC[:3, 3]
+    up_v = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    directions = _manhattan_directions(planes, up_v, R, fitted, defined)
+    forward = R[:, 2] - (R[:, 2] @ up_v) * up_v
+    if not directions or np.linalg.norm(forward) < 1e-6:
+        return None
+    d = max(directions, key=lambda v: float(v @ forward))
+    if any(p.kind == WALL and p.normal @ -d > np.cos(np.deg2rad(10.0)) for p in planes):
+        return None
+    rays = pixel_rays(intrinsics, depth.shape) @ R.T
+    extents = []
+    for k, plane in enumerate(planes):
+        region = holes & (assigned == k)
+        if plane.kind in (FLOOR, CEILING) and region.sum() >= 20:
+            along = np.full(depth.shape, -np.inf)
+            along[region] = (c + boundary[region][:, None] * rays[region]) @ d
+            # the crease seen in each column: robust to the floor leaking in a few columns
+            per_column = along.max(axis=0)
+            extents.append(float(np.percentile(per_column[np.isfinite(per_column)], percentile)))
+    if not extents:
+        return None
+    valid = valid_depth(depth)
+    measured = (back_project(depth, intrinsics)[valid] @ R.T + c) @ d
+    extent = min(extents)
+    if extent <= float(np.percentile(measured, 99.5)) + margin_m or extent - c @ d > max_depth_m:
+        return None
+    return Plane(normal=-d, offset=float(extent), kind=WALL, support=0)
+
+
+def _facing_wall_normals(intrinsics, T_WC, shape, up, planes, fitted, defined) -> np.ndarray:
+    """Camera-frame normal of a vertical wall facing each pixel's ray (Manhattan world).
+
+    The wall directions are the normals of the boundary walls found and their
+    perpendiculars, else those of the measured pixels' wall-like plane fits, else the
+    horizontal direction of each ray itself; each pixel takes the direction most nearly
+    opposed to its ray's horizontal part.
+    """
+    R = np.asarray(T_WC, dtype=np.float64)[:3, :3]
+    up_v = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    rays = pixel_rays(intrinsics, shape) @ R.T
+    flat = rays - (rays @ up_v)[..., None] * up_v
+    flat /= np.maximum(np.linalg.norm(flat, axis=-1, keepdims=True), 1e-12)
+    walls = [p.normal for p in planes if p.kind == WALL]
+    if not walls:
+        wn = fitted[defined] @ R.T
+        wn = wn[np.abs(wn @ up_v) < 0.17]
+        if len(wn) >= 100:
+            e1, e2 = _horizontal_basis(up_v)
+            az = np.mod(4 * np.arctan2(wn @ e2, wn @ e1), 2 * np.pi)  # directions modulo 90 deg
+            mean = np.arctan2(np.sin(az).mean(), np.cos(az).mean()) / 4
+            walls = [np.cos(mean) * e1 + np.sin(mean) * e2]
+    if walls:
+        w0 = walls[0] - (walls[0] @ up_v) * up_v
+        w0 /= np.linalg.norm(w0)
+        w1 = np.cross(up_v, w0)
+        candidates = np.stack([w0, -w0, w1, -w1])
+        score = flat @ candidates.T
+        normal_w = candidates[np.argmin(score, axis=-1)]
+    else:
+        normal_w = -flat
+    return normal_w @ R
+
+
+def occlusion_weight(depth: np.ndarray, jump_rel: float = 0.05, low: float = 0.01) -> np.ndarray:
+    """Per-pixel weight for the solve's pairs: ``low`` on measured pixels at a depth jump.
+
+    A measured pixel whose 3x3 neighbourhood spans more than ``jump_rel`` of its depth
+    lies on an occlusion boundary: a hole next to it may belong to the surface behind,
+    so the solve should not continue the near surface into it.
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    valid = valid_depth(depth)
+    z = np.where(valid, depth, 0.0)
+    hi = ndimage.maximum_filter(z, size=3)
+    lo = ndimage.minimum_filter(np.where(valid, z, np.inf), size=3)
+    jump = valid & (hi - lo > jump_rel * z)
+    return np.where(jump, low, 1.0)
+
+
+@dataclass
+class GeometrySigma:
+    """Standard deviation of the geometry method's depth, in metres.
+
+    ``sigma = base + k_depth * z^2 + k_distance * d_m + k_disagree * |z - z_nearest|``
+    on hole pixels (``d_m``: lateral distance in metres at depth ``z`` to the nearest
+    measurement; ``z_nearest``: the nearest-valid fill), times ``k_plane`` where the pixel
+    lies on a supported boundary plane; ``base + k_depth * z^2`` on measured pixels.
+    """
+
+    base: float = 0.005
+    k_depth: float = 0.0025
+    k_distance: float = 0.3
+    k_disagree: float = 0.5
+    k_plane: float = 1.0
+
+    def __call__(self, completed: np.ndarray, valid: np.ndarray, distance_px: np.ndarray, nearest: np.ndarray,
+                 on_plane: np.ndarray, focal_px: float) -> np.ndarray:
+        z = np.asarray(completed, dtype=np.float64)
+        sensor = self.base + self.k_depth * z**2
+        distance_m = distance_px * z / focal_px
+        hole = sensor + self.k_distance * distance_m + self.k_disagree * np.abs(z - nearest)
+        hole = np.where(on_plane, self.k_plane * hole, hole)
+        return np.where(valid, sensor, hole).astype(np.float32)
+
+
+@dataclass
+class GeometryConfig:
+    """Settings of :class:`GeometryCompletion`.
+
+    Attributes
+    ----------
+    up : (3,) float
+        World up direction in the pose's frame (z for pdcmap data and TUM's motion capture).
+    prior_weight : float
+        Weight of the boundary plane's depth on a hole pixel assigned to it (relative to
+        the normal-tangent term, per pixel; 0 = no plane priors).
+    cap : bool
+        Cap the depth by the first boundary depth (an upper bound).
+    occlusion_jump_rel, occlusion_low : float
+        :func:`occlusion_weight`.
+    solve : SolveSettings
+    sigma : GeometrySigma
+    """
+
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    prior_weight: float = 0.1
+    cap: bool = True
+    max_depth_ratio: float = 2.5
+    far_share: float = 0.8
+    far_lower_bound: bool = True
+    facing_walls: bool = True
+    use_colour: bool = True
+    end_wall: bool = True
+    occlusion_jump_rel: float = 0.05
+    occlusion_low: float = 0.01
+    solve: SolveSettings = field(default_factory=SolveSettings)
+    sigma: GeometrySigma = field(default_factory=GeometrySigma)
+
+
+class GeometryCompletion:
+    """The ``geometry`` completion method (module docstring); needs intrinsics and pose.
+
+    Parameters
+    ----------
+    config : GeometryConfig, optional
+    """
+
+    name = GEOMETRY
+    #: :func:`pdcmap.completion.methods.complete_many` passes ``intrinsics=`` and ``T_WC=``.
+    needs_geometry = True
+
+    def __init__(self, config: GeometryConfig | None = None):
+        self.config = config if config is not None else GeometryConfig()
+
+    def complete(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple | None = None,
+                 T_WC: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Complete one depth image.
+
+        Parameters
+        ----------
+        rgb : ndarray, (H, W, 3) uint8, or None
+            Colour image (checked for size; unused).
+        depth : ndarray, (H, W)
+            Raw depth in metres; 0 or NaN = no measurement.
+        intrinsics : Intrinsics or (fx, fy, cx, cy)
+            Required.
+        T_WC : ndarray, (4, 4)
+            Camera-to-world pose; required (gravity is ``config.up`` in its world frame).
+
+        Returns
+        -------
+        depth_completed, sigma : ndarray, (H, W) float32
+
+        Raises
+        ------
+        ConfigError
+            Without intrinsics or pose.
+        ValueError
+            For a bad image or pose shape.
+        """
+        if intrinsics is None or T_WC is None:
+            missing = " and ".join(n for n, v in (("intrinsics", intrinsics), ("T_WC", T_WC)) if v is None)
+            raise ConfigError(f"the completion method {GEOMETRY!r} needs the frame's {missing} (camera "
+                              f"intrinsics and camera-to-world pose); pass them as keyword arguments")
+        T_WC = np.asarray(T_WC, dtype=np.float64)
+        if T_WC.shape != (4, 4) or not np.all(np.isfinite(T_WC)):
+            raise ValueError(f"T_WC must be a finite 4x4 pose, got shape {T_WC.shape}")
+        depth = check_depth_input(rgb, depth)
+        cfg = self.config
+        valid = depth > 0
+        if not valid.any():
+            return np.zeros_like(depth), np.full(depth.shape, np.inf, np.float32)
+        distance, (rows, cols) = ndimage.distance_transform_edt(~valid, return_indices=True)
+        nearest = depth[rows, cols].astype(np.float64)
+        geo = hole_normals(depth, intrinsics, T_WC, rgb=rgb if cfg.use_colour else None, up=cfg.up, facing_walls=cfg.facing_walls,
+                           far_share=cfg.far_share, end_wall=cfg.end_wall,
+                           max_depth_ratio=cfg.max_depth_ratio)
+        on_plane = geo.plane >= 0
+        prior = np.where(on_plane, geo.boundary_depth, np.nan)
+        weight = occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low)
+        z = solve_holes(depth, geo.normals, intrinsics, pair_weight=pair_weights_from_image(weight), prior=prior,
+                        prior_weight=np.where(on_plane, cfg.prior_weight, 0.0), init=nearest, settings=cfg.solve)
+        bad = ~np.isfinite(z) | (z <= 0)
+        z = np.where(bad, nearest, z)
+        far_depth = float(np.percentile(depth[valid], 99))
+        lower = np.where(geo.far & cfg.far_lower_bound, cfg.far_share * far_depth, float(depth[valid].min()) * 0.5)
+        max_depth = cfg.max_depth_ratio * far_depth
+        upper = np.minimum(geo.boundary_depth, max_depth) if cfg.cap else np.full(z.shape, max_depth)
+        z = np.clip(z, lower, np.maximum(upper, lower))
+        z = np.where(valid, depth, z)
+        fx = as_intrinsics_tuple(intrinsics)[0]
+        sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx)
+        return z.astype(np.float32), sigma
+
+    def __repr__(self) -> str:
+        return f"GeometryCompletion({self.config})"
