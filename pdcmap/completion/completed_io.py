@@ -620,7 +620,9 @@ def complete_sequence(
         t0 = time.perf_counter()
         rgbs, depths = [p[1].rgb for p in pending], [p[1].depth for p in pending]
         if lower_bound_q is None:
-            outputs = [(d, s, None) for d, s in complete_many(method, rgbs, depths, name)]
+            outputs = [(d, s, None) for d, s in complete_many(
+                method, rgbs, depths, name, intrinsics=[p[1].intrinsics for p in pending],
+                poses=[p[1].T_WC for p in pending])]
         else:
             outputs = [(d, s, bounds[float(lower_bound_q)])
                        for d, s, bounds in method.complete_batch_with_bounds(rgbs, depths, (lower_bound_q,))]

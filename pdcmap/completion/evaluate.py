@@ -203,7 +203,8 @@ def evaluate_completion(
             raws = [f.depth for f in frames]
             for name, method in methods.items():
                 t0 = time.perf_counter()
-                outputs = complete_many(method, rgbs, raws, name)
+                outputs = complete_many(method, rgbs, raws, name, intrinsics=[f.intrinsics for f in frames],
+                                        poses=[f.T_WC for f in frames])
                 res = results[name]
                 res.seconds += time.perf_counter() - t0
                 res.n_frames += len(frames)

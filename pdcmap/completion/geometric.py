@@ -31,7 +31,7 @@ from pdcmap.completion.baselines import check_depth_input
 from pdcmap.completion.geometry import (Plane, PlaneSearch, as_intrinsics_tuple, back_project, depth_normals,
                                         first_boundary_depth, pixel_rays, room_planes, valid_depth, WALL, FLOOR, CEILING,
                                         _horizontal_basis)
-from pdcmap.completion.solve import SolveSettings, pair_weights_from_image, solve_holes
+from pdcmap.completion.solve import SolveSettings, solve_holes_coarse
 from pdcmap.data.frame import Intrinsics
 from pdcmap.errors import ConfigError
 
@@ -344,6 +344,7 @@ class GeometryConfig:
     end_wall: bool = True
     occlusion_jump_rel: float = 0.05
     occlusion_low: float = 0.01
+    solve_factor: int = 2
     solve: SolveSettings = field(default_factory=SolveSettings)
     sigma: GeometrySigma = field(default_factory=GeometrySigma)
 
@@ -409,8 +410,9 @@ class GeometryCompletion:
         on_plane = geo.plane >= 0
         prior = np.where(on_plane, geo.boundary_depth, np.nan)
         weight = occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low)
-        z = solve_holes(depth, geo.normals, intrinsics, pair_weight=pair_weights_from_image(weight), prior=prior,
-                        prior_weight=np.where(on_plane, cfg.prior_weight, 0.0), init=nearest, settings=cfg.solve)
+        z = solve_holes_coarse(depth, geo.normals, intrinsics, factor=cfg.solve_factor, weight=weight, prior=prior,
+                               prior_weight=np.where(on_plane, cfg.prior_weight, 0.0), init=nearest,
+                               settings=cfg.solve)
         bad = ~np.isfinite(z) | (z <= 0)
         z = np.where(bad, nearest, z)
         far_depth = float(np.percentile(depth[valid], 99))

@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 from pdcmap.data.frame import Intrinsics
@@ -178,10 +179,9 @@ def depth_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, window: int
     normals = np.zeros(depth.shape + (3,))
     defined = np.zeros(depth.shape, dtype=bool)
     if candidates.any():
-        values, vectors = np.linalg.eigh(cov[candidates])
-        spread = np.sqrt(np.maximum(values[:, 0], 0.0))
+        n, variance = smallest_eigenvectors(cov[candidates])
+        spread = np.sqrt(np.maximum(variance, 0.0))
         flat = spread <= flatness_m + flatness_per_m2 * z[candidates] ** 2
-        n = vectors[:, :, 0]
         p = points[candidates]
         along = np.einsum("ij,ij->i", n, p)
         n[along > 0] *= -1.0
@@ -192,6 +192,76 @@ def depth_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, window: int
         normals[candidates] = np.where(flat[:, None], n, 0.0)
         defined[candidates] = flat
     return normals, defined
+
+
+@njit(cache=True)
+def _smallest_eigenvectors(cov: np.ndarray, out: np.ndarray, variance: np.ndarray) -> None:
+    for i in range(cov.shape[0]):
+        a00, a01, a02 = cov[i, 0, 0], cov[i, 0, 1], cov[i, 0, 2]
+        a11, a12, a22 = cov[i, 1, 1], cov[i, 1, 2], cov[i, 2, 2]
+        q = (a00 + a11 + a22) / 3.0
+        p1 = a01 * a01 + a02 * a02 + a12 * a12
+        p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
+        p = np.sqrt(p2 / 6.0)
+        if p <= 1e-300:
+            out[i, 0], out[i, 1], out[i, 2] = 0.0, 0.0, 1.0
+            variance[i] = a22
+            continue
+        b00, b11, b22 = (a00 - q) / p, (a11 - q) / p, (a22 - q) / p
+        b01, b02, b12 = a01 / p, a02 / p, a12 / p
+        r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+        r = min(1.0, max(-1.0, r))
+        lam = q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0)  # the smallest eigenvalue
+        # the eigenvector is orthogonal to the rows of (A - lam I): their largest cross product
+        m00, m11, m22 = a00 - lam, a11 - lam, a22 - lam
+        best = -1.0
+        vx = vy = vz = 0.0
+        for k in range(3):
+            if k == 0:
+                ux, uy, uz, wx, wy, wz = m00, a01, a02, a01, m11, a12
+            elif k == 1:
+                ux, uy, uz, wx, wy, wz = m00, a01, a02, a02, a12, m22
+            else:
+                ux, uy, uz, wx, wy, wz = a01, m11, a12, a02, a12, m22
+            cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+            nn = cx * cx + cy * cy + cz * cz
+            if nn > best:
+                best, vx, vy, vz = nn, cx, cy, cz
+        if best <= 0.0:
+            vx, vy, vz, best = 0.0, 0.0, 1.0, 1.0
+        norm = np.sqrt(best)
+        vx, vy, vz = vx / norm, vy / norm, vz / norm
+        out[i, 0], out[i, 1], out[i, 2] = vx, vy, vz
+        variance[i] = (vx * (a00 * vx + a01 * vy + a02 * vz) + vy * (a01 * vx + a11 * vy + a12 * vz)
+                       + vz * (a02 * vx + a12 * vy + a22 * vz))
+
+
+def smallest_eigenvectors(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit eigenvector of the smallest eigenvalue of each symmetric 3x3 matrix.
+
+    Closed form (the trigonometric solution of the characteristic cubic, then the
+    largest cross product of two rows of ``A - lambda I``): a plane fit per pixel at
+    several times the speed of :func:`numpy.linalg.eigh`.
+
+    Parameters
+    ----------
+    cov : ndarray, (N, 3, 3)
+        Symmetric matrices (covariances).
+
+    Returns
+    -------
+    vectors : ndarray, (N, 3) float64
+        Unit vectors (sign arbitrary).
+    variance : ndarray, (N,) float64
+        ``v^T A v``: the spread along the vector (the smallest eigenvalue).
+    """
+    cov = np.ascontiguousarray(cov, dtype=np.float64)
+    if cov.ndim != 3 or cov.shape[1:] != (3, 3):
+        raise ValueError(f"cov must be (N, 3, 3), got {cov.shape}")
+    out = np.empty((cov.shape[0], 3))
+    variance = np.empty(cov.shape[0])
+    _smallest_eigenvectors(cov, out, variance)
+    return out, variance
 
 
 def _histogram_peaks(values: np.ndarray, bin_width: float, min_count: float, separation: float,

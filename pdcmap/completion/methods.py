@@ -2,7 +2,11 @@
 
 Every method is a :class:`Completer`, the interface of
 :class:`pdcmap.completion.pipeline.CompletionPipeline`: ``complete(rgb, depth) ->
-(depth_completed, sigma)`` and, optionally, ``complete_batch(rgbs, depths)``.
+(depth_completed, sigma)`` and, optionally, ``complete_batch(rgbs, depths)``. A method
+that needs the frame's camera (``geometry``, :mod:`pdcmap.completion.geometric`) says so
+with a true ``needs_geometry`` attribute and takes ``complete(rgb, depth, intrinsics=,
+T_WC=)``; :func:`complete_frame` and :func:`complete_many` pass them (and raise a
+:class:`~pdcmap.errors.ConfigError` if the caller has none).
 :func:`load_method` builds one from a name and a checkpoint; :func:`complete_many` runs
 one on a batch of frames, and :func:`check_completion_shape` is the one check that a
 completion fits its raw depth image. The sources of completions for a whole sequence
@@ -19,6 +23,7 @@ import numpy as np
 
 from pdcmap.completion.baselines import BASELINES, get_baseline
 from pdcmap.completion.calibration import Calibration
+from pdcmap.completion.geometric import GEOMETRY, GeometryCompletion
 from pdcmap.completion.pipeline import CompletionPipeline
 from pdcmap.errors import ConfigError, DataError
 
@@ -33,7 +38,7 @@ class Completer(Protocol):
 
 def method_names() -> list[str]:
     """Names accepted by :func:`load_method`."""
-    return [NETWORK, *sorted(BASELINES)]
+    return [NETWORK, GEOMETRY, *sorted(BASELINES)]
 
 
 def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, calibrated: bool = True,
@@ -43,8 +48,10 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
     Parameters
     ----------
     method : str
-        ``'network'`` (the trained model of ``checkpoint``, or the shipped default) or a
-        baseline name (``'ipbasic'``, ``'nearest'``, ``'telea'``).
+        ``'network'`` (the trained model of ``checkpoint``, or the shipped default),
+        ``'geometry'`` (:class:`~pdcmap.completion.geometric.GeometryCompletion`, which
+        needs each frame's intrinsics and pose) or a baseline name (``'ipbasic'``,
+        ``'nearest'``, ``'telea'``).
     checkpoint : str or Path, optional
         Checkpoint of the network; only with ``method='network'``.
     calibrated : bool
@@ -61,12 +68,13 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
         From the pipeline, for a missing, truncated or incompatible checkpoint.
     """
     key = method.strip().lower()
-    if key in BASELINES:
+    if key in BASELINES or key == GEOMETRY:
+        what = "method" if key == GEOMETRY else "baseline"
         if checkpoint is not None:
-            raise ConfigError(f"--checkpoint applies to the network only, not to the baseline {method!r}")
+            raise ConfigError(f"--checkpoint applies to the network only, not to the {what} {method!r}")
         if calibration is not None:
-            raise ConfigError(f"--calibration applies to the network only, not to the baseline {method!r}")
-        return get_baseline(key)
+            raise ConfigError(f"--calibration applies to the network only, not to the {what} {method!r}")
+        return GeometryCompletion() if key == GEOMETRY else get_baseline(key)
     if key != NETWORK:
         raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
     extra = {} if calibration is None else {"calibration": calibration}
@@ -119,10 +127,37 @@ def _as_pairs(out: Any, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return [tuple(pair) for pair in out]  # type: ignore[misc]
 
 
+def needs_geometry(method: Any) -> bool:
+    """Whether ``method`` needs each frame's intrinsics and pose (``needs_geometry``)."""
+    return bool(getattr(method, "needs_geometry", False))
+
+
+def complete_frame(method: Completer, rgb: np.ndarray, depth: np.ndarray, intrinsics: Any = None,
+                   T_WC: np.ndarray | None = None, name: str = "method") -> tuple[np.ndarray, np.ndarray]:
+    """``method.complete(rgb, depth)``, with ``intrinsics=`` and ``T_WC=`` for a method
+    that needs them (:func:`needs_geometry`).
+
+    Raises
+    ------
+    ConfigError
+        If the method needs the camera and ``intrinsics`` or ``T_WC`` is None.
+    """
+    if not needs_geometry(method):
+        return method.complete(rgb, depth)
+    if intrinsics is None or T_WC is None:
+        raise ConfigError(f"{name}: this completion method needs each frame's camera intrinsics and pose, "
+                          "and none were given")
+    return method.complete(rgb, depth, intrinsics=intrinsics, T_WC=T_WC)  # type: ignore[call-arg]
+
+
 def complete_many(
-    method: Completer, rgbs: list[np.ndarray], depths: list[np.ndarray], name: str = "method"
+    method: Completer, rgbs: list[np.ndarray], depths: list[np.ndarray], name: str = "method",
+    intrinsics: list[Any] | None = None, poses: list[np.ndarray] | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Run ``method`` on a batch of frames (``complete_batch`` when it has one).
+
+    ``intrinsics`` and ``poses`` (one per frame) are passed to a method that needs them
+    (:func:`complete_frame`), and ignored otherwise.
 
     Returns
     -------
@@ -132,13 +167,22 @@ def complete_many(
     ------
     ValueError
         If the method returns another number of images than it was given.
+    ConfigError
+        A method that needs the camera, without ``intrinsics`` and ``poses`` for each frame.
     DataError
         If it returns images of another shape (:func:`check_completion_shape`).
     """
     if len(rgbs) != len(depths):
         raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
     batch = getattr(method, "complete_batch", None)
-    if batch is not None and len(depths) > 1:
+    if needs_geometry(method):
+        n = len(depths)
+        if intrinsics is None or poses is None or len(intrinsics) != n or len(poses) != n:
+            raise ConfigError(f"{name}: this completion method needs each frame's camera intrinsics and pose, "
+                              f"and {'none were' if intrinsics is None or poses is None else 'not all were'} given")
+        pairs = [complete_frame(method, rgb, depth, k, T, name)
+                 for rgb, depth, k, T in zip(rgbs, depths, intrinsics, poses)]
+    elif batch is not None and len(depths) > 1:
         pairs = _as_pairs(batch(list(rgbs), list(depths)), len(depths))
     else:
         pairs = [method.complete(rgb, depth) for rgb, depth in zip(rgbs, depths)]

@@ -28,7 +28,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.linalg import spsolve
 
-from pdcmap.completion.geometry import pixel_rays, valid_depth
+from pdcmap.completion.geometry import as_intrinsics_tuple, pixel_rays, valid_depth
 from pdcmap.data.frame import Intrinsics
 
 
@@ -74,7 +74,7 @@ def pair_weights_from_image(weight: np.ndarray) -> np.ndarray:
 
 
 def solve_holes(depth: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics | tuple,
-                pair_weight: np.ndarray | None = None, prior: np.ndarray | None = None,
+                weight: np.ndarray | None = None, prior: np.ndarray | None = None,
                 prior_weight: np.ndarray | None = None, init: np.ndarray | None = None,
                 settings: SolveSettings | None = None) -> np.ndarray:
     """Fill the holes of a depth image by the normal-guided least-squares solve.
@@ -87,9 +87,10 @@ def solve_holes(depth: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics |
         Unit surface normals in the camera frame (any sign); rows of zeros are allowed
         (such a pixel's pairs carry only the smoothness term).
     intrinsics : Intrinsics or (fx, fy, cx, cy)
-    pair_weight : ndarray, (P,), optional
-        Weight of each 4-neighbour pair, horizontal pairs first (row-major), then
-        vertical ones, as :func:`pair_weights_from_image` orders them; default 1.
+    weight : ndarray, (H, W), optional
+        Per-pixel weight (default 1); a 4-neighbour pair weighs the smaller of its two
+        pixels' weights (:func:`pair_weights_from_image`), so a low weight on the pixels
+        along an occlusion boundary lets depth jump there.
     prior, prior_weight : ndarray, (H, W), optional
         A depth estimate per pixel (m) and its weight (0 = none; NaN priors are ignored).
     init : ndarray, (H, W), optional
@@ -126,9 +127,13 @@ def solve_holes(depth: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics |
     rays = pixel_rays(intrinsics, (h, w)).reshape(-1, 3)
     flat_n = normals.reshape(-1, 3)
     p, q = _pairs((h, w))
-    weight = np.ones(len(p)) if pair_weight is None else np.asarray(pair_weight, dtype=np.float64)
-    if weight.shape != p.shape:
-        raise ValueError(f"pair_weight must have {len(p)} entries (H*(W-1) + (H-1)*W), got {weight.shape}")
+    if weight is None:
+        weight = np.ones(len(p))
+    else:
+        weight = np.asarray(weight, dtype=np.float64)
+        if weight.shape != (h, w):
+            raise ValueError(f"weight must be (H, W) = {(h, w)}, got {weight.shape}")
+        weight = pair_weights_from_image(weight)
     unknown_flat = unknown.ravel()
     keep = (unknown_flat[p] | unknown_flat[q]) & (weight > 0)
     p, q, weight = p[keep], q[keep], weight[keep]
@@ -178,3 +183,73 @@ def solve_holes(depth: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics |
     z = spsolve(normal_matrix, A.T @ b + target, permc_spec="COLAMD")
     out.ravel()[idx] = z
     return out
+
+
+def _block_mean(image: np.ndarray, factor: int, where: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of each ``factor`` x ``factor`` block over the pixels of ``where`` (all by
+    default), and the count of those pixels; the image is cropped to whole blocks."""
+    h, w = image.shape[0] // factor * factor, image.shape[1] // factor * factor
+    image = image[:h, :w]
+    mask = np.ones(image.shape[:2], dtype=bool) if where is None else where[:h, :w]
+    shape = (h // factor, factor, w // factor, factor) + image.shape[2:]
+    m = mask.reshape(shape[:4]).astype(np.float64)
+    vals = np.where(mask.reshape(mask.shape + (1,) * (image.ndim - 2)), image, 0.0).reshape(shape)
+    count = m.sum(axis=(1, 3))
+    total = vals.sum(axis=(1, 3))
+    safe = np.maximum(count, 1.0).reshape(count.shape + (1,) * (image.ndim - 2))
+    return total / safe, count
+
+
+def solve_holes_coarse(depth: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics | tuple, factor: int = 2,
+                       weight: np.ndarray | None = None, prior: np.ndarray | None = None,
+                       prior_weight: np.ndarray | None = None, init: np.ndarray | None = None,
+                       settings: SolveSettings | None = None) -> np.ndarray:
+    """:func:`solve_holes` on an image reduced ``factor`` times, upsampled into the holes.
+
+    A block of ``factor`` x ``factor`` pixels is measured at the coarse level only if
+    all its pixels are (its depth: their mean); normals, weights, priors and the initial
+    depth are block means. The holes of the full image take the coarse solution,
+    interpolated bilinearly; measured pixels keep their depth. The solve's cost falls
+    by about ``factor^3``. ``factor=1`` is :func:`solve_holes` itself.
+
+    Parameters and returns as :func:`solve_holes`; ``factor`` : int >= 1.
+    """
+    if factor < 1 or int(factor) != factor:
+        raise ValueError(f"factor must be a whole number >= 1, got {factor}")
+    factor = int(factor)
+    depth = np.asarray(depth, dtype=np.float64)
+    if factor == 1:
+        return solve_holes(depth, normals, intrinsics, weight, prior, prior_weight, init, settings)
+    h, w = depth.shape
+    valid = valid_depth(depth)
+    z = np.where(valid, depth, 0.0)
+    mean_z, count = _block_mean(z, factor, valid)
+    coarse_depth = np.where(count == factor * factor, mean_z, 0.0)
+    coarse_normals, _ = _block_mean(np.asarray(normals, dtype=np.float64), factor)
+    norm = np.linalg.norm(coarse_normals, axis=-1, keepdims=True)
+    coarse_normals = np.where(norm > 1e-9, coarse_normals / np.maximum(norm, 1e-9), 0.0)
+    coarse = {}
+    for name, image in (("weight", weight), ("init", init)):
+        coarse[name] = None if image is None else _block_mean(np.asarray(image, dtype=np.float64), factor)[0]
+    coarse_prior = coarse_prior_weight = None
+    if prior is not None and prior_weight is not None:
+        prior = np.asarray(prior, dtype=np.float64)
+        has = np.isfinite(prior) & (np.asarray(prior_weight) > 0)
+        coarse_prior, n_prior = _block_mean(np.where(has, prior, 0.0), factor, has)
+        coarse_prior = np.where(n_prior > 0, coarse_prior, np.nan)
+        coarse_prior_weight = _block_mean(np.where(has, prior_weight, 0.0), factor)[0]
+    fx, fy, cx, cy = as_intrinsics_tuple(intrinsics)
+    # pixel centres: coarse pixel i covers fine pixels factor*i .. factor*i + factor-1
+    coarse_intr = (fx / factor, fy / factor, (cx - (factor - 1) / 2) / factor, (cy - (factor - 1) / 2) / factor)
+    solved = solve_holes(coarse_depth, coarse_normals, coarse_intr, coarse["weight"], coarse_prior,
+                         coarse_prior_weight, coarse["init"], settings)
+    # bilinear interpolation at the fine pixel centres (clamped at the borders)
+    hc, wc = solved.shape
+    yc = np.clip((np.arange(h) - (factor - 1) / 2) / factor, 0, hc - 1)
+    xc = np.clip((np.arange(w) - (factor - 1) / 2) / factor, 0, wc - 1)
+    y0, x0 = np.minimum(yc.astype(int), hc - 2 if hc > 1 else 0), np.minimum(xc.astype(int), wc - 2 if wc > 1 else 0)
+    y1, x1 = np.minimum(y0 + 1, hc - 1), np.minimum(x0 + 1, wc - 1)
+    fy_, fx_ = (yc - y0)[:, None], (xc - x0)[None, :]
+    up = ((1 - fy_) * (1 - fx_) * solved[y0][:, x0] + (1 - fy_) * fx_ * solved[y0][:, x1]
+          + fy_ * (1 - fx_) * solved[y1][:, x0] + fy_ * fx_ * solved[y1][:, x1])
+    return np.where(valid, depth, up)

@@ -24,7 +24,7 @@ import numpy as np
 
 from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.completed_io import read_completion
-from pdcmap.completion.methods import NETWORK, Completer, check_completion_shape, load_method
+from pdcmap.completion.methods import NETWORK, Completer, check_completion_shape, complete_frame, load_method
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError
 
@@ -120,7 +120,8 @@ class MethodCompletion(CompletionSource):
         self.description = description
 
     def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-        depth, sigma = self.completer.complete(frame.rgb, frame.depth)
+        depth, sigma = complete_frame(self.completer, frame.rgb, frame.depth, frame.intrinsics, frame.T_WC,
+                                      self.description)
         depth, sigma = np.asarray(depth, dtype=np.float32), np.asarray(sigma, dtype=np.float32)
         check_completion_shape(depth, sigma, frame.depth.shape, self.description, index)
         return depth, sigma
@@ -154,8 +155,10 @@ class PipelineCompletion(MethodCompletion):
 
 
 class BaselineCompletion(MethodCompletion):
-    """Completes each frame with a classical method (``ipbasic``, ``nearest`` or ``telea``) of
-    :mod:`pdcmap.completion.baselines`, with its heuristic uncertainty as sigma.
+    """Completes each frame with a method that needs no checkpoint: a classical baseline
+    (``ipbasic``, ``nearest`` or ``telea``) of :mod:`pdcmap.completion.baselines`, with
+    its heuristic uncertainty as sigma, or ``geometry``
+    (:mod:`pdcmap.completion.geometric`).
 
     Raises
     ------
@@ -198,9 +201,10 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
     Parameters
     ----------
     method : str
-        ``"network"`` or a classical baseline (``"ipbasic"``, ``"nearest"``, ``"telea"``).
+        ``"network"``, ``"geometry"`` or a classical baseline (``"ipbasic"``, ``"nearest"``,
+        ``"telea"``).
     checkpoint : str or Path, optional
-        The network's checkpoint (default: the shipped model); not with a baseline.
+        The network's checkpoint (default: the shipped model); not with another method.
     calibrated : bool
         The network with its checkpoint's sigma calibration, if it has one.
     calibration : Calibration, optional
