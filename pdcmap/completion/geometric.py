@@ -53,6 +53,12 @@ class HoleNormals:
     planes : list of Plane
     boundary_depth : ndarray, (H, W) float64
         Depth at which each ray first meets a boundary (``inf`` for none): an upper bound.
+    far : ndarray, (H, W) bool
+        Hole pixels without a plane whose nearest measurement is near the frame's
+        farthest depth (likely beyond the sensor's range): they get the normal of a wall
+        facing the camera.
+    labels : ndarray, (H, W) int16
+        The boundary plane each measured pixel lies on (:func:`plane_labels`), -1 none.
     """
 
     normals: np.ndarray
@@ -60,6 +66,7 @@ class HoleNormals:
     planes: list[Plane]
     boundary_depth: np.ndarray
     far: np.ndarray
+    labels: np.ndarray
 
 
 def plane_labels(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.ndarray, planes: list[Plane],
@@ -92,7 +99,7 @@ def plane_labels(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
 
 def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.ndarray,
                  rgb: np.ndarray | None = None, up: tuple[float, float, float] = (0.0, 0.0, 1.0),
-                 min_rim_pixels: int = 5, rim_px: int = 4, colour_std: float = 3.0, colour_floor: float = 12.0,
+                 min_rim_pixels: int = 5, rim_px: int = 4, colour_std: float = 2.0, colour_floor: float = 8.0,
                  colour_blur_px: float = 1.5, search: PlaneSearch | None = None, facing_walls: bool = True,
                  far_share: float = 0.8, end_wall: bool = True, max_depth_ratio: float = 2.5) -> HoleNormals:
     """Normals of a depth frame, holes included, from its own geometry.
@@ -134,6 +141,7 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
     planes = room_planes(depth, intrinsics, T_WC, up=up, search=search)
     boundary, first = first_boundary_depth(planes, intrinsics, T_WC, depth.shape)
     assigned = np.full(depth.shape, -1, dtype=np.int16)
+    labels = np.full(depth.shape, -1, dtype=np.int16)
     holes = ~valid
     far_depth = float(np.percentile(depth[valid], 99)) if valid.any() else 0.0
     if planes and holes.any() and valid.any():
@@ -174,7 +182,7 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
         if far.any():
             normals[far] = _facing_wall_normals(intrinsics, T_WC, depth.shape, up, planes, fitted, defined)[far]
     normals = np.where(valid[..., None] & defined[..., None], fitted, normals)
-    return HoleNormals(normals=normals, plane=assigned, planes=planes, boundary_depth=boundary, far=far)
+    return HoleNormals(normals=normals, plane=assigned, planes=planes, boundary_depth=boundary, far=far, labels=labels)
 
 
 def _manhattan_directions(planes, up_v, R, fitted, defined) -> list[np.ndarray]:
@@ -272,12 +280,17 @@ def _facing_wall_normals(intrinsics, T_WC, shape, up, planes, fitted, defined) -
     return normal_w @ R
 
 
-def occlusion_weight(depth: np.ndarray, jump_rel: float = 0.05, low: float = 0.01) -> np.ndarray:
-    """Per-pixel weight for the solve's pairs: ``low`` on measured pixels at a depth jump.
+def occlusion_weight(depth: np.ndarray, jump_rel: float = 0.05, low: float = 0.01,
+                     geo: HoleNormals | None = None, intrinsics: Intrinsics | tuple | None = None,
+                     T_WC: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel weight for the solve's pairs: ``low`` where depth may jump.
 
     A measured pixel whose 3x3 neighbourhood spans more than ``jump_rel`` of its depth
     lies on an occlusion boundary: a hole next to it may belong to the surface behind,
-    so the solve should not continue the near surface into it.
+    so the solve should not continue the near surface into it. With ``geo`` (and the
+    camera), so does a measured pixel next to a hole pixel given a boundary plane when it
+    lies more than ``jump_rel`` in front of that plane (a box in front of the wall whose
+    shadow is the hole).
     """
     depth = np.asarray(depth, dtype=np.float64)
     valid = valid_depth(depth)
@@ -285,6 +298,19 @@ def occlusion_weight(depth: np.ndarray, jump_rel: float = 0.05, low: float = 0.0
     hi = ndimage.maximum_filter(z, size=3)
     lo = ndimage.minimum_filter(np.where(valid, z, np.inf), size=3)
     jump = valid & (hi - lo > jump_rel * z)
+    if geo is not None and geo.planes and intrinsics is not None and T_WC is not None:
+        plane = geo.plane.astype(np.int32)
+        padded = np.pad(plane, 1, constant_values=-1)
+        R, t = np.asarray(T_WC, dtype=np.float64)[:3, :3], np.asarray(T_WC, dtype=np.float64)[:3, 3]
+        directions = pixel_rays(intrinsics, depth.shape) @ R.T
+        for k, pl in enumerate(geo.planes):
+            towards = directions @ pl.normal
+            with np.errstate(divide="ignore", invalid="ignore"):
+                plane_z = np.where(towards < -1e-9, -(pl.normal @ t + pl.offset) / towards, np.inf)
+            in_front = valid & (z < (1.0 - jump_rel) * plane_z)
+            for dy, dx in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                nb = padded[1 + dy:1 + dy + plane.shape[0], 1 + dx:1 + dx + plane.shape[1]]
+                jump |= in_front & (nb == k)
     return np.where(jump, low, 1.0)
 
 
@@ -334,7 +360,7 @@ class GeometryConfig:
     """
 
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    prior_weight: float = 0.1
+    prior_weight: float = 0.03
     cap: bool = True
     max_depth_ratio: float = 2.5
     far_share: float = 0.8
@@ -342,6 +368,9 @@ class GeometryConfig:
     facing_walls: bool = True
     use_colour: bool = True
     end_wall: bool = True
+    plane_edges: bool = False
+    colour_std: float = 2.0
+    colour_floor: float = 8.0
     occlusion_jump_rel: float = 0.05
     occlusion_low: float = 0.01
     solve_factor: int = 2
@@ -406,10 +435,11 @@ class GeometryCompletion:
         nearest = depth[rows, cols].astype(np.float64)
         geo = hole_normals(depth, intrinsics, T_WC, rgb=rgb if cfg.use_colour else None, up=cfg.up, facing_walls=cfg.facing_walls,
                            far_share=cfg.far_share, end_wall=cfg.end_wall,
+                           colour_std=cfg.colour_std, colour_floor=cfg.colour_floor,
                            max_depth_ratio=cfg.max_depth_ratio)
         on_plane = geo.plane >= 0
         prior = np.where(on_plane, geo.boundary_depth, np.nan)
-        weight = occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low)
+        weight = occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low, geo if cfg.plane_edges else None, intrinsics, T_WC)
         z = solve_holes_coarse(depth, geo.normals, intrinsics, factor=cfg.solve_factor, weight=weight, prior=prior,
                                prior_weight=np.where(on_plane, cfg.prior_weight, 0.0), init=nearest,
                                settings=cfg.solve)

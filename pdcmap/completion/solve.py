@@ -115,6 +115,8 @@ def solve_holes(depth: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics |
     normals = np.asarray(normals, dtype=np.float64)
     if normals.shape != (h, w, 3):
         raise ValueError(f"normals must be (H, W, 3) = {(h, w, 3)}, got {normals.shape}")
+    if weight is not None and np.shape(weight) != (h, w):
+        raise ValueError(f"weight must be (H, W) = {(h, w)}, got {np.shape(weight)}")
     valid = valid_depth(depth)
     out = np.where(valid, depth, 0.0)
     unknown = ~valid
@@ -130,9 +132,6 @@ def solve_holes(depth: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics |
     if weight is None:
         weight = np.ones(len(p))
     else:
-        weight = np.asarray(weight, dtype=np.float64)
-        if weight.shape != (h, w):
-            raise ValueError(f"weight must be (H, W) = {(h, w)}, got {weight.shape}")
         weight = pair_weights_from_image(weight)
     unknown_flat = unknown.ravel()
     keep = (unknown_flat[p] | unknown_flat[q]) & (weight > 0)
@@ -208,8 +207,9 @@ def solve_holes_coarse(depth: np.ndarray, normals: np.ndarray, intrinsics: Intri
 
     A block of ``factor`` x ``factor`` pixels is measured at the coarse level only if
     all its pixels are (its depth: their mean); normals, weights, priors and the initial
-    depth are block means. The holes of the full image take the coarse solution,
-    interpolated bilinearly; measured pixels keep their depth. The solve's cost falls
+    depth are block means, a block's weight is its smallest. The holes of the full image take the coarse solution,
+    interpolated bilinearly from the coarse holes around them (from measured coarse
+    pixels only where none is a hole); measured pixels keep their depth. The solve's cost falls
     by about ``factor^3``. ``factor=1`` is :func:`solve_holes` itself.
 
     Parameters and returns as :func:`solve_holes`; ``factor`` : int >= 1.
@@ -228,9 +228,12 @@ def solve_holes_coarse(depth: np.ndarray, normals: np.ndarray, intrinsics: Intri
     coarse_normals, _ = _block_mean(np.asarray(normals, dtype=np.float64), factor)
     norm = np.linalg.norm(coarse_normals, axis=-1, keepdims=True)
     coarse_normals = np.where(norm > 1e-9, coarse_normals / np.maximum(norm, 1e-9), 0.0)
-    coarse = {}
-    for name, image in (("weight", weight), ("init", init)):
-        coarse[name] = None if image is None else _block_mean(np.asarray(image, dtype=np.float64), factor)[0]
+    coarse_init = None if init is None else _block_mean(np.asarray(init, dtype=np.float64), factor)[0]
+    coarse_weight = None
+    if weight is not None:  # the weakest pixel of a block: an occlusion boundary must stay one
+        hb, wb = h // factor * factor, w // factor * factor
+        coarse_weight = np.asarray(weight, dtype=np.float64)[:hb, :wb].reshape(
+            hb // factor, factor, wb // factor, factor).min(axis=(1, 3))
     coarse_prior = coarse_prior_weight = None
     if prior is not None and prior_weight is not None:
         prior = np.asarray(prior, dtype=np.float64)
@@ -241,8 +244,8 @@ def solve_holes_coarse(depth: np.ndarray, normals: np.ndarray, intrinsics: Intri
     fx, fy, cx, cy = as_intrinsics_tuple(intrinsics)
     # pixel centres: coarse pixel i covers fine pixels factor*i .. factor*i + factor-1
     coarse_intr = (fx / factor, fy / factor, (cx - (factor - 1) / 2) / factor, (cy - (factor - 1) / 2) / factor)
-    solved = solve_holes(coarse_depth, coarse_normals, coarse_intr, coarse["weight"], coarse_prior,
-                         coarse_prior_weight, coarse["init"], settings)
+    solved = solve_holes(coarse_depth, coarse_normals, coarse_intr, coarse_weight, coarse_prior,
+                         coarse_prior_weight, coarse_init, settings)
     # bilinear interpolation at the fine pixel centres (clamped at the borders)
     hc, wc = solved.shape
     yc = np.clip((np.arange(h) - (factor - 1) / 2) / factor, 0, hc - 1)
@@ -250,6 +253,17 @@ def solve_holes_coarse(depth: np.ndarray, normals: np.ndarray, intrinsics: Intri
     y0, x0 = np.minimum(yc.astype(int), hc - 2 if hc > 1 else 0), np.minimum(xc.astype(int), wc - 2 if wc > 1 else 0)
     y1, x1 = np.minimum(y0 + 1, hc - 1), np.minimum(x0 + 1, wc - 1)
     fy_, fx_ = (yc - y0)[:, None], (xc - x0)[None, :]
-    up = ((1 - fy_) * (1 - fx_) * solved[y0][:, x0] + (1 - fy_) * fx_ * solved[y0][:, x1]
-          + fy_ * (1 - fx_) * solved[y1][:, x0] + fy_ * fx_ * solved[y1][:, x1])
+    # Holes interpolate the solved coarse holes only where they can: a measured coarse
+    # neighbour may be the occluder in front of the hole.
+    solved_hole = (coarse_depth == 0).astype(np.float64)
+    total = np.zeros((h, w))
+    weights = np.zeros((h, w))
+    for rows, cols, wgt in ((y0, x0, (1 - fy_) * (1 - fx_)), (y0, x1, (1 - fy_) * fx_),
+                            (y1, x0, fy_ * (1 - fx_)), (y1, x1, fy_ * fx_)):
+        m = wgt * solved_hole[rows][:, cols]
+        total += m * solved[rows][:, cols]
+        weights += m
+    plain = ((1 - fy_) * (1 - fx_) * solved[y0][:, x0] + (1 - fy_) * fx_ * solved[y0][:, x1]
+             + fy_ * (1 - fx_) * solved[y1][:, x0] + fy_ * fx_ * solved[y1][:, x1])
+    up = np.where(weights > 1e-9, total / np.maximum(weights, 1e-9), plain)
     return np.where(valid, depth, up)
