@@ -318,25 +318,33 @@ def occlusion_weight(depth: np.ndarray, jump_rel: float = 0.05, low: float = 0.0
 class GeometrySigma:
     """Standard deviation of the geometry method's depth, in metres.
 
-    ``sigma = base + k_depth * z^2 + k_distance * d_m + k_disagree * |z - z_nearest|``
-    on hole pixels (``d_m``: lateral distance in metres at depth ``z`` to the nearest
-    measurement; ``z_nearest``: the nearest-valid fill), times ``k_plane`` where the pixel
-    lies on a supported boundary plane; ``base + k_depth * z^2`` on measured pixels.
+    On hole pixels ``sigma = scale * (base + k_depth * z^2 + k_distance * d_m
+    + k_disagree * |z - z_nearest| + k_gap * (z_upper - z))``, where ``d_m`` is the
+    lateral distance in metres at depth ``z`` to the nearest measurement, ``z_nearest``
+    the nearest-valid fill and ``z_upper`` the upper bound of the depth (the first
+    boundary, at most the method's maximum depth): the wider the room the truth may lie
+    in, the larger sigma. ``scale`` is ``scale_plane`` where the pixel lies on a
+    supported boundary plane. Measured pixels: ``base + k_depth * z^2``. The coefficients
+    are fitted on the held-out dev frames (model card, "Geometry-first completion").
     """
 
     base: float = 0.005
     k_depth: float = 0.0025
     k_distance: float = 0.3
     k_disagree: float = 0.5
-    k_plane: float = 1.0
+    k_gap: float = 0.4
+    scale: float = 1.0
+    scale_plane: float = 1.0
 
     def __call__(self, completed: np.ndarray, valid: np.ndarray, distance_px: np.ndarray, nearest: np.ndarray,
-                 on_plane: np.ndarray, focal_px: float) -> np.ndarray:
+                 on_plane: np.ndarray, focal_px: float, upper: np.ndarray | None = None) -> np.ndarray:
         z = np.asarray(completed, dtype=np.float64)
         sensor = self.base + self.k_depth * z**2
         distance_m = distance_px * z / focal_px
         hole = sensor + self.k_distance * distance_m + self.k_disagree * np.abs(z - nearest)
-        hole = np.where(on_plane, self.k_plane * hole, hole)
+        if upper is not None:
+            hole = hole + self.k_gap * np.maximum(np.where(np.isfinite(upper), upper, z) - z, 0.0)
+        hole = hole * np.where(on_plane, self.scale_plane, self.scale)
         return np.where(valid, sensor, hole).astype(np.float32)
 
 
@@ -452,7 +460,9 @@ class GeometryCompletion:
         z = np.clip(z, lower, np.maximum(upper, lower))
         z = np.where(valid, depth, z)
         fx = as_intrinsics_tuple(intrinsics)[0]
-        sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx)
+        # the bound's gap counts where the truth may lie beyond the sensor's range
+        beyond = geo.far | (z >= cfg.far_share * far_depth)
+        sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx, np.where(beyond, np.maximum(upper, lower), z))
         return z.astype(np.float32), sigma
 
     def __repr__(self) -> str:
