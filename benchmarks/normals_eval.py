@@ -8,6 +8,9 @@ pooled over the frames: the angular error of
   defined only on measured pixels whose neighbourhood is one flat surface;
 - ``raw depth, nearest fill``: the same, each pixel without a plane fit (holes included)
   taking the normal of the nearest pixel with one (a baseline for hole normals);
+- ``geometry``: the normals the ``geometry`` completion method solves with
+  (:func:`pdcmap.completion.geometric.hole_normals`: room planes grown into the holes by
+  colour, an inferred end wall, facing walls in far holes, else the nearest fit);
 
 on measured pixels and on hole pixels (raw depth missing, ground truth present): mean and
 median error and the share within 11.25 / 22.5 / 30 degrees, with the share of pixels each
@@ -30,9 +33,11 @@ from scipy import ndimage
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pdcmap.completion.geometric import GeometryCompletion  # noqa: E402
 from pdcmap.completion.geometry import depth_normals  # noqa: E402
 from pdcmap.completion.metrics import normal_metrics  # noqa: E402
 from pdcmap.completion.pipeline import CompletionPipeline  # noqa: E402
+from pdcmap.data.frame import HOLE_RANGE  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 from pdcmap.evaluation.fusion import valid_depth_mask  # noqa: E402
 
@@ -53,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)
     pipeline = CompletionPipeline.from_checkpoint(args.checkpoint)
+    geometry = GeometryCompletion()
     pooled: dict[tuple[str, str], list[np.ndarray]] = {}
     for path in args.sequences:
         seq = open_sequence(path)
@@ -62,9 +68,13 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"{path}: frame {i} has no ground-truth normals (a synthetic sequence is needed)")
             measured = valid_depth_mask(f.depth)
             regions = {"measured": measured, "holes": ~measured}
+            if f.hole_cause is not None:
+                regions["range holes"] = ~measured & (f.hole_cause == HOLE_RANGE)
+                regions["other holes"] = ~measured & (f.hole_cause != HOLE_RANGE)
             fitted, defined = depth_normals(np.where(measured, f.depth, 0), f.intrinsics)
+            geo = geometry.hole_normals(f.rgb, f.depth, f.intrinsics, f.T_WC)
             predictions = {"network": pipeline.auxiliary_outputs(f.rgb, f.depth)[0], "raw depth": fitted,
-                           "raw depth, nearest fill": nearest_fill(fitted, defined)}
+                           "raw depth, nearest fill": nearest_fill(fitted, defined), "geometry": geo.normals}
             for method, normals in predictions.items():
                 for region, mask in regions.items():
                     # keep the pixels, pool them (every pixel of every frame weighs the same)

@@ -31,7 +31,8 @@ from pdcmap.completion.baselines import check_depth_input
 from pdcmap.completion.geometry import (Plane, PlaneSearch, as_intrinsics_tuple, back_project, depth_normals,
                                         first_boundary_depth, pixel_rays, room_planes, valid_depth, WALL, FLOOR, CEILING,
                                         _horizontal_basis)
-from pdcmap.completion.solve import SolveSettings, solve_holes_coarse
+from pdcmap.completion.solve import (SolveSettings, block_reduce_depth, reduced_intrinsics, solve_holes,
+                                     upsample_holes)
 from pdcmap.data.frame import Intrinsics
 from pdcmap.errors import ConfigError
 
@@ -363,6 +364,25 @@ class GeometryConfig:
         Cap the depth by the first boundary depth (an upper bound).
     occlusion_jump_rel, occlusion_low : float
         :func:`occlusion_weight`.
+    max_depth_ratio : float
+        No depth beyond this many times the frame's far depth (99th percentile of the
+        measured depth, about the sensor's range); planes continued beyond it are dropped.
+    far_share : float
+        A hole pixel whose nearest measurement is beyond this share of the far depth is
+        *far* (likely beyond the range): a facing-wall normal (``facing_walls``) and, with
+        ``far_lower_bound``, no depth below ``far_share`` x the far depth.
+    far_lower_bound, facing_walls, end_wall : bool
+        See ``far_share`` and :func:`hole_normals`.
+    use_colour : bool
+        Grow the room planes into the holes only over pixels of the plane's colour
+        (``colour_std`` standard deviations + ``colour_floor`` grey levels).
+    colour_std, colour_floor : float
+    plane_edges : bool
+        Also treat measured pixels in front of a hole pixel's plane as occlusion edges
+        (:func:`occlusion_weight`; off: on held-out dev it hurt furniture holes).
+    solve_factor : int
+        The method runs on the frame reduced this many times at 320 pixels width (scaled
+        with the width: 4 at 640); 1 = full resolution.
     solve : SolveSettings
     sigma : GeometrySigma
     """
@@ -382,6 +402,7 @@ class GeometryConfig:
     occlusion_jump_rel: float = 0.05
     occlusion_low: float = 0.01
     solve_factor: int = 2
+    thin_px: float = 5.0
     solve: SolveSettings = field(default_factory=SolveSettings)
     sigma: GeometrySigma = field(default_factory=GeometrySigma)
 
@@ -435,35 +456,75 @@ class GeometryCompletion:
         if T_WC.shape != (4, 4) or not np.all(np.isfinite(T_WC)):
             raise ValueError(f"T_WC must be a finite 4x4 pose, got shape {T_WC.shape}")
         depth = check_depth_input(rgb, depth)
-        cfg = self.config
         valid = depth > 0
         if not valid.any():
             return np.zeros_like(depth), np.full(depth.shape, np.inf, np.float32)
+        h, w = depth.shape
+        factor = max(1, int(round(self.config.solve_factor * w / 320.0)))
+        if factor <= 1 or h < 4 * factor or w < 4 * factor:
+            z, sigma = self._complete(rgb, depth, intrinsics, T_WC)
+            return z.astype(np.float32), sigma
+        # The whole method runs on the frame reduced `factor` times; the holes take its
+        # result interpolated from the coarse holes, measured pixels keep their depth.
+        coarse_depth = block_reduce_depth(depth, factor)
+        coarse_rgb = None
+        if rgb is not None:
+            hb, wb = h // factor * factor, w // factor * factor
+            coarse_rgb = np.asarray(rgb, dtype=np.float32)[:hb, :wb].reshape(
+                hb // factor, factor, wb // factor, factor, -1).mean(axis=(1, 3))
+        if not (coarse_depth > 0).any():
+            z, sigma = self._complete(rgb, depth, intrinsics, T_WC)
+            return z.astype(np.float32), sigma
+        zc, sc = self._complete(coarse_rgb, coarse_depth, reduced_intrinsics(intrinsics, factor), T_WC)
+        hole = coarse_depth == 0
+        z = np.where(valid, depth, upsample_holes(zc, hole, (h, w), factor))
+        if self.config.thin_px > 0:
+            # Holes a pixel or two wide (edge bands, speckle) are finer than the coarse
+            # grid: they take the nearest measurement.
+            distance, (rows, cols) = ndimage.distance_transform_edt(~valid, return_indices=True)
+            thin = ~valid & (ndimage.grey_dilation(np.where(valid, 0.0, distance), size=(3, 3)) <= self.config.thin_px)
+            z = np.where(thin, depth[rows, cols], z)
+        sigma_holes = upsample_holes(np.where(np.isfinite(sc), sc, 0.0), hole, (h, w), factor)
+        sensor = self.config.sigma.base + self.config.sigma.k_depth * z.astype(np.float64) ** 2
+        sigma = np.where(valid, sensor, np.maximum(sigma_holes, sensor))
+        return z.astype(np.float32), sigma.astype(np.float32)
+
+    def _complete(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple,
+                  T_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The method at the resolution it is given: ``(depth float64, sigma float32)``."""
+        cfg = self.config
+        depth = np.asarray(depth, dtype=np.float64)
+        valid = depth > 0
         distance, (rows, cols) = ndimage.distance_transform_edt(~valid, return_indices=True)
-        nearest = depth[rows, cols].astype(np.float64)
-        geo = hole_normals(depth, intrinsics, T_WC, rgb=rgb if cfg.use_colour else None, up=cfg.up, facing_walls=cfg.facing_walls,
-                           far_share=cfg.far_share, end_wall=cfg.end_wall,
-                           colour_std=cfg.colour_std, colour_floor=cfg.colour_floor,
-                           max_depth_ratio=cfg.max_depth_ratio)
+        nearest = depth[rows, cols]
+        geo = self.hole_normals(rgb, depth, intrinsics, T_WC)
         on_plane = geo.plane >= 0
         prior = np.where(on_plane, geo.boundary_depth, np.nan)
-        weight = occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low, geo if cfg.plane_edges else None, intrinsics, T_WC)
-        z = solve_holes_coarse(depth, geo.normals, intrinsics, factor=cfg.solve_factor, weight=weight, prior=prior,
-                               prior_weight=np.where(on_plane, cfg.prior_weight, 0.0), init=nearest,
-                               settings=cfg.solve)
-        bad = ~np.isfinite(z) | (z <= 0)
-        z = np.where(bad, nearest, z)
+        weight = occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low,
+                                  geo if cfg.plane_edges else None, intrinsics, T_WC)
+        z = solve_holes(depth, geo.normals, intrinsics, weight=weight, prior=prior,
+                        prior_weight=np.where(on_plane, cfg.prior_weight, 0.0), init=nearest, settings=cfg.solve)
+        z = np.where(~np.isfinite(z) | (z <= 0), nearest, z)
         far_depth = float(np.percentile(depth[valid], 99))
         lower = np.where(geo.far & cfg.far_lower_bound, cfg.far_share * far_depth, float(depth[valid].min()) * 0.5)
         max_depth = cfg.max_depth_ratio * far_depth
         upper = np.minimum(geo.boundary_depth, max_depth) if cfg.cap else np.full(z.shape, max_depth)
-        z = np.clip(z, lower, np.maximum(upper, lower))
-        z = np.where(valid, depth, z)
+        upper = np.maximum(upper, lower)
+        z = np.where(valid, depth, np.clip(z, lower, upper))
         fx = as_intrinsics_tuple(intrinsics)[0]
         # the bound's gap counts where the truth may lie beyond the sensor's range
         beyond = geo.far | (z >= cfg.far_share * far_depth)
-        sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx, np.where(beyond, np.maximum(upper, lower), z))
-        return z.astype(np.float32), sigma
+        sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx, np.where(beyond, upper, z))
+        return z, sigma
+
+    def hole_normals(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple,
+                     T_WC: np.ndarray) -> HoleNormals:
+        """The normals and planes this method solves with (:func:`hole_normals` with the
+        settings of ``config``)."""
+        cfg = self.config
+        return hole_normals(depth, intrinsics, T_WC, rgb=rgb if cfg.use_colour else None, up=cfg.up,
+                            colour_std=cfg.colour_std, colour_floor=cfg.colour_floor, facing_walls=cfg.facing_walls,
+                            far_share=cfg.far_share, end_wall=cfg.end_wall, max_depth_ratio=cfg.max_depth_ratio)
 
     def __repr__(self) -> str:
         return f"GeometryCompletion({self.config})"

@@ -222,9 +222,7 @@ def solve_holes_coarse(depth: np.ndarray, normals: np.ndarray, intrinsics: Intri
         return solve_holes(depth, normals, intrinsics, weight, prior, prior_weight, init, settings)
     h, w = depth.shape
     valid = valid_depth(depth)
-    z = np.where(valid, depth, 0.0)
-    mean_z, count = _block_mean(z, factor, valid)
-    coarse_depth = np.where(count == factor * factor, mean_z, 0.0)
+    coarse_depth = block_reduce_depth(depth, factor)
     coarse_normals, _ = _block_mean(np.asarray(normals, dtype=np.float64), factor)
     norm = np.linalg.norm(coarse_normals, axis=-1, keepdims=True)
     coarse_normals = np.where(norm > 1e-9, coarse_normals / np.maximum(norm, 1e-9), 0.0)
@@ -241,29 +239,58 @@ def solve_holes_coarse(depth: np.ndarray, normals: np.ndarray, intrinsics: Intri
         coarse_prior, n_prior = _block_mean(np.where(has, prior, 0.0), factor, has)
         coarse_prior = np.where(n_prior > 0, coarse_prior, np.nan)
         coarse_prior_weight = _block_mean(np.where(has, prior_weight, 0.0), factor)[0]
-    fx, fy, cx, cy = as_intrinsics_tuple(intrinsics)
-    # pixel centres: coarse pixel i covers fine pixels factor*i .. factor*i + factor-1
-    coarse_intr = (fx / factor, fy / factor, (cx - (factor - 1) / 2) / factor, (cy - (factor - 1) / 2) / factor)
+    coarse_intr = reduced_intrinsics(intrinsics, factor)
     solved = solve_holes(coarse_depth, coarse_normals, coarse_intr, coarse_weight, coarse_prior,
                          coarse_prior_weight, coarse_init, settings)
-    # bilinear interpolation at the fine pixel centres (clamped at the borders)
-    hc, wc = solved.shape
+    up = upsample_holes(solved, coarse_depth == 0, (h, w), factor)
+    return np.where(valid, depth, up)
+
+
+def block_reduce_depth(depth: np.ndarray, factor: int) -> np.ndarray:
+    """Depth image reduced ``factor`` times: a block's mean where all its pixels are
+    measured, 0 (a hole) elsewhere; cropped to whole blocks."""
+    depth = np.asarray(depth, dtype=np.float64)
+    valid = valid_depth(depth)
+    mean_z, count = _block_mean(np.where(valid, depth, 0.0), factor, valid)
+    return np.where(count == factor * factor, mean_z, 0.0)
+
+
+def reduced_intrinsics(intrinsics: Intrinsics | tuple, factor: int) -> tuple[float, float, float, float]:
+    """``(fx, fy, cx, cy)`` of an image reduced ``factor`` times by block means (coarse
+    pixel ``i`` covers fine pixels ``factor*i .. factor*i + factor-1``)."""
+    fx, fy, cx, cy = as_intrinsics_tuple(intrinsics)
+    return fx / factor, fy / factor, (cx - (factor - 1) / 2) / factor, (cy - (factor - 1) / 2) / factor
+
+
+def upsample_holes(coarse: np.ndarray, coarse_hole: np.ndarray, shape: tuple[int, int], factor: int) -> np.ndarray:
+    """Bilinear interpolation of a reduced image at the full image's pixel centres.
+
+    Only the ``coarse_hole`` pixels around a full pixel enter its value where there are
+    any (a measured coarse neighbour may be the occluder in front of a hole); elsewhere
+    all four. Borders are clamped.
+
+    Returns
+    -------
+    ndarray, ``shape`` float64
+    """
+    h, w = shape
+    coarse = np.asarray(coarse, dtype=np.float64)
+    hc, wc = coarse.shape
     yc = np.clip((np.arange(h) - (factor - 1) / 2) / factor, 0, hc - 1)
     xc = np.clip((np.arange(w) - (factor - 1) / 2) / factor, 0, wc - 1)
-    y0, x0 = np.minimum(yc.astype(int), hc - 2 if hc > 1 else 0), np.minimum(xc.astype(int), wc - 2 if wc > 1 else 0)
+    y0 = np.minimum(yc.astype(int), max(hc - 2, 0))
+    x0 = np.minimum(xc.astype(int), max(wc - 2, 0))
     y1, x1 = np.minimum(y0 + 1, hc - 1), np.minimum(x0 + 1, wc - 1)
-    fy_, fx_ = (yc - y0)[:, None], (xc - x0)[None, :]
-    # Holes interpolate the solved coarse holes only where they can: a measured coarse
-    # neighbour may be the occluder in front of the hole.
-    solved_hole = (coarse_depth == 0).astype(np.float64)
+    fy, fx = (yc - y0)[:, None], (xc - x0)[None, :]
+    hole = np.asarray(coarse_hole, dtype=np.float64)
     total = np.zeros((h, w))
     weights = np.zeros((h, w))
-    for rows, cols, wgt in ((y0, x0, (1 - fy_) * (1 - fx_)), (y0, x1, (1 - fy_) * fx_),
-                            (y1, x0, fy_ * (1 - fx_)), (y1, x1, fy_ * fx_)):
-        m = wgt * solved_hole[rows][:, cols]
-        total += m * solved[rows][:, cols]
+    plain = np.zeros((h, w))
+    for rows, cols, wgt in ((y0, x0, (1 - fy) * (1 - fx)), (y0, x1, (1 - fy) * fx),
+                            (y1, x0, fy * (1 - fx)), (y1, x1, fy * fx)):
+        values = coarse[rows][:, cols]
+        m = wgt * hole[rows][:, cols]
+        total += m * values
         weights += m
-    plain = ((1 - fy_) * (1 - fx_) * solved[y0][:, x0] + (1 - fy_) * fx_ * solved[y0][:, x1]
-             + fy_ * (1 - fx_) * solved[y1][:, x0] + fy_ * fx_ * solved[y1][:, x1])
-    up = np.where(weights > 1e-9, total / np.maximum(weights, 1e-9), plain)
-    return np.where(valid, depth, up)
+        plain += wgt * values
+    return np.where(weights > 1e-9, total / np.maximum(weights, 1e-9), plain)
