@@ -102,7 +102,8 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
                  rgb: np.ndarray | None = None, up: tuple[float, float, float] = (0.0, 0.0, 1.0),
                  min_rim_pixels: int = 5, rim_px: int = 4, colour_std: float = 2.0, colour_floor: float = 8.0,
                  colour_blur_px: float = 1.5, search: PlaneSearch | None = None, facing_walls: bool = True,
-                 far_share: float = 0.8, end_wall: bool = True, max_depth_ratio: float = 2.5) -> HoleNormals:
+                 far_share: float = 0.8, end_wall: bool = True, max_depth_ratio: float = 2.5,
+                 rim_agree: bool = True) -> HoleNormals:
     """Normals of a depth frame, holes included, from its own geometry.
 
     Measured pixels take their plane fit (:func:`~pdcmap.completion.geometry.depth_normals`;
@@ -162,6 +163,10 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
             seeded = np.unique(regions[seeds])
             grown = candidates & np.isin(regions, seeded[seeded > 0])
             assigned[grown & (assigned < 0)] = k
+        if rim_agree:
+            # A hole continues the plane of its nearest measurement, not one seen across it.
+            _, (rr, cc) = ndimage.distance_transform_edt(holes, return_indices=True)
+            assigned[holes & (labels[rr, cc] != assigned)] = -1
         if end_wall:
             wall = _end_wall(planes, assigned, boundary, holes, depth, intrinsics, T_WC, up, fitted, defined,
                              max_depth_ratio * far_depth)
@@ -397,12 +402,15 @@ class GeometryConfig:
     use_colour: bool = True
     end_wall: bool = True
     plane_edges: bool = False
+    rim_agree: bool = True
     colour_std: float = 2.0
     colour_floor: float = 8.0
     occlusion_jump_rel: float = 0.05
     occlusion_low: float = 0.01
     solve_factor: int = 2
     thin_px: float = 5.0
+    far_guess_ratio: float = 0.0
+    far_guess_px: float = 8.0
     solve: SolveSettings = field(default_factory=SolveSettings)
     sigma: GeometrySigma = field(default_factory=GeometrySigma)
 
@@ -507,6 +515,10 @@ class GeometryCompletion:
         z = np.where(~np.isfinite(z) | (z <= 0), nearest, z)
         far_depth = float(np.percentile(depth[valid], 99))
         lower = np.where(geo.far & cfg.far_lower_bound, cfg.far_share * far_depth, float(depth[valid].min()) * 0.5)
+        if cfg.far_guess_ratio > 0:
+            # deep inside a far hole the surface lies beyond the range: at least this far
+            deep = geo.far & (distance >= cfg.far_guess_px * depth.shape[1] / 320.0)
+            lower = np.where(deep, np.maximum(lower, cfg.far_guess_ratio * far_depth), lower)
         max_depth = cfg.max_depth_ratio * far_depth
         upper = np.minimum(geo.boundary_depth, max_depth) if cfg.cap else np.full(z.shape, max_depth)
         upper = np.maximum(upper, lower)
@@ -524,7 +536,8 @@ class GeometryCompletion:
         cfg = self.config
         return hole_normals(depth, intrinsics, T_WC, rgb=rgb if cfg.use_colour else None, up=cfg.up,
                             colour_std=cfg.colour_std, colour_floor=cfg.colour_floor, facing_walls=cfg.facing_walls,
-                            far_share=cfg.far_share, end_wall=cfg.end_wall, max_depth_ratio=cfg.max_depth_ratio)
+                            far_share=cfg.far_share, end_wall=cfg.end_wall, max_depth_ratio=cfg.max_depth_ratio,
+                            rim_agree=cfg.rim_agree)
 
     def __repr__(self) -> str:
         return f"GeometryCompletion({self.config})"
