@@ -108,9 +108,12 @@ def test_a_shadow_behind_a_box_takes_the_wall_not_a_ramp():
     band[:, edge:edge + 16] = face[:, edge:edge + 16] == 1  # wide: colour is blurred next to the box
     raw[band] = 0.0
     # Measured pixels in front of the plane a hole pixel was given are occlusion edges
-    # (plane_edges; off by default: on held-out frames it cuts furniture holes off
-    # their rims, GeometryConfig).
-    z, _ = GeometryCompletion(GeometryConfig(plane_edges=True)).complete(rgb, raw, intrinsics=INTR, T_WC=T)
+    # (plane_edges), and the shadow keeps the wall's plane though its nearest measurement
+    # is the box (rim_agree off). The defaults are the other way round: on held-out dev
+    # frames and teddy's transplanted holes, holes on furniture are far more common than
+    # shadows behind it (GeometryConfig).
+    config = GeometryConfig(plane_edges=True, rim_agree=False)
+    z, _ = GeometryCompletion(config).complete(rgb, raw, intrinsics=INTR, T_WC=T)
     assert np.median(np.abs(z - truth)[band] / truth[band]) < 0.02
     assert np.percentile(np.abs(z - truth)[band], 90) < 0.15  # no ramp from the box (3 m) to the wall (6 m)
     # without it the box's rim pulls the shadow forward, but never beyond the wall
