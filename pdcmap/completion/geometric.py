@@ -4,16 +4,22 @@ The method ``geometry`` (:class:`GeometryCompletion`) completes a depth image wi
 anything learned, so it does not depend on the scene generator a network was trained on:
 
 1. Normals: plane fits to the raw depth on measured pixels
-   (:func:`~pdcmap.completion.geometry.depth_normals`); in the holes, the normal of the
-   room boundary (floor, ceiling, wall; :func:`~pdcmap.completion.geometry.room_planes`)
-   that the pixel's ray meets first, where the measured rim of its hole lies on that
-   boundary; elsewhere the normal of the nearest plane fit (:func:`hole_normals`).
+   (:func:`~pdcmap.completion.geometry.depth_normals`); in the holes, the room's boundary
+   planes (floor, ceiling, walls; :func:`~pdcmap.completion.geometry.room_planes`) grown
+   over pixels of their colour, an end wall inferred where the floor ends, walls facing
+   the camera in far holes, elsewhere the nearest plane fit (:func:`hole_normals`).
 2. Depth: the normal-guided least-squares solve of :mod:`pdcmap.completion.solve`, with
    the boundary plane's depth as a prior where a hole pixel was given one, pairs across
-   occlusion boundaries (depth jumps of the raw depth) weighted down, and the result
-   capped by the first boundary depth (an upper bound of the true depth).
-3. Sigma: grows with the distance to the nearest measurement and with the disagreement
-   between the solve and the nearest-valid fill (:class:`GeometrySigma`).
+   occlusion boundaries (depth jumps of the raw depth) weighted down, on the frame
+   reduced 2x (at 320 pixels wide); thin holes take the nearest measurement; the result
+   is capped by the first boundary depth (an upper bound of the true depth) and by a
+   multiple of the frame's far depth.
+3. Sigma: grows with the distance to the nearest measurement, with the disagreement
+   between the solve and the nearest-valid fill, and with the gap to the upper bound
+   where the truth may lie beyond the sensor's range (:class:`GeometrySigma`).
+
+Settings and results on held-out data: the model card (``pdcmap/models/default.md``,
+"Geometry-first completion").
 
 The method needs the frame's intrinsics and camera pose (for gravity); it takes them as
 keyword arguments of :meth:`GeometryCompletion.complete` (see
@@ -28,9 +34,9 @@ import numpy as np
 from scipy import ndimage
 
 from pdcmap.completion.baselines import check_depth_input
-from pdcmap.completion.geometry import (Plane, PlaneSearch, as_intrinsics_tuple, back_project, depth_normals,
-                                        first_boundary_depth, pixel_rays, room_planes, valid_depth, WALL, FLOOR, CEILING,
-                                        _horizontal_basis)
+from pdcmap.completion.geometry import (CEILING, FLOOR, WALL, Plane, PlaneSearch, _horizontal_basis,
+                                        as_intrinsics_tuple, back_project, depth_normals, first_boundary_depth,
+                                        pixel_rays, room_planes, valid_depth)
 from pdcmap.completion.solve import (SolveSettings, block_reduce_depth, reduced_intrinsics, solve_holes,
                                      upsample_holes)
 from pdcmap.data.frame import Intrinsics
@@ -107,11 +113,24 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
     """Normals of a depth frame, holes included, from its own geometry.
 
     Measured pixels take their plane fit (:func:`~pdcmap.completion.geometry.depth_normals`;
-    where it is undefined, the nearest fit). A hole pixel takes the normal of the
-    boundary plane its ray meets first, when that plane is *supported* by the hole: at
-    least ``min_rim_share`` (and ``min_rim_pixels``) of the measured pixels on the rim of
-    its hole (8-connected component of unmeasured pixels) lie on it; otherwise the normal
-    of the nearest measured pixel with a plane fit.
+    where it is undefined, the nearest fit). Hole pixels, in this order:
+
+    1. *Room planes.* Each boundary plane (:func:`~pdcmap.completion.geometry.room_planes`)
+       with at least ``min_rim_pixels`` measured pixels on it within ``rim_px`` of a hole
+       grows from them into the hole pixels whose ray meets it first and, with ``rgb``,
+       whose colour (blurred by ``colour_blur_px``) is within ``colour_std`` standard
+       deviations + ``colour_floor`` grey levels of those pixels' mean colour. With
+       ``rim_agree`` a hole pixel keeps the plane only if its nearest measured pixel lies
+       on it (a hole on an object must not take the floor behind it).
+    2. *End wall* (``end_wall``). Where the floor or ceiling grown into the holes ends (the
+       median over image columns of its farthest point), a wall perpendicular to the
+       room's walls and facing the camera; hole pixels whose ray meets it first take it.
+    3. Planes continued beyond ``max_depth_ratio`` x the far depth (99th percentile of
+       the measured depth) are dropped.
+    4. *Far holes* (``facing_walls``). A remaining hole pixel whose nearest measurement is
+       beyond ``far_share`` x the far depth (likely beyond the sensor's range) takes the
+       normal of a Manhattan wall facing its ray.
+    5. Otherwise the normal of the nearest measured pixel with a plane fit.
 
     Parameters
     ----------
@@ -120,12 +139,16 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
     intrinsics : Intrinsics or (fx, fy, cx, cy)
     T_WC : ndarray, (4, 4)
         Camera-to-world pose.
+    rgb : ndarray, (H, W, 3), optional
+        Colour image; without it the planes grow regardless of colour.
     up : (3,) float
         World up (against gravity).
-    min_rim_share : float
-    min_rim_pixels : int
+    min_rim_pixels, rim_px : int
+    colour_std, colour_floor, colour_blur_px : float
     search : PlaneSearch, optional
         Settings of :func:`~pdcmap.completion.geometry.room_planes`.
+    facing_walls, end_wall, rim_agree : bool
+    far_share, max_depth_ratio : float
 
     Returns
     -------
@@ -265,22 +288,10 @@ def _facing_wall_normals(intrinsics, T_WC, shape, up, planes, fitted, defined) -
     rays = pixel_rays(intrinsics, shape) @ R.T
     flat = rays - (rays @ up_v)[..., None] * up_v
     flat /= np.maximum(np.linalg.norm(flat, axis=-1, keepdims=True), 1e-12)
-    walls = [p.normal for p in planes if p.kind == WALL]
-    if not walls:
-        wn = fitted[defined] @ R.T
-        wn = wn[np.abs(wn @ up_v) < 0.17]
-        if len(wn) >= 100:
-            e1, e2 = _horizontal_basis(up_v)
-            az = np.mod(4 * np.arctan2(wn @ e2, wn @ e1), 2 * np.pi)  # directions modulo 90 deg
-            mean = np.arctan2(np.sin(az).mean(), np.cos(az).mean()) / 4
-            walls = [np.cos(mean) * e1 + np.sin(mean) * e2]
-    if walls:
-        w0 = walls[0] - (walls[0] @ up_v) * up_v
-        w0 /= np.linalg.norm(w0)
-        w1 = np.cross(up_v, w0)
-        candidates = np.stack([w0, -w0, w1, -w1])
-        score = flat @ candidates.T
-        normal_w = candidates[np.argmin(score, axis=-1)]
+    directions = _manhattan_directions(planes, up_v, R, fitted, defined)
+    if directions:
+        candidates = np.stack(directions)
+        normal_w = candidates[np.argmin(flat @ candidates.T, axis=-1)]
     else:
         normal_w = -flat
     return normal_w @ R

@@ -16,8 +16,9 @@ normal-tangent term exactly, whatever the plane's distance, so measured depth ar
 hole fixes the planes that continue into it. Unlike Zhang & Funkhouser's global solve,
 measured pixels are not unknowns: they keep their measurement (a hard constraint), and
 only the hole pixels enter the linear system, which is solved for each frame by
-conjugate gradients warm started from an initial fill (or SuperLU, :class:`SolveSettings`). The solve is linear in ``z``; its cost grows with the number of
-hole pixels (:func:`solve_holes_coarse` works on a reduced resolution).
+conjugate gradients warm started from an initial fill (or SuperLU, :class:`SolveSettings`).
+The solve is linear in ``z``; its cost grows with the number of hole pixels
+(:func:`solve_holes_coarse` works on a reduced resolution).
 """
 
 from __future__ import annotations
