@@ -10,7 +10,7 @@ from pdcmap.completion.geometric import GeometryCompletion, GeometryConfig, hole
 from pdcmap.completion.geometry import first_boundary_depth, pixel_rays
 from pdcmap.completion.methods import complete_frame, complete_many, load_method
 from pdcmap.completion.sources import completion_method
-from pdcmap.data.frame import Intrinsics
+from pdcmap.data.frame import Frame, Intrinsics
 from pdcmap.errors import ConfigError
 
 INTR = Intrinsics(fx=131.25, fy=131.25, cx=79.5, cy=59.5, width=160, height=120)
@@ -145,3 +145,12 @@ def test_bad_poses_and_empty_frames():
         method.complete(None, raw + 1, intrinsics=INTR, T_WC=np.eye(3))
     z, s = method.complete(None, raw, intrinsics=INTR, T_WC=np.eye(4))
     assert np.all(z == 0) and np.all(np.isinf(s))
+
+
+def test_a_sequence_source_passes_each_frame_camera_to_the_method():
+    T, truth, face, rgb, raw = corridor_frame()
+    frame = Frame(rgb=rgb, depth=raw.astype(np.float32), T_WC=T, timestamp=0.0, intrinsics=INTR)
+    source = completion_method("geometry")
+    z, sigma = source.complete(0, frame)
+    expected, _ = GeometryCompletion().complete(rgb, raw, intrinsics=INTR, T_WC=T)
+    assert np.array_equal(z, expected) and sigma.shape == raw.shape
