@@ -347,9 +347,9 @@ class GeometrySigma:
 
     base: float = 0.005
     k_depth: float = 0.0025
-    k_distance: float = 0.3
-    k_disagree: float = 0.5
-    k_gap: float = 0.4
+    k_distance: float = 0.15
+    k_disagree: float = 0.2
+    k_gap: float = 0.6
     scale: float = 1.0
     scale_plane: float = 1.0
 
@@ -396,6 +396,15 @@ class GeometryConfig:
     plane_edges : bool
         Also treat measured pixels in front of a hole pixel's plane as occlusion edges
         (:func:`occlusion_weight`; off: on held-out dev it hurt furniture holes).
+    far_guess_ratio, far_guess_px : float
+        Deep inside a far hole (at least ``far_guess_px`` from a measurement, at 320
+        wide) no depth below ``far_guess_ratio`` x the far depth; 0 = off (the default:
+        on held-out dev it helped range holes and hurt the others, and it errs far).
+    gap_px : float
+        Hole pixels this far from a measurement (at 320 wide) count the gap to their
+        upper bound in sigma, as far ones do (:class:`GeometrySigma`).
+    thin_px : float
+        Holes at most this wide take the nearest measurement.
     solve_factor : int
         The method runs on the frame reduced this many times at 320 pixels width (scaled
         with the width: 4 at 640); 1 = full resolution.
@@ -421,6 +430,7 @@ class GeometryConfig:
     solve_factor: int = 2
     thin_px: float = 5.0
     far_guess_ratio: float = 0.0
+    gap_px: float = 8.0
     far_guess_px: float = 8.0
     solve: SolveSettings = field(default_factory=SolveSettings)
     sigma: GeometrySigma = field(default_factory=GeometrySigma)
@@ -537,6 +547,8 @@ class GeometryCompletion:
         fx = as_intrinsics_tuple(intrinsics)[0]
         # the bound's gap counts where the truth may lie beyond the sensor's range
         beyond = geo.far | (z >= cfg.far_share * far_depth)
+        if cfg.gap_px > 0:  # deep inside a large hole the truth may lie beyond, too
+            beyond |= ~valid & (distance >= cfg.gap_px * depth.shape[1] / 320.0)
         sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx, np.where(beyond, upper, z))
         return z, sigma
 
