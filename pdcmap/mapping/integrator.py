@@ -334,28 +334,27 @@ def _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, li
 
 
 @njit(cache=True)
-def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
-    """Integrate octants as free in bulk: their value and everything already below.
+def _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids):
+    """:func:`apply_free`, step 1: the FREE octants' nodes and everything below them.
 
-    Parameters
-    ----------
-    tree : OctreeArrays
-    levels : (n,) int64 ; coords : (n, 3) int32
-        The FREE octants.
-    order, stack : int32 scratch of node capacity.
+    Updates every node value met on the way (an own region) and lists, per octant, the
+    subtree's nodes (``order`` up to ``ends[i]``, breadth first) and, for all octants,
+    the blocks below (returned: their number, in ``bids``).
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
     tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    cnt = 0
+    n_blocks = 0
     for i in range(levels.shape[0]):
         ot.mark_changed(tiles, meta, levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
         nid = ot.find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta,
                                    levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
-        order[0] = nid
-        cnt = 1
-        head = 0
+        head = cnt
+        order[cnt] = nid
+        cnt += 1
         while head < cnt:
             m = order[head]
             head += 1
@@ -363,14 +362,8 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
             if lv == BLOCK_LEVEL:
                 bid = nd_i[m, ND_BLOCK]
                 if bid >= 0:
-                    n = 8 >> bk_i[bid, BK_SCALE]
-                    for c in range(n * n * n):
-                        o, w = fuse_o_nb(bk_o[bid, c], bk_w[bid, c], l_min, w_max)
-                        bk_o[bid, c] = o
-                        bk_w[bid, c] = w
-                    ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
-                    ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid,
-                                   True)
+                    bids[n_blocks] = bid
+                    n_blocks += 1
                     continue
             mask = nd_u[m, ND_MASK]
             if mask != 255:
@@ -388,11 +381,73 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
                         cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
                         order[cnt] = ot.find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
                         cnt += 1
-        for j in range(cnt - 1, -1, -1):
+        ends[i] = cnt
+    return n_blocks
+
+
+def _free_blocks(tree, bids, l_min, w_max):
+    """:func:`apply_free`, step 2: l_min into every cell of blocks ``bids``, their summaries."""
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    meta = tree.meta
+    for i in prange(bids.shape[0]):
+        bid = bids[i]
+        n = 8 >> bk_i[bid, BK_SCALE]
+        for c in range(n * n * n):
+            o, w = fuse_o_nb(bk_o[bid, c], bk_w[bid, c], l_min, w_max)
+            bk_o[bid, c] = o
+            bk_w[bid, c] = w
+        ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
+        # Flip stamps of blocks in one tile are the same value: concurrent writes agree.
+        ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, True)
+
+
+_free_blocks_serial = njit(cache=True)(_free_blocks)
+_free_blocks_parallel = njit(cache=True, parallel=True)(_free_blocks)
+PARALLEL_MIN_BLOCKS = 256
+
+
+@njit(cache=True)
+def _free_summaries(tree, order, ends, saturated, w_max, stack):
+    """:func:`apply_free`, step 3: summaries bottom-up per octant, pruning saturated ones."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    begin = 0
+    for i in range(ends.shape[0]):
+        for j in range(ends[i] - 1, begin - 1, -1):
             m = order[j]
             if ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, m, saturated):
                 _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
                        ch_modes, ch_thr, ch_flips, m, w_max, stack)
+        begin = ends[i]
+
+
+def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
+    """Integrate octants as free in bulk: their value and everything already below.
+
+    Three steps: node values and the list of blocks below (serial, it may create
+    nodes), the blocks' cells (parallel over blocks for long lists), then summaries
+    and pruning bottom-up, octant by octant (serial). The octants are disjoint, so
+    this equals integrating them one after the other; only the ids of nodes created
+    here may differ, which no result depends on (exports are in canonical order).
+
+    Parameters
+    ----------
+    tree : OctreeArrays
+    levels : (n,) int64 ; coords : (n, 3) int32
+        The FREE octants.
+    order, stack : int32 scratch of node capacity.
+    """
+    ends = np.empty(levels.shape[0], np.int64)
+    bids = np.empty(tree.blocks.o.shape[0], np.int64)
+    n_blocks = _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids)
+    bids = bids[:n_blocks]
+    fn = _free_blocks_parallel if n_blocks >= PARALLEL_MIN_BLOCKS else _free_blocks_serial
+    fn(tree, bids, l_min, w_max)
+    _free_summaries(tree, order, ends, saturated, w_max, stack)
 
 
 # ------------------------------------------------------------------ blocks
