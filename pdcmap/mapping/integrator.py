@@ -61,13 +61,12 @@ _CHILD_OFFSETS = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)
 
 # ------------------------------------------------------------------ inputs
 
-@njit(cache=True)
 def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
     model, k_sigma, s_min, s_max = sensor.sigma_model_id, sensor.k_sigma, sensor.sigma_min, sensor.sigma_max
     near, far = sensor.near_plane, sensor.far_plane
     h, w = depth.shape
     n_valid = 0
-    for v in range(h):
+    for v in prange(h):
         for u in range(w):
             z = depth[v, u]
             ok = z >= near and z <= far  # False for NaN
@@ -85,6 +84,11 @@ def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
                 out[v, u, 0] = 0.0
                 out[v, u, 1] = 0.0
     return n_valid
+
+
+_prepare_serial = njit(cache=True)(_prepare)
+_prepare_parallel = njit(cache=True, parallel=True)(_prepare)
+PARALLEL_MIN_PIXELS = 16384
 
 
 def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.ndarray | None,
@@ -142,7 +146,8 @@ def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.nda
     else:
         free_only = np.zeros((1, 1), bool)
     out = np.empty((h, w, 2), np.float32)
-    n_valid = _prepare(depth, sigma, has_sigma, free_only, has_free, sensor, out)
+    fn = _prepare_parallel if h * w >= PARALLEL_MIN_PIXELS else _prepare_serial
+    n_valid = fn(depth, sigma, has_sigma, free_only, has_free, sensor, out)
     return out, int(n_valid)
 
 
@@ -394,9 +399,12 @@ def _free_blocks(tree, bids, l_min, w_max):
         bid = bids[i]
         n = 8 >> bk_i[bid, BK_SCALE]
         for c in range(n * n * n):
-            o, w = fuse_o_nb(bk_o[bid, c], bk_w[bid, c], l_min, w_max)
-            bk_o[bid, c] = o
-            bk_w[bid, c] = w
+            # fuse_o_nb as selects (the loop vectorises); the same values.
+            o = np.float64(bk_o[bid, c])
+            w = bk_w[bid, c]
+            capped = o * (w_max - 1) / w_max + l_min
+            bk_o[bid, c] = l_min if w == 0 else (o + l_min if w < w_max else capped)
+            bk_w[bid, c] = min(w + 1, w_max)
         ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
         # Flip stamps of blocks in one tile are the same value: concurrent writes agree.
         ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, True)
@@ -470,25 +478,35 @@ def _block_centre_depth(bx, by, bz, R, t, origin, voxel_size):
     return R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz + t[2]
 
 
-@njit(cache=True)
-def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
-    """Find or create the blocks at ``coords`` (block units); new ones get s(z) directly."""
+def _find_blocks(tree, coords, bids, nids, is_new):
+    """The existing blocks at ``coords``; returns how many are missing."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
-    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
-    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
-    R, t = camera.R_CW, camera.t_CW
     missing = 0
-    for i in range(coords.shape[0]):  # fast path: existing blocks
+    for i in prange(coords.shape[0]):
         nid = ot.find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, coords[i, 0], coords[i, 1], coords[i, 2])
         bid = nd_i[nid, ND_BLOCK] if nid >= 0 else -1
         bids[i] = bid
         nids[i] = nid
         is_new[i] = bid < 0
         missing += bid < 0
-    if missing == 0:
-        return
+    return missing
+
+
+_find_blocks_serial = njit(cache=True)(_find_blocks)
+_find_blocks_parallel = njit(cache=True, parallel=True)(_find_blocks)
+
+
+@njit(cache=True)
+def _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
+    """Create the blocks :func:`_find_blocks` did not find; new ones get s(z) directly."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    R, t = camera.R_CW, camera.t_CW
     for i in range(coords.shape[0]):
         if not is_new[i]:
             continue
@@ -501,6 +519,17 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
             ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, False)
         bids[i] = bid
         nids[i] = bk_i[bid, BK_NODE]
+
+
+def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
+    """Find or create the blocks at ``coords`` (block units); new ones get s(z) directly.
+
+    The look-up of existing blocks (most of them) runs in parallel for long lists; the
+    creation of the others is serial, in list order.
+    """
+    fn = _find_blocks_parallel if coords.shape[0] >= PARALLEL_MIN_BLOCKS else _find_blocks_serial
+    if fn(tree, coords, bids, nids, is_new):
+        _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new)
 
 
 @njit(cache=True, inline="always")
@@ -796,6 +825,40 @@ def children_of(coords: np.ndarray) -> np.ndarray:
     return (coords[:, None, :] * 2 + _CHILD_OFFSETS[None, :, :]).reshape(-1, 3)
 
 
+@njit(cache=True)
+def _sort_octants(coords, codes, with_children):
+    """Octants by label: FREE ones, split ones (SPLIT or FRONT, in order), which of
+    those are FRONT, and the split ones' children (as :func:`children_of`, if asked)."""
+    n = codes.shape[0]
+    n_free = 0
+    n_split = 0
+    for i in range(n):
+        n_free += codes[i] == FREE
+        n_split += codes[i] == SPLIT or codes[i] == FRONT
+    free = np.empty((n_free, 3), np.int32)
+    split = np.empty((n_split, 3), np.int32)
+    front = np.empty(n_split, np.bool_)
+    children = np.empty((8 * n_split if with_children else 0, 3), np.int32)
+    a = 0
+    b = 0
+    for i in range(n):
+        code = codes[i]
+        if code == FREE:
+            free[a, 0], free[a, 1], free[a, 2] = coords[i, 0], coords[i, 1], coords[i, 2]
+            a += 1
+        elif code == SPLIT or code == FRONT:
+            x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
+            split[b, 0], split[b, 1], split[b, 2] = x, y, z
+            front[b] = code == FRONT
+            if with_children:
+                for c in range(8):
+                    children[8 * b + c, 0] = 2 * x + ((c >> 2) & 1)
+                    children[8 * b + c, 1] = 2 * y + ((c >> 1) & 1)
+                    children[8 * b + c, 2] = 2 * z + (c & 1)
+            b += 1
+    return free, split, front, children
+
+
 def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr):
     """Top-down classification of the map's octants for one frame.
 
@@ -825,19 +888,16 @@ def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr)
             break
         codes = np.empty(work.shape[0], np.int8)
         classify_octants(work, level, camera, pyr, origin, config.voxel_size, sensor, level >= bulk_min, codes)
-        f = work[codes == FREE]
+        f, s, front, children = _sort_octants(work, codes, level > BLOCK_LEVEL)
         if f.shape[0]:
             free_l.append(np.full(f.shape[0], level, np.int64))
             free_c.append(f)
-        split = (codes == SPLIT) | (codes == FRONT)
-        s = work[split]
         if level > BLOCK_LEVEL:
             split_l.append(np.full(s.shape[0], level, np.int64))
             split_c.append(s)
-            work = children_of(s)
+            work = children
         else:
             voxel = s
-            front = codes[split] == FRONT
 
     def cat(parts, shape, dtype):
         return np.concatenate(parts) if parts else np.zeros(shape, dtype)
