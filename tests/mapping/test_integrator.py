@@ -249,3 +249,77 @@ def test_integration_is_deterministic():
             np.testing.assert_array_equal(v, states[1][k])
         else:
             assert v == states[1][k]
+
+
+def _map_with_parallel_thresholds(monkeypatch, minimum, frames, intr, cfg):
+    """Map ``frames`` with every parallel-or-serial switch of the integrator at ``minimum``."""
+    from pdcmap.mapping import integrator, pyramid
+
+    monkeypatch.setattr(integrator, "PARALLEL_MIN_BLOCKS", minimum)
+    monkeypatch.setattr(integrator, "PARALLEL_MIN_PIXELS", minimum)
+    monkeypatch.setattr(integrator, "PARALLEL_MIN_OCTANTS", minimum)
+    monkeypatch.setattr(pyramid, "PARALLEL_MIN_CELLS", minimum)
+    m = OccupancyMap(cfg)
+    m.free_volume(0.03)  # watched predicates: bulk free and block updates keep them up to date
+    stats = [m.integrate(depth, T, intr) for depth, T in frames]
+    return m, stats
+
+
+def test_parallel_and_serial_kernels_give_the_same_map(monkeypatch):
+    """Bulk free over existing blocks (parallel over blocks), the block look-up, frame
+    preparation and pyramid: their parallel and serial forms build identical maps."""
+    scene, intr, frames = sequence(6, width=160, height=120)
+    # The room seen again from farther back: free space over the blocks mapped before.
+    frames = frames + [(d, T) for d, T in frames[:3]]
+    cfg = MapConfig(voxel_size=0.04, map_size=10.24, origin=(-5.12, -5.12, -4.0))
+    par, s_par = _map_with_parallel_thresholds(monkeypatch, 1, frames, intr, cfg)
+    ser, s_ser = _map_with_parallel_thresholds(monkeypatch, 1 << 40, frames, intr, cfg)
+    assert s_par == s_ser
+    assert sum(s["free_octants"] for s in s_par[6:]) > 0
+    a, b = par.state_dict(), ser.state_dict()
+    assert a.keys() == b.keys()
+    for k, v in a.items():
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(v, b[k], err_msg=k)
+        else:
+            assert v == b[k]
+    for p in (0.0004, 0.03):
+        assert par.free_volume(p) == ser.free_volume(p)
+    assert par.occupied_volume() == ser.occupied_volume()
+    for part_a, part_b in zip(par._tree.arrays().changes, ser._tree.arrays().changes):
+        np.testing.assert_array_equal(part_a, part_b)
+
+
+def test_prepare_frame_parallel_equals_serial():
+    from pdcmap.mapping.integrator import _prepare_parallel, _prepare_serial
+    from pdcmap.mapping.sensor_model import sensor_params
+
+    rng = np.random.default_rng(5)
+    depth = rng.uniform(0.0, 7.0, (150, 130)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.1] = np.nan
+    sigma = rng.uniform(0.0, 0.05, depth.shape).astype(np.float32)
+    free = rng.random(depth.shape) < 0.2
+    sensor = sensor_params(MapConfig().sensor, 0.1, 6.0)
+    for has_sigma, has_free in ((False, False), (True, True)):
+        outs = []
+        for fn in (_prepare_parallel, _prepare_serial):
+            out = np.empty(depth.shape + (2,), np.float32)
+            n = fn(depth, sigma, has_sigma, free, has_free, sensor, out)
+            outs.append((n, out))
+        assert outs[0][0] == outs[1][0] > 0
+        np.testing.assert_array_equal(outs[0][1], outs[1][1])
+
+
+def test_sorted_octants_match_their_labels():
+    from pdcmap.mapping.integrator import FREE, FRONT, SPLIT, _sort_octants, children_of
+
+    rng = np.random.default_rng(2)
+    coords = rng.integers(0, 500, (1000, 3)).astype(np.int32)
+    codes = rng.integers(0, 4, 1000).astype(np.int8)
+    free, split, front, children = _sort_octants(coords, codes, True)
+    is_split = (codes == SPLIT) | (codes == FRONT)
+    np.testing.assert_array_equal(free, coords[codes == FREE])
+    np.testing.assert_array_equal(split, coords[is_split])
+    np.testing.assert_array_equal(front, codes[is_split] == FRONT)
+    np.testing.assert_array_equal(children, children_of(coords[is_split]))
+    assert _sort_octants(coords, codes, False)[3].shape == (0, 3)
