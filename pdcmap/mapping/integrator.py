@@ -61,12 +61,13 @@ _CHILD_OFFSETS = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)
 
 # ------------------------------------------------------------------ inputs
 
+@njit(cache=True)
 def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
     model, k_sigma, s_min, s_max = sensor.sigma_model_id, sensor.k_sigma, sensor.sigma_min, sensor.sigma_max
     near, far = sensor.near_plane, sensor.far_plane
     h, w = depth.shape
     n_valid = 0
-    for v in prange(h):
+    for v in range(h):
         for u in range(w):
             z = depth[v, u]
             ok = z >= near and z <= far  # False for NaN
@@ -84,11 +85,6 @@ def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
                 out[v, u, 0] = 0.0
                 out[v, u, 1] = 0.0
     return n_valid
-
-
-_prepare_serial = njit(cache=True)(_prepare)
-_prepare_parallel = njit(cache=True, parallel=True)(_prepare)
-PARALLEL_MIN_PIXELS = 16384
 
 
 def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.ndarray | None,
@@ -146,8 +142,7 @@ def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.nda
     else:
         free_only = np.zeros((1, 1), bool)
     out = np.empty((h, w, 2), np.float32)
-    fn = _prepare_parallel if h * w >= PARALLEL_MIN_PIXELS else _prepare_serial
-    n_valid = fn(depth, sigma, has_sigma, free_only, has_free, sensor, out)
+    n_valid = _prepare(depth, sigma, has_sigma, free_only, has_free, sensor, out)
     return out, int(n_valid)
 
 
@@ -412,7 +407,10 @@ def _free_blocks(tree, bids, l_min, w_max):
 
 _free_blocks_serial = njit(cache=True)(_free_blocks)
 _free_blocks_parallel = njit(cache=True, parallel=True)(_free_blocks)
-PARALLEL_MIN_BLOCKS = 256
+# Shorter lists run serially: on a shared machine a parallel region can cost a
+# scheduler time slice; these lists are worth at least about a millisecond of work.
+PARALLEL_MIN_FREE_BLOCKS = 1024
+PARALLEL_MIN_LOOKUPS = 8192
 
 
 @njit(cache=True)
@@ -453,7 +451,7 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
     bids = np.empty(tree.blocks.o.shape[0], np.int64)
     n_blocks = _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids)
     bids = bids[:n_blocks]
-    fn = _free_blocks_parallel if n_blocks >= PARALLEL_MIN_BLOCKS else _free_blocks_serial
+    fn = _free_blocks_parallel if n_blocks >= PARALLEL_MIN_FREE_BLOCKS else _free_blocks_serial
     fn(tree, bids, l_min, w_max)
     _free_summaries(tree, order, ends, saturated, w_max, stack)
 
@@ -527,7 +525,7 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
     The look-up of existing blocks (most of them) runs in parallel for long lists; the
     creation of the others is serial, in list order.
     """
-    fn = _find_blocks_parallel if coords.shape[0] >= PARALLEL_MIN_BLOCKS else _find_blocks_serial
+    fn = _find_blocks_parallel if coords.shape[0] >= PARALLEL_MIN_LOOKUPS else _find_blocks_serial
     if fn(tree, coords, bids, nids, is_new):
         _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new)
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 NO_DATA = 0
 PARTLY_VALID = 1
@@ -67,11 +67,11 @@ def pyramid_shapes(height: int, width: int) -> np.ndarray:
     return np.asarray(rows, dtype=np.int64)
 
 
-def _level0(image, cells):
-    """Level 0 of the pyramid: the image's pixels (parallel over rows where compiled so)."""
+@njit(cache=True)
+def _build(image, info, cells):
     h0, w0 = image.shape[0], image.shape[1]
     inf = np.float32(np.inf)
-    for v in prange(h0):
+    for v in range(h0):
         for u in range(w0):
             i = v * w0 + u
             z = image[v, u, 0]
@@ -85,74 +85,45 @@ def _level0(image, cells):
                 cells[i, Z_MAX] = -inf
                 cells[i, S_MAX] = 0.0
                 cells[i, STATUS] = NO_DATA
-
-
-def _pool(cells, po, ph, pw, off, h, w):
-    """One pooled level (h x w cells from ``off``) of the level below (ph x pw from ``po``)."""
-    inf = np.float32(np.inf)
-    for a in prange(h):
-        for b in range(w):
-            mn = inf
-            mx = -inf
-            sm = np.float32(0.0)
-            n_full = 0
-            n_none = 0
-            n = 0
-            for da in range(2):
-                pa = 2 * a + da
-                if pa >= ph:
-                    continue
-                for db in range(2):
-                    pb = 2 * b + db
-                    if pb >= pw:
+    for j in range(1, info.shape[0]):
+        po, ph, pw = info[j - 1, 0], info[j - 1, 1], info[j - 1, 2]
+        off, h, w = info[j, 0], info[j, 1], info[j, 2]
+        for a in range(h):
+            for b in range(w):
+                mn = inf
+                mx = -inf
+                sm = np.float32(0.0)
+                n_full = 0
+                n_none = 0
+                n = 0
+                for da in range(2):
+                    pa = 2 * a + da
+                    if pa >= ph:
                         continue
-                    k = po + pa * pw + pb
-                    n += 1
-                    st = cells[k, STATUS]
-                    if st == FULLY_VALID:
-                        n_full += 1
-                    elif st == NO_DATA:
-                        n_none += 1
-                    mn = min(mn, cells[k, Z_MIN])
-                    mx = max(mx, cells[k, Z_MAX])
-                    sm = max(sm, cells[k, S_MAX])
-            i = off + a * w + b
-            cells[i, Z_MIN] = mn
-            cells[i, Z_MAX] = mx
-            cells[i, S_MAX] = sm
-            if n_full == n:
-                cells[i, STATUS] = FULLY_VALID
-            elif n_none == n:
-                cells[i, STATUS] = NO_DATA
-            else:
-                cells[i, STATUS] = PARTLY_VALID
-
-
-_level0_serial = njit(cache=True)(_level0)
-_level0_parallel = njit(cache=True, parallel=True)(_level0)
-_pool_serial = njit(cache=True)(_pool)
-_pool_parallel = njit(cache=True, parallel=True)(_pool)
-# Levels of fewer cells run serially: a parallel region costs more than it saves there.
-PARALLEL_MIN_CELLS = 16384
-
-
-@njit(cache=True)
-def _pool_levels(cells, info, first):
-    """Pooled levels ``first`` .. top, serially."""
-    for j in range(first, info.shape[0]):
-        _pool_serial(cells, info[j - 1, 0], info[j - 1, 1], info[j - 1, 2], info[j, 0], info[j, 1], info[j, 2])
-
-
-def _build(image, info, cells):
-    """Fill ``cells`` (all levels of ``info``) from a packed image."""
-    big = image.shape[0] * image.shape[1] >= PARALLEL_MIN_CELLS
-    (_level0_parallel if big else _level0_serial)(image, cells)
-    j = 1
-    while j < info.shape[0] and info[j, 1] * info[j, 2] >= PARALLEL_MIN_CELLS:
-        _pool_parallel(cells, info[j - 1, 0], info[j - 1, 1], info[j - 1, 2], info[j, 0], info[j, 1], info[j, 2])
-        j += 1
-    if j < info.shape[0]:
-        _pool_levels(cells, info, j)
+                    for db in range(2):
+                        pb = 2 * b + db
+                        if pb >= pw:
+                            continue
+                        k = po + pa * pw + pb
+                        n += 1
+                        st = cells[k, STATUS]
+                        if st == FULLY_VALID:
+                            n_full += 1
+                        elif st == NO_DATA:
+                            n_none += 1
+                        mn = min(mn, cells[k, Z_MIN])
+                        mx = max(mx, cells[k, Z_MAX])
+                        sm = max(sm, cells[k, S_MAX])
+                i = off + a * w + b
+                cells[i, Z_MIN] = mn
+                cells[i, Z_MAX] = mx
+                cells[i, S_MAX] = sm
+                if n_full == n:
+                    cells[i, STATUS] = FULLY_VALID
+                elif n_none == n:
+                    cells[i, STATUS] = NO_DATA
+                else:
+                    cells[i, STATUS] = PARTLY_VALID
 
 
 def build_pyramid_packed(image: np.ndarray) -> DepthPyramid:

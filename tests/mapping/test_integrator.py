@@ -253,12 +253,11 @@ def test_integration_is_deterministic():
 
 def _map_with_parallel_thresholds(monkeypatch, minimum, frames, intr, cfg):
     """Map ``frames`` with every parallel-or-serial switch of the integrator at ``minimum``."""
-    from pdcmap.mapping import integrator, pyramid
+    from pdcmap.mapping import integrator
 
-    monkeypatch.setattr(integrator, "PARALLEL_MIN_BLOCKS", minimum)
-    monkeypatch.setattr(integrator, "PARALLEL_MIN_PIXELS", minimum)
+    monkeypatch.setattr(integrator, "PARALLEL_MIN_FREE_BLOCKS", minimum)
+    monkeypatch.setattr(integrator, "PARALLEL_MIN_LOOKUPS", minimum)
     monkeypatch.setattr(integrator, "PARALLEL_MIN_OCTANTS", minimum)
-    monkeypatch.setattr(pyramid, "PARALLEL_MIN_CELLS", minimum)
     m = OccupancyMap(cfg)
     m.free_volume(0.03)  # watched predicates: bulk free and block updates keep them up to date
     stats = [m.integrate(depth, T, intr) for depth, T in frames]
@@ -266,8 +265,8 @@ def _map_with_parallel_thresholds(monkeypatch, minimum, frames, intr, cfg):
 
 
 def test_parallel_and_serial_kernels_give_the_same_map(monkeypatch):
-    """Bulk free over existing blocks (parallel over blocks), the block look-up, frame
-    preparation and pyramid: their parallel and serial forms build identical maps."""
+    """Bulk free over existing blocks (parallel over blocks), the block look-up and the
+    octant classification: their parallel and serial forms build identical maps."""
     scene, intr, frames = sequence(6, width=160, height=120)
     # The room seen again from farther back: free space over the blocks mapped before.
     frames = frames + [(d, T) for d, T in frames[:3]]
@@ -288,26 +287,6 @@ def test_parallel_and_serial_kernels_give_the_same_map(monkeypatch):
     assert par.occupied_volume() == ser.occupied_volume()
     for part_a, part_b in zip(par._tree.arrays().changes, ser._tree.arrays().changes):
         np.testing.assert_array_equal(part_a, part_b)
-
-
-def test_prepare_frame_parallel_equals_serial():
-    from pdcmap.mapping.integrator import _prepare_parallel, _prepare_serial
-    from pdcmap.mapping.sensor_model import sensor_params
-
-    rng = np.random.default_rng(5)
-    depth = rng.uniform(0.0, 7.0, (150, 130)).astype(np.float32)
-    depth[rng.random(depth.shape) < 0.1] = np.nan
-    sigma = rng.uniform(0.0, 0.05, depth.shape).astype(np.float32)
-    free = rng.random(depth.shape) < 0.2
-    sensor = sensor_params(MapConfig().sensor, 0.1, 6.0)
-    for has_sigma, has_free in ((False, False), (True, True)):
-        outs = []
-        for fn in (_prepare_parallel, _prepare_serial):
-            out = np.empty(depth.shape + (2,), np.float32)
-            n = fn(depth, sigma, has_sigma, free, has_free, sensor, out)
-            outs.append((n, out))
-        assert outs[0][0] == outs[1][0] > 0
-        np.testing.assert_array_equal(outs[0][1], outs[1][1])
 
 
 def test_sorted_octants_match_their_labels():

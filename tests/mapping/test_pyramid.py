@@ -69,21 +69,3 @@ def test_queries_are_conservative_supersets():
     st, *_ = query_rect_nb(pyr.cells, pyr.info, 32, 35, 12, 15)
     assert st == NO_DATA
 
-
-def test_parallel_build_equals_serial():
-    """Large images pool their big levels in parallel: same cells as the serial build."""
-    from pdcmap.mapping import pyramid
-
-    rng = np.random.default_rng(4)
-    h, w = 301, 257  # odd sizes: partial 2 x 2 groups at the edges
-    depth = rng.uniform(0.5, 6.0, (h, w)).astype(np.float32)
-    depth[rng.random((h, w)) < 0.1] = 0.0
-    depth[100:180, 20:90] = 0.0
-    image = np.stack([depth, np.where(depth > 0, 1.0 / (0.03 * depth), 0.0)], axis=-1).astype(np.float32)
-    pyr = pyramid.build_pyramid_packed(image)
-    assert h * w >= pyramid.PARALLEL_MIN_CELLS and pyr.info[1, 1] * pyr.info[1, 2] >= pyramid.PARALLEL_MIN_CELLS
-    serial = np.empty_like(pyr.cells)
-    pyramid._level0_serial(image, serial)
-    pyramid._pool_levels(serial, pyr.info, 1)
-    np.testing.assert_array_equal(pyr.cells, serial)
-    assert (pyr.cells[:, 3] == PARTLY_VALID).any() and (pyr.cells[:, 3] == NO_DATA).any()
