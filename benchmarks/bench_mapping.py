@@ -25,11 +25,15 @@ reported with them and CPU time per frame is given too. Usage::
     python benchmarks/bench_mapping.py --frames 200 --resolutions 0.0146,0.02,0.01 \\
         --octomap-frames 20 --json out/bench/mapping.json
     python benchmarks/bench_mapping.py --frames 0 --growth-frames 0 --octomap-frames 0   # teddy only
+
+``--save-maps DIR`` also saves the teddy maps and prints their SHA-256: run it on two
+versions and ``cmp`` the files to check that a speed-up left the maps unchanged.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -226,8 +230,12 @@ def worker_teddy(args) -> dict:
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     wall_ms, cpu_ms = 1000 * np.asarray(wall), 1000 * np.asarray(cpu)
+    saved = {}
+    if args.save_maps:  # for byte-for-byte comparisons of the maps across versions
+        path = m.save(Path(args.save_maps) / f"teddy_{args.voxel}.pdcmap")
+        saved = {"map_file": str(path), "map_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     return {
-        "voxel_size": args.voxel, "frames": n, "cube_voxels": m.size_voxels,
+        "voxel_size": args.voxel, "frames": n, "cube_voxels": m.size_voxels, **saved,
         "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count() or 1)),
         "median_ms": round(float(np.median(wall_ms)), 1), "p90_ms": round(float(np.percentile(wall_ms, 90)), 1),
         "mean_ms": round(float(np.mean(wall_ms)), 1), "cpu_median_ms": round(float(np.median(cpu_ms)), 1),
@@ -270,10 +278,12 @@ def worker_octomap(args) -> dict:
 
 
 def run_worker(kind: str, seq: dict, voxel: float, frames: int, checkpoints: str = "",
-               timeout: float = 3600, threads: int | None = None) -> dict:
+               timeout: float = 3600, threads: int | None = None, save_maps: str | None = None) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", kind, "--depth", seq["depth"],
            "--poses", seq["poses"], "--bounds", json.dumps(seq["bounds"]), "--voxel", str(voxel),
            "--frames", str(frames), "--checkpoints", checkpoints]
+    if save_maps:
+        cmd += ["--save-maps", save_maps]
     env = dict(os.environ)
     if threads:
         env["NUMBA_NUM_THREADS"] = str(threads)
@@ -345,6 +355,9 @@ def main(argv=None) -> int:
     p.add_argument("--teddy-resolutions", default="0.02,0.0146",
                    help="voxel sizes (m) of the TUM fr3/teddy case ('' skips it)")
     p.add_argument("--teddy-threads", type=int, default=2, help="numba threads of the teddy case")
+    p.add_argument("--save-maps", default=None,
+                   help="folder: save the teddy maps there (teddy_<voxel>.pdcmap) and report their SHA-256, "
+                        "to compare maps byte for byte across versions")
     p.add_argument("--scene", default="office")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="write all figures here")
@@ -374,10 +387,12 @@ def main(argv=None) -> int:
         for voxel in teddy:
             print(f"[bench_mapping] TUM fr3/teddy at {voxel} m, {args.teddy_threads} threads ...", flush=True)
             r = run_worker("teddy", {"depth": str(TEDDY), "poses": "", "bounds": [[0, 0, 0], [1, 1, 1]]}, voxel, 0,
-                           threads=args.teddy_threads)
+                           threads=args.teddy_threads, save_maps=args.save_maps)
             result["teddy"].append(r)
             print(f"  median {r['median_ms']} ms (target {TEDDY_TARGETS_MS.get(voxel, '-')}), "
                   f"cpu {r['cpu_median_ms']} ms", flush=True)
+            if "map_sha256" in r:
+                print(f"  map {r['map_file']} sha256 {r['map_sha256']}", flush=True)
     elif teddy:
         print(f"[bench_mapping] TUM fr3/teddy not found at {TEDDY}: skipped", flush=True)
     if n_render == 0:
