@@ -394,7 +394,7 @@ def _free_blocks(tree, bids, l_min, w_max):
         bid = bids[i]
         n = 8 >> bk_i[bid, BK_SCALE]
         for c in range(n * n * n):
-            # fuse_o_nb as selects (the loop vectorises); the same values.
+            # fuse_o_nb written as selects (no branches in the loop): the same values.
             o = np.float64(bk_o[bid, c])
             w = bk_w[bid, c]
             capped = o * (w_max - 1) / w_max + l_min

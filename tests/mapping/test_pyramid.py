@@ -68,4 +68,3 @@ def test_queries_are_conservative_supersets():
     # A rectangle well inside the large hole is reported empty.
     st, *_ = query_rect_nb(pyr.cells, pyr.info, 32, 35, 12, 15)
     assert st == NO_DATA
-
