@@ -779,6 +779,8 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
         if cnt or rescaled:
             ot.mark_changed(tiles, meta, BLOCK_LEVEL, bx, by, bz)
             ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, b, True)
+        elif not is_new[ii]:
+            continue  # cells unchanged: its summary, and its node's copy, stand
         ot.block_summary(bk_o, bk_w, bk_f, bk_i, b)
         nid = bk_i[b, BK_NODE]  # the level-3 node's summary is its block's
         nd_f[nid, ND_MAX] = bk_f[b, BK_MAX]
