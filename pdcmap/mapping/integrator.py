@@ -334,28 +334,27 @@ def _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, li
 
 
 @njit(cache=True)
-def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
-    """Integrate octants as free in bulk: their value and everything already below.
+def _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids):
+    """:func:`apply_free`, step 1: the FREE octants' nodes and everything below them.
 
-    Parameters
-    ----------
-    tree : OctreeArrays
-    levels : (n,) int64 ; coords : (n, 3) int32
-        The FREE octants.
-    order, stack : int32 scratch of node capacity.
+    Updates every node value met on the way (an own region) and lists, per octant, the
+    subtree's nodes (``order`` up to ``ends[i]``, breadth first) and, for all octants,
+    the blocks below (returned: their number, in ``bids``).
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
     tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    cnt = 0
+    n_blocks = 0
     for i in range(levels.shape[0]):
         ot.mark_changed(tiles, meta, levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
         nid = ot.find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta,
                                    levels[i], coords[i, 0], coords[i, 1], coords[i, 2])
-        order[0] = nid
-        cnt = 1
-        head = 0
+        head = cnt
+        order[cnt] = nid
+        cnt += 1
         while head < cnt:
             m = order[head]
             head += 1
@@ -363,14 +362,8 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
             if lv == BLOCK_LEVEL:
                 bid = nd_i[m, ND_BLOCK]
                 if bid >= 0:
-                    n = 8 >> bk_i[bid, BK_SCALE]
-                    for c in range(n * n * n):
-                        o, w = fuse_o_nb(bk_o[bid, c], bk_w[bid, c], l_min, w_max)
-                        bk_o[bid, c] = o
-                        bk_w[bid, c] = w
-                    ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
-                    ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid,
-                                   True)
+                    bids[n_blocks] = bid
+                    n_blocks += 1
                     continue
             mask = nd_u[m, ND_MASK]
             if mask != 255:
@@ -388,11 +381,79 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
                         cx_, cy_, cz_ = ot.child_coords(x, y, z, c)
                         order[cnt] = ot.find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx_, cy_, cz_)
                         cnt += 1
-        for j in range(cnt - 1, -1, -1):
+        ends[i] = cnt
+    return n_blocks
+
+
+def _free_blocks(tree, bids, l_min, w_max):
+    """:func:`apply_free`, step 2: l_min into every cell of blocks ``bids``, their summaries."""
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    meta = tree.meta
+    for i in prange(bids.shape[0]):
+        bid = bids[i]
+        n = 8 >> bk_i[bid, BK_SCALE]
+        for c in range(n * n * n):
+            # fuse_o_nb written as selects (no branches in the loop): the same values.
+            o = np.float64(bk_o[bid, c])
+            w = bk_w[bid, c]
+            capped = o * (w_max - 1) / w_max + l_min
+            bk_o[bid, c] = l_min if w == 0 else (o + l_min if w < w_max else capped)
+            bk_w[bid, c] = min(w + 1, w_max)
+        ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
+        # Flip stamps of blocks in one tile are the same value: concurrent writes agree.
+        ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, True)
+
+
+_free_blocks_serial = njit(cache=True)(_free_blocks)
+_free_blocks_parallel = njit(cache=True, parallel=True)(_free_blocks)
+# Shorter lists run serially: on a shared machine a parallel region can cost a
+# scheduler time slice; these lists are worth at least about a millisecond of work.
+PARALLEL_MIN_FREE_BLOCKS = 1024
+PARALLEL_MIN_LOOKUPS = 8192
+
+
+@njit(cache=True)
+def _free_summaries(tree, order, ends, saturated, w_max, stack):
+    """:func:`apply_free`, step 3: summaries bottom-up per octant, pruning saturated ones."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    begin = 0
+    for i in range(ends.shape[0]):
+        for j in range(ends[i] - 1, begin - 1, -1):
             m = order[j]
             if ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, m, saturated):
                 _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
                        ch_modes, ch_thr, ch_flips, m, w_max, stack)
+        begin = ends[i]
+
+
+def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
+    """Integrate octants as free in bulk: their value and everything already below.
+
+    Three steps: node values and the list of blocks below (serial, it may create
+    nodes), the blocks' cells (parallel over blocks for long lists), then summaries
+    and pruning bottom-up, octant by octant (serial). The octants are disjoint, so
+    this equals integrating them one after the other; only the ids of nodes created
+    here may differ, which no result depends on (exports are in canonical order).
+
+    Parameters
+    ----------
+    tree : OctreeArrays
+    levels : (n,) int64 ; coords : (n, 3) int32
+        The FREE octants.
+    order, stack : int32 scratch of node capacity.
+    """
+    ends = np.empty(levels.shape[0], np.int64)
+    bids = np.empty(tree.blocks.o.shape[0], np.int64)
+    n_blocks = _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids)
+    bids = bids[:n_blocks]
+    fn = _free_blocks_parallel if n_blocks >= PARALLEL_MIN_FREE_BLOCKS else _free_blocks_serial
+    fn(tree, bids, l_min, w_max)
+    _free_summaries(tree, order, ends, saturated, w_max, stack)
 
 
 # ------------------------------------------------------------------ blocks
@@ -415,25 +476,35 @@ def _block_centre_depth(bx, by, bz, R, t, origin, voxel_size):
     return R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz + t[2]
 
 
-@njit(cache=True)
-def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
-    """Find or create the blocks at ``coords`` (block units); new ones get s(z) directly."""
+def _find_blocks(tree, coords, bids, nids, is_new):
+    """The existing blocks at ``coords``; returns how many are missing."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
-    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
-    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
-    R, t = camera.R_CW, camera.t_CW
     missing = 0
-    for i in range(coords.shape[0]):  # fast path: existing blocks
+    for i in prange(coords.shape[0]):
         nid = ot.find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, coords[i, 0], coords[i, 1], coords[i, 2])
         bid = nd_i[nid, ND_BLOCK] if nid >= 0 else -1
         bids[i] = bid
         nids[i] = nid
         is_new[i] = bid < 0
         missing += bid < 0
-    if missing == 0:
-        return
+    return missing
+
+
+_find_blocks_serial = njit(cache=True)(_find_blocks)
+_find_blocks_parallel = njit(cache=True, parallel=True)(_find_blocks)
+
+
+@njit(cache=True)
+def _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
+    """Create the blocks :func:`_find_blocks` did not find; new ones get s(z) directly."""
+    nd_f, nd_u, nd_i, nd_free = tree.nodes
+    bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    dense, linfo, hkeys, hvals = tree.index
+    meta = tree.meta
+    tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    R, t = camera.R_CW, camera.t_CW
     for i in range(coords.shape[0]):
         if not is_new[i]:
             continue
@@ -446,6 +517,17 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
             ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, False)
         bids[i] = bid
         nids[i] = bk_i[bid, BK_NODE]
+
+
+def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
+    """Find or create the blocks at ``coords`` (block units); new ones get s(z) directly.
+
+    The look-up of existing blocks (most of them) runs in parallel for long lists; the
+    creation of the others is serial, in list order.
+    """
+    fn = _find_blocks_parallel if coords.shape[0] >= PARALLEL_MIN_LOOKUPS else _find_blocks_serial
+    if fn(tree, coords, bids, nids, is_new):
+        _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new)
 
 
 @njit(cache=True, inline="always")
@@ -697,6 +779,8 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
         if cnt or rescaled:
             ot.mark_changed(tiles, meta, BLOCK_LEVEL, bx, by, bz)
             ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, b, True)
+        elif not is_new[ii]:
+            continue  # cells unchanged: its summary, and its node's copy, stand
         ot.block_summary(bk_o, bk_w, bk_f, bk_i, b)
         nid = bk_i[b, BK_NODE]  # the level-3 node's summary is its block's
         nd_f[nid, ND_MAX] = bk_f[b, BK_MAX]
@@ -741,6 +825,40 @@ def children_of(coords: np.ndarray) -> np.ndarray:
     return (coords[:, None, :] * 2 + _CHILD_OFFSETS[None, :, :]).reshape(-1, 3)
 
 
+@njit(cache=True)
+def _sort_octants(coords, codes, with_children):
+    """Octants by label: FREE ones, split ones (SPLIT or FRONT, in order), which of
+    those are FRONT, and the split ones' children (as :func:`children_of`, if asked)."""
+    n = codes.shape[0]
+    n_free = 0
+    n_split = 0
+    for i in range(n):
+        n_free += codes[i] == FREE
+        n_split += codes[i] == SPLIT or codes[i] == FRONT
+    free = np.empty((n_free, 3), np.int32)
+    split = np.empty((n_split, 3), np.int32)
+    front = np.empty(n_split, np.bool_)
+    children = np.empty((8 * n_split if with_children else 0, 3), np.int32)
+    a = 0
+    b = 0
+    for i in range(n):
+        code = codes[i]
+        if code == FREE:
+            free[a, 0], free[a, 1], free[a, 2] = coords[i, 0], coords[i, 1], coords[i, 2]
+            a += 1
+        elif code == SPLIT or code == FRONT:
+            x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
+            split[b, 0], split[b, 1], split[b, 2] = x, y, z
+            front[b] = code == FRONT
+            if with_children:
+                for c in range(8):
+                    children[8 * b + c, 0] = 2 * x + ((c >> 2) & 1)
+                    children[8 * b + c, 1] = 2 * y + ((c >> 1) & 1)
+                    children[8 * b + c, 2] = 2 * z + (c & 1)
+            b += 1
+    return free, split, front, children
+
+
 def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr):
     """Top-down classification of the map's octants for one frame.
 
@@ -770,19 +888,16 @@ def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr)
             break
         codes = np.empty(work.shape[0], np.int8)
         classify_octants(work, level, camera, pyr, origin, config.voxel_size, sensor, level >= bulk_min, codes)
-        f = work[codes == FREE]
+        f, s, front, children = _sort_octants(work, codes, level > BLOCK_LEVEL)
         if f.shape[0]:
             free_l.append(np.full(f.shape[0], level, np.int64))
             free_c.append(f)
-        split = (codes == SPLIT) | (codes == FRONT)
-        s = work[split]
         if level > BLOCK_LEVEL:
             split_l.append(np.full(s.shape[0], level, np.int64))
             split_c.append(s)
-            work = children_of(s)
+            work = children
         else:
             voxel = s
-            front = codes[split] == FRONT
 
     def cat(parts, shape, dtype):
         return np.concatenate(parts) if parts else np.zeros(shape, dtype)
