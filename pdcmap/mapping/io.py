@@ -18,7 +18,9 @@ File layout (all integers little-endian)::
 it back; arrays keep their dtype, shape and bytes, NumPy scalars their dtype, Python
 scalars (and JSON-able containers) their value, so a round trip is exact. Writes are
 atomic (:func:`pdcmap.io_utils.atomic_open`): a failure midway leaves any previous file
-at the path untouched. The state of an :class:`~pdcmap.mapping.OccupancyMap` comes from
+at the path untouched. A state value may also be a :class:`RowChunks`, an array that is
+written a band of rows at a time, so a large map is saved without a second copy of its
+cells in memory. The state of an :class:`~pdcmap.mapping.OccupancyMap` comes from
 its ``state_dict()`` and goes back through ``from_state_dict``
 (:func:`pdcmap.mapping.occupancy_map.save_map` and ``load_map``); this module knows
 nothing of the map itself.
@@ -30,6 +32,7 @@ import dataclasses
 import hashlib
 import json
 import struct
+from collections.abc import Callable, Iterable
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -51,12 +54,38 @@ _ALIGN = 64
 _MAX_HEADER = 1 << 30
 
 
+@dataclasses.dataclass(frozen=True)
+class RowChunks:
+    """An array stored as if whole but produced a band of rows at a time.
+
+    :func:`save_state` writes it exactly as it would write the concatenation of the
+    bands (same header entry, same bytes), without ever holding the whole array.
+
+    Attributes
+    ----------
+    dtype : numpy dtype
+    shape : tuple of int
+        Shape of the whole array; the bands split its first axis.
+    bands : callable
+        Called once per save; returns an iterable of C-contiguous arrays of ``dtype``
+        whose shapes are ``(k, *shape[1:])`` and whose ``k`` sum to ``shape[0]``.
+    """
+
+    dtype: np.dtype
+    shape: tuple[int, ...]
+    bands: Callable[[], Iterable[np.ndarray]]
+
+    @property
+    def nbytes(self) -> int:
+        return int(np.dtype(self.dtype).itemsize * int(np.prod(self.shape)))
+
+
 def save_state(state: dict[str, Any], path: str | Path, map_type: str, config: Any = None) -> Path:
     """Write a map's state to ``path`` atomically.
 
     Parameters
     ----------
-    state : dict[str, ndarray | scalar]
+    state : dict[str, ndarray | RowChunks | scalar]
         The map's ``state_dict()``.
     path : str or Path
         Destination file (conventionally ``*.pdcmap``); parent folders are created.
@@ -86,7 +115,7 @@ def save_state(state: dict[str, Any], path: str | Path, map_type: str, config: A
         entries.append({
             "name": name,
             "kind": "scalar" if name in numpy_scalars else "array",
-            "dtype": array.dtype.str,
+            "dtype": np.dtype(array.dtype).str,
             "shape": list(array.shape),
             "offset": offset,
             "nbytes": int(array.nbytes),
@@ -122,7 +151,10 @@ def save_state(state: dict[str, Any], path: str | Path, map_type: str, config: A
             if entry["offset"] > written:
                 emit(b"\0" * (entry["offset"] - written))
                 written = entry["offset"]
-            emit(_array_bytes(array))
+            if isinstance(array, RowChunks):
+                _emit_bands(array, emit, path, entry["name"])
+            else:
+                emit(_array_bytes(array))
             written += entry["nbytes"]
         handle.write(digest.digest())
     return path
@@ -215,6 +247,22 @@ def _read_verified(path: Path) -> tuple[dict[str, Any], memoryview]:
 # --------------------------------------------------------------------------- helpers
 
 
+def _emit_bands(array: RowChunks, emit: Callable[[memoryview], None], path: Path, name: str) -> None:
+    """Write a :class:`RowChunks` band by band, checking that the bands make up its shape."""
+    dtype, rows = np.dtype(array.dtype), 0
+    for band in array.bands():
+        if band.dtype != dtype or band.shape[1:] != tuple(array.shape[1:]) or not band.flags.c_contiguous:
+            raise MapFileError(path, f"state entry {name!r}: a band of {band.dtype} {band.shape} does not fit "
+                               f"{dtype} {tuple(array.shape)}")
+        rows += band.shape[0]
+        if rows > array.shape[0]:
+            break
+        if band.size:
+            emit(_array_bytes(band))
+    if rows != array.shape[0]:
+        raise MapFileError(path, f"state entry {name!r}: bands hold {rows} rows, expected {array.shape[0]}")
+
+
 def _split_state(state: dict[str, Any], path: Path) -> tuple[list[tuple[str, np.ndarray]], dict[str, Any]]:
     """Arrays (and NumPy scalars as 0-d arrays) for the payload; the rest as JSON."""
     if not isinstance(state, dict):
@@ -224,7 +272,11 @@ def _split_state(state: dict[str, Any], path: Path) -> tuple[list[tuple[str, np.
     for name, value in state.items():
         if not isinstance(name, str):
             raise MapFileError(path, f"state key {name!r} is not a string")
-        if isinstance(value, (np.ndarray, np.generic)):
+        if isinstance(value, RowChunks):
+            if np.dtype(value.dtype).hasobject or not value.shape:
+                raise MapFileError(path, f"state entry {name!r} has unstorable dtype {value.dtype} or no rows")
+            arrays.append((name, value))
+        elif isinstance(value, (np.ndarray, np.generic)):
             array = np.asarray(value)
             if array.dtype.hasobject or array.dtype.kind not in "biufc?SUV":
                 raise MapFileError(path, f"state entry {name!r} has unstorable dtype {array.dtype}")

@@ -399,13 +399,14 @@ class OccupancyMap:
         return o, obs, self.origin + a * self.voxel_size
 
     # ---------------------------------------------------------------- state
-    def state_dict(self) -> dict:
+    def state_dict(self, band_blocks: int | None = None) -> dict:
         """The map's full state as arrays and scalars (exact round trip).
 
         Keys: ``format``, ``version``, ``config`` (JSON), ``frames_integrated``,
         ``size_voxels`` and the octree arrays ``tree.*`` (nodes sorted by level and
         coordinates, blocks in node order, unused cells zeroed), so equal maps give
-        equal states.
+        equal states. With ``band_blocks``, the cell arrays come as bands of that many
+        blocks (:class:`~pdcmap.mapping.io.RowChunks`, for :func:`save_map`).
         """
         state: dict = {
             "format": STATE_FORMAT,
@@ -414,7 +415,7 @@ class OccupancyMap:
             "frames_integrated": int(self.frames_integrated),
             "size_voxels": int(self.size_voxels),
         }
-        for key, value in self._tree.export().items():
+        for key, value in self._tree.export(band_blocks).items():
             state[f"tree.{key}"] = value
         return state
 
@@ -479,6 +480,10 @@ class OccupancyMap:
 
 # ---------------------------------------------------------------- map files
 
+#: Blocks per band when a map is saved (4096 blocks: 10 MB of cells).
+SAVE_BAND_BLOCKS = 4096
+
+
 def save_map(occupancy_map: Any, path: str | Path) -> Path:
     """Write ``occupancy_map`` to ``path`` atomically (format: :mod:`pdcmap.mapping.io`).
 
@@ -500,8 +505,11 @@ def save_map(occupancy_map: Any, path: str | Path) -> Path:
     MapFileError
         If the state holds a value this format cannot store (e.g. an object array).
     """
-    return map_io.save_state(occupancy_map.state_dict(), path, type(occupancy_map).__name__,
-                             getattr(occupancy_map, "config", None))
+    # An OccupancyMap streams its cells a band of blocks at a time (a large map's cells
+    # would otherwise be copied whole once more just to be written).
+    state = (occupancy_map.state_dict(band_blocks=SAVE_BAND_BLOCKS) if isinstance(occupancy_map, OccupancyMap)
+             else occupancy_map.state_dict())
+    return map_io.save_state(state, path, type(occupancy_map).__name__, getattr(occupancy_map, "config", None))
 
 
 def load_map(path: str | Path, map_class: Callable[..., Any] | None = None) -> Any:

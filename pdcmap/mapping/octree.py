@@ -33,6 +33,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from pdcmap.mapping.io import RowChunks
+
 BLOCK_LEVEL = 3
 BLOCK_CELLS = 512
 
@@ -940,11 +942,15 @@ class Octree:
         return self.n_nodes * per_node + self.n_blocks * per_block + index
 
     # -- compact export / import (exact round trip) ----------------------------------
-    def export(self) -> dict[str, np.ndarray]:
+    def export(self, band_blocks: int | None = None) -> dict[str, np.ndarray | RowChunks]:
         """Live nodes and blocks in a canonical order, with unused cells zeroed.
 
         Nodes are sorted by (level, x, y, z), blocks by their node's order, so two
-        octrees holding the same map export identical arrays.
+        octrees holding the same map export identical arrays. With ``band_blocks``, the
+        cell arrays ``block_o`` and ``block_w`` come as :class:`~pdcmap.mapping.io.RowChunks`
+        of that many blocks per band (for saving a large map without copying all its
+        cells at once); their bands are gathered from the pools when written, so the
+        octree must not change before then.
         """
         nodes = self.live_node_ids()
         ni = self.nd_i[nodes]
@@ -956,18 +962,13 @@ class Octree:
         blocks = node_block[has_block].astype(np.int64)
         new_block_id = np.full(ni.shape[0], -1, np.int32)
         new_block_id[has_block] = np.arange(int(has_block.sum()), dtype=np.int32)
-        bk_o = self.bk_o[blocks]  # fancy indexing: already copies
-        bk_w = self.bk_w[blocks]
         bk_i = self.bk_i[blocks]
-        scale = bk_i[:, BK_SCALE]
-        for s in range(1, 4):  # cells past a coarse block's (8 >> s)^3 are unused (no full-size mask)
-            rows = np.flatnonzero(scale == s)
-            if rows.size:
-                used = (8 >> s) ** 3
-                bk_o[rows, used:] = 0.0
-                bk_w[rows, used:] = 0
         bk_i[:, BK_NODE] = np.flatnonzero(has_block).astype(np.int32)
         ni[:, ND_BLOCK] = new_block_id
+        if band_blocks is None:
+            bk_o, bk_w = _block_cells(self.bk_o, self.bk_w, blocks, bk_i[:, BK_SCALE])
+        else:
+            bk_o, bk_w = self._cell_bands(blocks, bk_i[:, BK_SCALE].copy(), max(1, int(band_blocks)))
         return {
             "node_f": self.nd_f[nodes],
             "node_u": self.nd_u[nodes],
@@ -977,6 +978,18 @@ class Octree:
             "block_f": self.bk_f[blocks],
             "block_i": bk_i,
         }
+
+    def _cell_bands(self, blocks: np.ndarray, scale: np.ndarray, band: int) -> tuple[RowChunks, RowChunks]:
+        """``block_o`` and ``block_w`` of :meth:`export` as bands of ``band`` blocks."""
+        def bands(which: int):
+            for start in range(0, blocks.shape[0], band):
+                rows = slice(start, start + band)
+                yield _block_cells(self.bk_o if which == 0 else None, self.bk_w if which == 1 else None,
+                                   blocks[rows], scale[rows])[which]
+
+        shape = (int(blocks.shape[0]), BLOCK_CELLS)
+        return (RowChunks(self.bk_o.dtype, shape, lambda: bands(0)),
+                RowChunks(self.bk_w.dtype, shape, lambda: bands(1)))
 
     @classmethod
     def from_export(cls, size_voxels: int, d: dict[str, np.ndarray]) -> "Octree":
@@ -1023,3 +1036,20 @@ class Octree:
         m[M_NODES_FREE] = m[M_BLOCKS_FREE] = 0
         _rebuild_index(tree.arrays())
         return tree
+
+
+def _block_cells(bk_o: np.ndarray | None, bk_w: np.ndarray | None, blocks: np.ndarray,
+                 scale: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Copies of the cell rows ``blocks`` of the pools (either may be None), with the cells
+    past a coarse block's ``(8 >> s)^3`` zeroed (they are unused)."""
+    out_o = None if bk_o is None else bk_o[blocks]  # fancy indexing: already copies
+    out_w = None if bk_w is None else bk_w[blocks]
+    for s in range(1, 4):  # no full-size mask
+        rows = np.flatnonzero(scale == s)
+        if rows.size:
+            used = (8 >> s) ** 3
+            if out_o is not None:
+                out_o[rows, used:] = 0.0
+            if out_w is not None:
+                out_w[rows, used:] = 0
+    return out_o, out_w

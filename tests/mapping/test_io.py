@@ -11,6 +11,7 @@ from fake_maps import DenseFakeMap, sphere_map
 from pdcmap.errors import MapFileError
 from pdcmap.mapping import io as map_io
 from pdcmap.mapping.io import FORMAT_VERSION, MAGIC, load_state, read_header
+from pdcmap.mapping import MapConfig, OccupancyMap, occupancy_map
 from pdcmap.mapping.occupancy_map import load_map, save_map
 
 
@@ -170,3 +171,40 @@ def test_inconsistent_state_names_the_file(saved):
     with pytest.raises(MapFileError, match="inconsistent") as info:
         load_map(saved, map_class=Strict)
     assert str(saved) in str(info.value)
+
+
+def _multiscale_map():
+    """A real map whose blocks sit at several scales (near wall and far floor)."""
+    m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=12.8))
+    v, u = np.mgrid[0:48, 0:64]
+    depth = (1.0 + 6.0 * v / 47.0).astype(np.float32)  # a ramp from 1 m to 7 m
+    for shift in (0.0, 0.3):
+        T = np.eye(4)
+        T[0, 3] = shift
+        m.integrate(depth, T, (55.0, 55.0, 31.5, 23.5))
+    return m
+
+
+def test_saving_in_bands_writes_the_same_bytes(tmp_path, monkeypatch):
+    m = _multiscale_map()
+    scales = set(np.unique(m.state_dict()["tree.block_i"][:, 5]).tolist())
+    assert len(scales) >= 2, scales  # coarse blocks: their unused cells are zeroed per band
+    whole = map_io.save_state(m.state_dict(), tmp_path / "whole.pdcmap", "OccupancyMap", m.config)
+    monkeypatch.setattr(occupancy_map, "SAVE_BAND_BLOCKS", 7)  # many bands, the last one short
+    banded = save_map(m, tmp_path / "banded.pdcmap")
+    assert banded.read_bytes() == whole.read_bytes()
+    back = load_map(banded)
+    assert back.free_volume() == m.free_volume() and back.occupied_volume() == m.occupied_volume()
+
+
+def test_bands_that_do_not_make_up_the_array_are_rejected(saved):
+    before = saved.read_bytes()
+    short = map_io.RowChunks(np.float32, (10, 4), lambda: (np.zeros((4, 4), np.float32) for _ in range(2)))
+    with pytest.raises(MapFileError, match="'cells'.*8 rows, expected 10") as info:
+        save_map(StateMap({"a": np.ones(3), "cells": short}), saved)
+    assert str(saved) in str(info.value)
+    wrong = map_io.RowChunks(np.float32, (4, 4), lambda: [np.zeros((4, 3), np.float32)])
+    with pytest.raises(MapFileError, match="does not fit"):
+        save_map(StateMap({"cells": wrong}), saved)
+    assert saved.read_bytes() == before
+    assert not list(saved.parent.glob(".*.tmp"))
