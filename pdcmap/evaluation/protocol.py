@@ -280,7 +280,14 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
     scores: dict[str, StrategyScores] = {}
     for name in strategies:
         maps[name].save(maps_dir / f"{safe_name(name)}.pdcmap")  # before its mesh exists: peaks apart
+        free_m3 = maps[name].free_volume(config.evaluated_free_prob)
+        occupied_m3 = float(maps[name].occupied_volume())
         mesh = _mesh_of(maps[name])
+        # Saved, measured and meshed: let its map and tracker go before the distance
+        # queries build their search structure (at 0.0146 m the maps of the R+C
+        # baselines and their meshes hold most of the memory).
+        del maps[name]
+        trackers.pop(name, None)
         write_mesh(maps_dir / f"{safe_name(name)}.ply", mesh)
         correct, incorrect = final[name]["correct_free_m3"], final[name]["incorrect_free_m3"]
         scores[name] = StrategyScores(
@@ -291,15 +298,12 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
             # penalises wrong surfaces but not missing ones.
             mesh_accuracy_eval_to_ref_m=accuracy(name, mesh, ref_mesh),
             scene_mesh_accuracy_m=accuracy(name, mesh, scene),
-            free_m3=maps[name].free_volume(config.evaluated_free_prob),
-            occupied_m3=float(maps[name].occupied_volume()),
+            free_m3=free_m3,
+            occupied_m3=occupied_m3,
             mesh_faces=int(len(mesh[1])),
             incorrect_share=incorrect / correct if correct > 0 else None,
         )
-        # Scored and saved: let its map, tracker, mesh and samples go (at 0.0146 m the
-        # maps of the R+C baselines hold most of the memory).
-        del maps[name], mesh
-        trackers.pop(name, None)
+        del mesh
         samples.pop(name, None)
     maps[GROUND_TRUTH].save(maps_dir / "reference.pdcmap")
     reference = ReferenceScores(free_m3=final["reference_free_m3"],
