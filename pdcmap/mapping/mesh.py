@@ -119,6 +119,9 @@ def mesh_map(
         return _empty_mesh()
 
     wanted = _chunks_with_occupied(coords[occupied], extent[occupied], a, b, chunk_voxels)
+    # The leaves are not needed past here; a map with millions of occupied leaves holds
+    # hundreds of MB in them, which would otherwise stay alive through the merge's peak.
+    del leaves, log_odds, seen, occupied, coords, extent
 
     key_dims = size + 1
     all_keys, all_positions, all_faces = [], [], []
@@ -137,7 +140,11 @@ def mesh_map(
     if not all_faces:
         return _empty_mesh()
     vertices, faces = _merge_pieces(all_keys, all_positions, all_faces)
-    return map_origin + (vertices + 0.5) * voxel_size, faces
+    # map_origin + (vertices + 0.5) * voxel_size, in place (the same operations in the same order)
+    vertices += 0.5
+    vertices *= voxel_size
+    vertices += map_origin
+    return vertices, faces
 
 
 def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
@@ -363,7 +370,9 @@ def _merge_pieces(
         all_faces[:, 0] == all_faces[:, 2])
     all_faces = all_faces[~degenerate]
     # Lewiner's ambiguous cases can emit one triangle twice (scikit-image issue #8109).
-    corners = np.sort(all_faces, axis=1)
+    # (int32 corners where they fit: the same order at half the memory of this peak.)
+    narrow = np.int32 if len(first) <= np.iinfo(np.int32).max else np.int64
+    corners = np.sort(all_faces.astype(narrow), axis=1)
     order = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
     ordered = corners[order]
     del corners
