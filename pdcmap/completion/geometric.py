@@ -45,6 +45,16 @@ from pdcmap.errors import ConfigError
 #: Name of the method in :func:`pdcmap.completion.methods.load_method`.
 GEOMETRY = "geometry"
 
+#: Provenance codes (:attr:`GeometryResult.provenance`): which rule gave a pixel its depth.
+MEASURED = 0  #: a measured pixel (its raw depth)
+THIN = 1  #: a thin hole (at most ``thin_px`` wide): the nearest measurement
+ROOM_PLANE = 2  #: a room plane grown into the hole from measured pixels on its rim (a prior)
+END_WALL = 3  #: the end wall inferred where the grown floor or ceiling ends (never measured)
+FACING_WALL = 4  #: a far hole without a plane: a wall facing the camera is assumed (a guess)
+FREE = 5  #: no plane: the solve continues the nearest plane fits (no prior)
+PROVENANCE_NAMES: dict[int, str] = {MEASURED: "measured", THIN: "thin", ROOM_PLANE: "room_plane",
+                                    END_WALL: "end_wall", FACING_WALL: "facing_wall", FREE: "free"}
+
 
 @dataclass(frozen=True)
 class HoleNormals:
@@ -66,6 +76,9 @@ class HoleNormals:
         facing the camera.
     labels : ndarray, (H, W) int16
         The boundary plane each measured pixel lies on (:func:`plane_labels`), -1 none.
+    end_wall : int
+        Index into ``planes`` of the end wall inferred where the floor or ceiling ends
+        (no measured pixel lies on it), -1 if none was inferred.
     """
 
     normals: np.ndarray
@@ -74,6 +87,7 @@ class HoleNormals:
     boundary_depth: np.ndarray
     far: np.ndarray
     labels: np.ndarray
+    end_wall: int = -1
 
 
 def plane_labels(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.ndarray, planes: list[Plane],
@@ -169,6 +183,7 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
     labels = np.full(depth.shape, -1, dtype=np.int16)
     holes = ~valid
     far_depth = float(np.percentile(depth[valid], 99)) if valid.any() else 0.0
+    k_end = -1
     if planes and holes.any() and valid.any():
         labels = plane_labels(depth, intrinsics, T_WC, planes, search)
         near_hole = valid & ndimage.binary_dilation(holes, iterations=rim_px)
@@ -211,7 +226,8 @@ def hole_normals(depth: np.ndarray, intrinsics: Intrinsics | tuple, T_WC: np.nda
         if far.any():
             normals[far] = _facing_wall_normals(intrinsics, T_WC, depth.shape, up, planes, fitted, defined)[far]
     normals = np.where(valid[..., None] & defined[..., None], fitted, normals)
-    return HoleNormals(normals=normals, plane=assigned, planes=planes, boundary_depth=boundary, far=far, labels=labels)
+    return HoleNormals(normals=normals, plane=assigned, planes=planes, boundary_depth=boundary, far=far, labels=labels,
+                       end_wall=k_end)
 
 
 def _manhattan_directions(planes, up_v, R, fitted, defined) -> list[np.ndarray]:
@@ -365,6 +381,68 @@ class GeometrySigma:
         return np.where(valid, sensor, hole).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class GeometryResult:
+    """A geometry completion with the rule behind each pixel.
+
+    Attributes
+    ----------
+    depth, sigma : ndarray, (H, W) float32
+        What :meth:`GeometryCompletion.complete` returns.
+    provenance : ndarray, (H, W) int8
+        Which rule filled each pixel: :data:`MEASURED`, :data:`THIN`, :data:`ROOM_PLANE`,
+        :data:`END_WALL`, :data:`FACING_WALL` or :data:`FREE` (names in
+        :data:`PROVENANCE_NAMES`). On a reduced solve a hole pixel takes the rule of the
+        nearest reduced hole pixel.
+    capped : ndarray, (H, W) bool
+        Hole pixels whose solved depth lay beyond the upper bound (the first room
+        boundary along the ray, or the maximum depth) and was clipped to it.
+    """
+
+    depth: np.ndarray
+    sigma: np.ndarray
+    provenance: np.ndarray
+    capped: np.ndarray
+
+    @property
+    def supported(self) -> np.ndarray:
+        """Hole pixels whose depth rests on measurements: a thin hole or a room plane
+        grown from the hole's rim (not an inferred wall or a free continuation)."""
+        return (self.provenance == THIN) | (self.provenance == ROOM_PLANE)
+
+
+def _provenance(valid: np.ndarray, geo: HoleNormals) -> np.ndarray:
+    """Provenance codes of a frame solved at its own resolution (no thin holes)."""
+    prov = np.full(valid.shape, FREE, dtype=np.int8)
+    prov[(geo.plane >= 0) & (geo.plane != geo.end_wall)] = ROOM_PLANE
+    if geo.end_wall >= 0:
+        prov[geo.plane == geo.end_wall] = END_WALL
+    prov[geo.far & (geo.plane < 0)] = FACING_WALL
+    prov[valid] = MEASURED
+    return prov
+
+
+def upsample_provenance(coarse: np.ndarray, coarse_hole: np.ndarray, shape: tuple[int, int],
+                        factor: int) -> np.ndarray:
+    """Codes of a reduced frame at full resolution: each pixel takes the code of the
+    nearest reduced hole pixel to its block (the block's own where it is a hole).
+
+    Returns
+    -------
+    ndarray, ``shape`` int8
+    """
+    coarse = np.asarray(coarse)
+    coarse_hole = np.asarray(coarse_hole, dtype=bool)
+    if not coarse_hole.any():
+        return np.full(shape, MEASURED, dtype=np.int8)
+    _, (rr, cc) = ndimage.distance_transform_edt(~coarse_hole, return_indices=True)
+    nearest = coarse[rr, cc]
+    hc, wc = coarse.shape
+    rows = np.minimum(np.arange(shape[0]) // factor, hc - 1)
+    cols = np.minimum(np.arange(shape[1]) // factor, wc - 1)
+    return nearest[rows][:, cols].astype(np.int8)
+
+
 @dataclass
 class GeometryConfig:
     """Settings of :class:`GeometryCompletion`.
@@ -458,7 +536,7 @@ class GeometryCompletion:
         Parameters
         ----------
         rgb : ndarray, (H, W, 3) uint8, or None
-            Colour image (checked for size; unused).
+            Colour image (grows the room planes over pixels of their colour).
         depth : ndarray, (H, W)
             Raw depth in metres; 0 or NaN = no measurement.
         intrinsics : Intrinsics or (fx, fy, cx, cy)
@@ -477,6 +555,16 @@ class GeometryCompletion:
         ValueError
             For a bad image or pose shape.
         """
+        result = self.complete_detailed(rgb, depth, intrinsics, T_WC)
+        return result.depth, result.sigma
+
+    def complete_detailed(self, rgb: np.ndarray | None, depth: np.ndarray,
+                          intrinsics: Intrinsics | tuple | None = None,
+                          T_WC: np.ndarray | None = None) -> GeometryResult:
+        """:meth:`complete`, with the rule that filled each pixel (:class:`GeometryResult`).
+
+        Parameters and errors as :meth:`complete`.
+        """
         if intrinsics is None or T_WC is None:
             missing = " and ".join(n for n, v in (("intrinsics", intrinsics), ("T_WC", T_WC)) if v is None)
             raise ConfigError(f"the completion method {GEOMETRY!r} needs the frame's {missing} (camera "
@@ -487,40 +575,43 @@ class GeometryCompletion:
         depth = check_depth_input(rgb, depth)
         valid = depth > 0
         if not valid.any():
-            return np.zeros_like(depth), np.full(depth.shape, np.inf, np.float32)
+            return GeometryResult(np.zeros_like(depth), np.full(depth.shape, np.inf, np.float32),
+                                  np.full(depth.shape, FREE, np.int8), np.zeros(depth.shape, bool))
         h, w = depth.shape
         factor = max(1, int(round(self.config.solve_factor * w / 320.0)))
-        if factor <= 1 or h < 4 * factor or w < 4 * factor:
-            z, sigma = self._complete(rgb, depth, intrinsics, T_WC)
-            return z.astype(np.float32), sigma
+        coarse_depth = block_reduce_depth(depth, factor) if factor > 1 and h >= 4 * factor and w >= 4 * factor else None
+        if coarse_depth is None or not (coarse_depth > 0).any():
+            z, sigma, prov, capped = self._complete(rgb, depth, intrinsics, T_WC)
+            return GeometryResult(z.astype(np.float32), sigma, prov, capped)
         # The whole method runs on the frame reduced `factor` times; the holes take its
         # result interpolated from the coarse holes, measured pixels keep their depth.
-        coarse_depth = block_reduce_depth(depth, factor)
         coarse_rgb = None
         if rgb is not None:
             hb, wb = h // factor * factor, w // factor * factor
             coarse_rgb = np.asarray(rgb, dtype=np.float32)[:hb, :wb].reshape(
                 hb // factor, factor, wb // factor, factor, -1).mean(axis=(1, 3))
-        if not (coarse_depth > 0).any():
-            z, sigma = self._complete(rgb, depth, intrinsics, T_WC)
-            return z.astype(np.float32), sigma
-        zc, sc = self._complete(coarse_rgb, coarse_depth, reduced_intrinsics(intrinsics, factor), T_WC)
+        zc, sc, pc, cc = self._complete(coarse_rgb, coarse_depth, reduced_intrinsics(intrinsics, factor), T_WC)
         hole = coarse_depth == 0
         z = np.where(valid, depth, upsample_holes(zc, hole, (h, w), factor))
+        prov = np.where(valid, MEASURED, upsample_provenance(pc, hole, (h, w), factor)).astype(np.int8)
+        capped = ~valid & upsample_provenance(cc.astype(np.int8), hole, (h, w), factor).astype(bool)
         if self.config.thin_px > 0:
             # Holes a pixel or two wide (edge bands, speckle) are finer than the coarse
             # grid: they take the nearest measurement.
             distance, (rows, cols) = ndimage.distance_transform_edt(~valid, return_indices=True)
             thin = ~valid & (ndimage.grey_dilation(np.where(valid, 0.0, distance), size=(3, 3)) <= self.config.thin_px)
             z = np.where(thin, depth[rows, cols], z)
+            prov[thin] = THIN
+            capped &= ~thin
         sigma_holes = upsample_holes(np.where(np.isfinite(sc), sc, 0.0), hole, (h, w), factor)
         sensor = self.config.sigma.base + self.config.sigma.k_depth * z.astype(np.float64) ** 2
         sigma = np.where(valid, sensor, np.maximum(sigma_holes, sensor))
-        return z.astype(np.float32), sigma.astype(np.float32)
+        return GeometryResult(z.astype(np.float32), sigma.astype(np.float32), prov, capped)
 
     def _complete(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple,
-                  T_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The method at the resolution it is given: ``(depth float64, sigma float32)``."""
+                  T_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The method at the resolution it is given: ``(depth float64, sigma float32,
+        provenance int8, capped bool)``."""
         cfg = self.config
         depth = np.asarray(depth, dtype=np.float64)
         valid = depth > 0
@@ -543,6 +634,7 @@ class GeometryCompletion:
         max_depth = cfg.max_depth_ratio * far_depth
         upper = np.minimum(geo.boundary_depth, max_depth) if cfg.cap else np.full(z.shape, max_depth)
         upper = np.maximum(upper, lower)
+        capped = ~valid & (z > upper)
         z = np.where(valid, depth, np.clip(z, lower, upper))
         fx = as_intrinsics_tuple(intrinsics)[0]
         # the bound's gap counts where the truth may lie beyond the sensor's range
@@ -550,7 +642,7 @@ class GeometryCompletion:
         if cfg.gap_px > 0:  # deep inside a large hole the truth may lie beyond, too
             beyond |= ~valid & (distance >= cfg.gap_px * depth.shape[1] / 320.0)
         sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx, np.where(beyond, upper, z))
-        return z, sigma
+        return z, sigma, _provenance(valid, geo), capped
 
     def hole_normals(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple,
                      T_WC: np.ndarray) -> HoleNormals:
