@@ -46,8 +46,9 @@ def add_completion_options(parser: argparse.ArgumentParser) -> None:
                    help="read the output of a prior `pdcmap complete` run")
     g.add_argument("--checkpoint", default=None, metavar="PT",
                    help="complete on the fly with this model (default: the shipped model)")
-    g.add_argument("--method", default=None, choices=("geometry", "ipbasic", "nearest", "telea"),
-                   help="complete with the geometry method or a classical baseline instead of a network")
+    g.add_argument("--method", default=None, choices=("geometry", "hybrid", "ipbasic", "nearest", "telea"),
+                   help="complete with the geometry method, the hybrid (geometry and the shipped network "
+                        "per pixel) or a classical baseline instead of a network")
 
 
 def add_fusion_options(parser: argparse.ArgumentParser) -> None:

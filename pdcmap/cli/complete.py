@@ -23,8 +23,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="completion folder to write")
     add_checkpoint_option(p)
     p.add_argument("--method", default="network", metavar="NAME",
-                   help="'network' (default), 'geometry' (room planes and a normal-guided solve, no learning) "
-                        "or a classical baseline: ipbasic, nearest, telea")
+                   help="'network' (default), 'geometry' (room planes and a normal-guided solve, no learning), "
+                        "'hybrid' (geometry where measurements support it, the network elsewhere; "
+                        "--checkpoint gives its network) or a classical baseline: ipbasic, nearest, telea")
     p.add_argument("--batch-size", type=positive_int, default=4, metavar="N",
                    help="frames per network call (default 4)")
     p.add_argument("--kind", default=None, choices=["layout", "tum", "rosbag", "interiornet", "matterport"],

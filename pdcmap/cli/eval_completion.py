@@ -26,7 +26,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-network", action="store_true", help="evaluate the baselines only")
     p.add_argument("--baselines", default="ipbasic,telea", metavar="LIST",
                    help="comma-separated methods without a checkpoint (default ipbasic,telea; also nearest and "
-                        "geometry; 'none' for none)")
+                        "geometry and hybrid (geometry + the shipped network); 'none' for none)")
     p.add_argument("--max-frames", type=positive_int, default=None, metavar="N", help="at most N frames per sequence")
     p.add_argument("--stride", type=positive_int, default=1, metavar="N", help="every N-th frame (default 1)")
     p.add_argument("--batch-size", type=positive_int, default=4, metavar="N",

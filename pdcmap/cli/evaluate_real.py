@@ -58,7 +58,7 @@ def add_parser(subparsers) -> None:
     s.add_argument("--score-frames", type=positive_int, default=None, metavar="N",
                    help="score at most N frames (after --stride)")
     s.add_argument("--baselines", default=DEFAULT_BASELINES, metavar="LIST",
-                   help=f"methods without a checkpoint to score (default {DEFAULT_BASELINES}; also geometry; "
+                   help=f"methods without a checkpoint to score (default {DEFAULT_BASELINES}; also geometry, hybrid; "
                         "'none' for none)")
     s.add_argument("--no-network", action="store_true", help="do not score the network")
     add_mapping_options(p, default_preset="tum")

@@ -397,12 +397,16 @@ class GeometryResult:
     capped : ndarray, (H, W) bool
         Hole pixels whose solved depth lay beyond the upper bound (the first room
         boundary along the ray, or the maximum depth) and was clipped to it.
+    rim_on_plane : ndarray, (H, W) bool
+        Hole pixels whose nearest measured pixel lies on a room boundary plane (floor,
+        ceiling or a wall; :func:`plane_labels`), not on an object.
     """
 
     depth: np.ndarray
     sigma: np.ndarray
     provenance: np.ndarray
     capped: np.ndarray
+    rim_on_plane: np.ndarray
 
     @property
     def supported(self) -> np.ndarray:
@@ -575,14 +579,15 @@ class GeometryCompletion:
         depth = check_depth_input(rgb, depth)
         valid = depth > 0
         if not valid.any():
+            none = np.zeros(depth.shape, bool)
             return GeometryResult(np.zeros_like(depth), np.full(depth.shape, np.inf, np.float32),
-                                  np.full(depth.shape, FREE, np.int8), np.zeros(depth.shape, bool))
+                                  np.full(depth.shape, FREE, np.int8), none, none)
         h, w = depth.shape
         factor = max(1, int(round(self.config.solve_factor * w / 320.0)))
         coarse_depth = block_reduce_depth(depth, factor) if factor > 1 and h >= 4 * factor and w >= 4 * factor else None
         if coarse_depth is None or not (coarse_depth > 0).any():
-            z, sigma, prov, capped = self._complete(rgb, depth, intrinsics, T_WC)
-            return GeometryResult(z.astype(np.float32), sigma, prov, capped)
+            z, sigma, prov, capped, rim = self._complete(rgb, depth, intrinsics, T_WC)
+            return GeometryResult(z.astype(np.float32), sigma, prov, capped, rim)
         # The whole method runs on the frame reduced `factor` times; the holes take its
         # result interpolated from the coarse holes, measured pixels keep their depth.
         coarse_rgb = None
@@ -590,11 +595,12 @@ class GeometryCompletion:
             hb, wb = h // factor * factor, w // factor * factor
             coarse_rgb = np.asarray(rgb, dtype=np.float32)[:hb, :wb].reshape(
                 hb // factor, factor, wb // factor, factor, -1).mean(axis=(1, 3))
-        zc, sc, pc, cc = self._complete(coarse_rgb, coarse_depth, reduced_intrinsics(intrinsics, factor), T_WC)
+        zc, sc, pc, cc, rc = self._complete(coarse_rgb, coarse_depth, reduced_intrinsics(intrinsics, factor), T_WC)
         hole = coarse_depth == 0
         z = np.where(valid, depth, upsample_holes(zc, hole, (h, w), factor))
         prov = np.where(valid, MEASURED, upsample_provenance(pc, hole, (h, w), factor)).astype(np.int8)
         capped = ~valid & upsample_provenance(cc.astype(np.int8), hole, (h, w), factor).astype(bool)
+        rim = ~valid & upsample_provenance(rc.astype(np.int8), hole, (h, w), factor).astype(bool)
         if self.config.thin_px > 0:
             # Holes a pixel or two wide (edge bands, speckle) are finer than the coarse
             # grid: they take the nearest measurement.
@@ -606,12 +612,12 @@ class GeometryCompletion:
         sigma_holes = upsample_holes(np.where(np.isfinite(sc), sc, 0.0), hole, (h, w), factor)
         sensor = self.config.sigma.base + self.config.sigma.k_depth * z.astype(np.float64) ** 2
         sigma = np.where(valid, sensor, np.maximum(sigma_holes, sensor))
-        return GeometryResult(z.astype(np.float32), sigma.astype(np.float32), prov, capped)
+        return GeometryResult(z.astype(np.float32), sigma.astype(np.float32), prov, capped, rim)
 
     def _complete(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple,
-                  T_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  T_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The method at the resolution it is given: ``(depth float64, sigma float32,
-        provenance int8, capped bool)``."""
+        provenance int8, capped bool, rim_on_plane bool)``."""
         cfg = self.config
         depth = np.asarray(depth, dtype=np.float64)
         valid = depth > 0
@@ -642,7 +648,8 @@ class GeometryCompletion:
         if cfg.gap_px > 0:  # deep inside a large hole the truth may lie beyond, too
             beyond |= ~valid & (distance >= cfg.gap_px * depth.shape[1] / 320.0)
         sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx, np.where(beyond, upper, z))
-        return z, sigma, _provenance(valid, geo), capped
+        rim_on_plane = ~valid & (geo.labels[rows, cols] >= 0)
+        return z, sigma, _provenance(valid, geo), capped, rim_on_plane
 
     def hole_normals(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple,
                      T_WC: np.ndarray) -> HoleNormals:

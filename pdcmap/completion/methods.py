@@ -3,7 +3,8 @@
 Every method is a :class:`Completer`, the interface of
 :class:`pdcmap.completion.pipeline.CompletionPipeline`: ``complete(rgb, depth) ->
 (depth_completed, sigma)`` and, optionally, ``complete_batch(rgbs, depths)``. A method
-that needs the frame's camera (``geometry``, :mod:`pdcmap.completion.geometric`) says so
+that needs the frame's camera (``geometry``, :mod:`pdcmap.completion.geometric`, and
+``hybrid``, :mod:`pdcmap.completion.hybrid`) says so
 with a true ``needs_geometry`` attribute and takes ``complete(rgb, depth, intrinsics=,
 T_WC=)``; :func:`complete_frame` and :func:`complete_many` pass them (and raise a
 :class:`~pdcmap.errors.ConfigError` if the caller has none).
@@ -24,6 +25,7 @@ import numpy as np
 from pdcmap.completion.baselines import BASELINES, get_baseline
 from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.geometric import GEOMETRY, GeometryCompletion
+from pdcmap.completion.hybrid import HYBRID, HybridCompletion
 from pdcmap.completion.pipeline import CompletionPipeline
 from pdcmap.errors import ConfigError, DataError
 
@@ -38,7 +40,7 @@ class Completer(Protocol):
 
 def method_names() -> list[str]:
     """Names accepted by :func:`load_method`."""
-    return [NETWORK, GEOMETRY, *sorted(BASELINES)]
+    return [NETWORK, GEOMETRY, HYBRID, *sorted(BASELINES)]
 
 
 def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, calibrated: bool = True,
@@ -50,15 +52,18 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
     method : str
         ``'network'`` (the trained model of ``checkpoint``, or the shipped default),
         ``'geometry'`` (:class:`~pdcmap.completion.geometric.GeometryCompletion`, which
-        needs each frame's intrinsics and pose) or a baseline name (``'ipbasic'``,
+        needs each frame's intrinsics and pose), ``'hybrid'``
+        (:class:`~pdcmap.completion.hybrid.HybridCompletion`: the geometry method and the
+        network, per pixel; needs the camera too) or a baseline name (``'ipbasic'``,
         ``'nearest'``, ``'telea'``).
     checkpoint : str or Path, optional
-        Checkpoint of the network; only with ``method='network'``.
+        Checkpoint of the network; only with ``method='network'`` or ``'hybrid'`` (its
+        network).
     calibrated : bool
-        Apply the checkpoint's sigma calibration, if it has one (network only).
+        Apply the checkpoint's sigma calibration, if it has one (network and hybrid only).
     calibration : Calibration, optional
         Apply this calibration instead (e.g. :func:`~pdcmap.completion.calibration.load_calibration`
-        of a calibration file); network only.
+        of a calibration file); network and hybrid only.
 
     Raises
     ------
@@ -75,11 +80,12 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
         if calibration is not None:
             raise ConfigError(f"--calibration applies to the network only, not to the {what} {method!r}")
         return GeometryCompletion() if key == GEOMETRY else get_baseline(key)
-    if key != NETWORK:
+    if key not in (NETWORK, HYBRID):
         raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
     extra = {} if calibration is None else {"calibration": calibration}
-    return CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint), calibrated=calibrated,
-                                              **extra)
+    network = CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint),
+                                                 calibrated=calibrated, **extra)
+    return HybridCompletion(network) if key == HYBRID else network
 
 
 def _size(shape: tuple[int, ...]) -> str:

@@ -24,6 +24,7 @@ import numpy as np
 
 from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.completed_io import read_completion
+from pdcmap.completion.hybrid import HYBRID
 from pdcmap.completion.methods import NETWORK, Completer, check_completion_shape, complete_frame, load_method
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError
@@ -201,10 +202,11 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
     Parameters
     ----------
     method : str
-        ``"network"``, ``"geometry"`` or a classical baseline (``"ipbasic"``, ``"nearest"``,
-        ``"telea"``).
+        ``"network"``, ``"geometry"``, ``"hybrid"`` (geometry and the network per pixel) or
+        a classical baseline (``"ipbasic"``, ``"nearest"``, ``"telea"``).
     checkpoint : str or Path, optional
-        The network's checkpoint (default: the shipped model); not with another method.
+        The network's checkpoint (default: the shipped model); not with a method without
+        a network.
     calibrated : bool
         The network with its checkpoint's sigma calibration, if it has one.
     calibration : Calibration, optional
@@ -217,8 +219,15 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
     CheckpointError
         A missing, truncated or incompatible checkpoint.
     """
-    if method.strip().lower() == NETWORK:
+    key = method.strip().lower()
+    if key == NETWORK:
         return PipelineCompletion.from_checkpoint(checkpoint, calibrated=calibrated, calibration=calibration)
+    if key == HYBRID:  # the geometry method and the network (of ``checkpoint``)
+        where = str(Path(checkpoint).resolve()) if checkpoint else "default"
+        source = MethodCompletion(load_method(HYBRID, checkpoint, calibrated=calibrated, calibration=calibration),
+                                  description=f"hybrid:{where}")
+        source.method, source.checkpoint = HYBRID, where
+        return source
     if checkpoint is not None or calibration is not None:
         load_method(method, checkpoint, calibration=calibration)  # raises: these go with the network only
     return BaselineCompletion(method)
