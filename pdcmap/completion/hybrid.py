@@ -182,7 +182,8 @@ class HybridCompletion:
 
     def __init__(self, network: Any, geometry: GeometryCompletion | None = None, config: HybridConfig | None = None):
         if not callable(getattr(network, "complete", None)):
-            raise ConfigError(f"the hybrid method needs a network with complete(rgb, depth); got {type(network).__name__}")
+            raise ConfigError("the hybrid method needs a network with complete(rgb, depth); got "
+                              f"{type(network).__name__}")
         self.network = network
         self.geometry = geometry if geometry is not None else GeometryCompletion()
         self.config = config if config is not None else HybridConfig()
