@@ -7,7 +7,10 @@ input tensors), :mod:`~pdcmap.completion.loss`, :mod:`~pdcmap.completion.config`
 (``pdcmap train``), :mod:`~pdcmap.completion.checkpoint`,
 :mod:`~pdcmap.completion.pipeline` (inference), :mod:`~pdcmap.completion.export` (ONNX
 files), :mod:`~pdcmap.completion.onnx_backend` (the pipeline run by ONNX Runtime),
-:mod:`~pdcmap.completion.baselines` (IP-Basic, Telea, nearest-valid fill), :mod:`~pdcmap.completion.methods`
+:mod:`~pdcmap.completion.baselines` (IP-Basic, Telea, nearest-valid fill),
+:mod:`~pdcmap.completion.geometric` (the ``geometry`` method, with per-pixel provenance),
+:mod:`~pdcmap.completion.hybrid` (``hybrid``: geometry and the network per pixel),
+:mod:`~pdcmap.completion.methods`
 (a method by name), :mod:`~pdcmap.completion.sources` (where a command's completions come
 from: a model, a baseline or a folder), :mod:`~pdcmap.completion.completed_io` (the
 folders ``pdcmap complete`` writes), :mod:`~pdcmap.completion.metrics`,

@@ -18,6 +18,10 @@ anything learned, so it does not depend on the scene generator a network was tra
    between the solve and the nearest-valid fill, and with the gap to the upper bound
    where the truth may lie beyond the sensor's range (:class:`GeometrySigma`).
 
+:meth:`GeometryCompletion.complete_detailed` also says which rule filled each pixel
+(:class:`GeometryResult`, codes :data:`THIN` ... :data:`FREE`); the ``hybrid`` method
+(:mod:`pdcmap.completion.hybrid`) chooses by it.
+
 Settings and results on held-out data: the model card (``pdcmap/models/default.md``,
 "Geometry-first completion").
 
