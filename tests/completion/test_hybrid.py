@@ -15,7 +15,7 @@ from pdcmap.completion.methods import complete_many, load_method, method_names
 from pdcmap.completion.pipeline import CompletionPipeline
 from pdcmap.completion.sources import completion_method
 from pdcmap.errors import ConfigError
-from tests.completion.test_geometric import INTR, corridor_frame
+from box_rooms import INTR, corridor_frame
 
 
 class ConstantNetwork:
