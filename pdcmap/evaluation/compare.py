@@ -44,7 +44,7 @@ def prob_to_log_odds(p: float) -> float:
     return probability_to_log_odds(p)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _spread_bits_nb(v):
     # Insert two zero bits between each of the low 21 bits of v (int64).
     v = v & 0x1FFFFF
@@ -56,7 +56,7 @@ def _spread_bits_nb(v):
     return v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _morton_nb(coords):
     out = np.empty(coords.shape[0], np.int64)
     for i in range(coords.shape[0]):
@@ -65,7 +65,7 @@ def _morton_nb(coords):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _free_leaf_intervals_nb(coords, size, log_odds, observed, threshold, shift):
     """Morton start and voxel count of every free leaf (observed, o < threshold), plus
     a code: 0 ok, 1 a size not a power of two, 2 a cube not aligned to its size,
@@ -98,7 +98,7 @@ def _free_leaf_intervals_nb(coords, size, log_odds, observed, threshold, shift):
     return start, length, bad
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _intersection_nb(a_start, a_len, b_start, b_len):
     """Total overlap (voxels) of two sorted sets of disjoint intervals: a linear merge."""
     i = 0

@@ -25,7 +25,12 @@ come (:class:`~pdcmap.data.imageio.DataWarning`, once per frame, the first
 that misses most camera positions is also warned about before mapping starts.
 
 Completions come from a :class:`~pdcmap.completion.sources.CompletionSource`; each frame
-goes into each map through :mod:`pdcmap.evaluation.frame_fusion`.
+goes into each map through :mod:`pdcmap.evaluation.frame_fusion`. The tracks' maps are
+independent, so with several tracks a frame is fused for every track first and then
+integrated into the maps by a pool of threads (the mapping kernels release the GIL), each
+running its kernels on one thread: a few maps of a frame integrate at once instead of one
+map's blocks being split over the cores, which leaves most of a frame's work serial. The
+maps are the same as with one thread.
 """
 
 from __future__ import annotations
@@ -34,10 +39,12 @@ import json
 import shutil
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+import numba
 import numpy as np
 from tqdm import tqdm
 
@@ -159,6 +166,10 @@ class SequenceMapper:
         JSON-serialisable dict saved with checkpoints (curves, for instance).
     map_factory, map_loader : callable, optional
         Make an empty map / load a saved one (default: :class:`OccupancyMap`).
+    threads : int, optional
+        Maps integrated at once (each with one kernel thread); default: numba's thread
+        count (``NUMBA_NUM_THREADS``, the CPU count), at most the number of tracks. 1 =
+        one map at a time, its kernels on every thread.
     """
 
     def __init__(self, sequence: Sequence, tracks: Iterable[str], map_config: MapConfig, out_dir: str | Path,
@@ -166,7 +177,8 @@ class SequenceMapper:
                  save_every: int = 50, volume_every: int = 1, free_prob: float = FREE_PROB_EVALUATED,
                  progress: bool = True, on_step: StepHook | None = None,
                  map_factory: Callable[[], OccupancyMap] | None = None,
-                 map_loader: Callable[[Path], OccupancyMap] | None = None, fingerprint: dict | None = None):
+                 map_loader: Callable[[Path], OccupancyMap] | None = None, fingerprint: dict | None = None,
+                 threads: int | None = None):
         self.sequence = sequence
         self.tracks = list(tracks)
         if not self.tracks:
@@ -195,6 +207,9 @@ class SequenceMapper:
         self.on_step = on_step
         self.map_factory = map_factory or _default_map_factory(map_config)
         self.map_loader = map_loader or OccupancyMap.load
+        if threads is not None and (int(threads) != threads or threads < 1):
+            raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
+        self.threads = min(len(self.tracks), int(threads) if threads is not None else numba.config.NUMBA_NUM_THREADS)
         # What the maps are built from, so what a resume must find unchanged.
         self.digest_parts = ["depth", "T_WC", "timestamp"]
         if needs:
@@ -371,6 +386,7 @@ class SequenceMapper:
         if start < n:
             self.warn_if_cube_misplaced()
         t0 = time.perf_counter()
+        pool = _TrackPool(self.threads) if self.threads > 1 else None
         bar = None
         if self.progress:
             bar = tqdm(total=n, initial=start, unit="frame", desc=f"mapping {'+'.join(self.tracks)}",
@@ -387,12 +403,13 @@ class SequenceMapper:
                 if reason is not None:
                     sparse.note(i, frame, reason)
                 record_volume = self.volume_every > 0 and ((i + 1) % self.volume_every == 0 or i == n - 1)
-                for name in self.tracks:
-                    fused = fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq)
-                    t1 = time.perf_counter()
-                    integrate_fused(maps[name], fused, T, intr, self.fusion)
-                    ms = (time.perf_counter() - t1) * 1e3
-                    if record_volume:
+                # The completion source is not shared between threads: fuse first.
+                fused = {name: fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq)
+                         for name in self.tracks}
+                jobs = [(maps[name], fused[name], T, intr, self.fusion) for name in self.tracks]
+                times = pool.map(jobs) if pool is not None else [_timed_integrate(*job) for job in jobs]
+                if record_volume:
+                    for name, ms in zip(self.tracks, times):
                         records.append(FrameRecord(
                             frame=i, timestamp=float(frame.timestamp), track=name,
                             free_m3=float(maps[name].free_volume(self.free_prob)),
@@ -407,6 +424,8 @@ class SequenceMapper:
                     self.save_checkpoint(done, maps, records, extra, digests, outside.frames, sparse.frames)
             self.save_checkpoint(n, maps, records, extra, digests, outside.frames, sparse.frames)
         finally:
+            if pool is not None:
+                pool.close()
             if bar is not None:
                 bar.close()
         outside.summarise(n, f"fell outside the map cube {cube} (frames {{frames}}): their measurements are "
@@ -417,6 +436,36 @@ class SequenceMapper:
         return MapperResult(maps=maps, records=records, extra=extra, frames=n,
                             elapsed_s=time.perf_counter() - t0, resumed_from=start, frames_outside=outside.frames,
                             frames_sparse_depth=sparse.frames)
+
+
+def _timed_integrate(occupancy_map: OccupancyMap, fused, T_WC: np.ndarray, intrinsics, fusion: FusionConfig) -> float:
+    """Integrate one fused frame (:func:`integrate_fused`); returns the wall time (ms)."""
+    t1 = time.perf_counter()
+    integrate_fused(occupancy_map, fused, T_WC, intrinsics, fusion)
+    return (time.perf_counter() - t1) * 1e3
+
+
+class _TrackPool:
+    """Threads that integrate one frame into several maps at once, each running the
+    mapping kernels on one numba thread (numba's thread count is per calling thread)."""
+
+    def __init__(self, threads: int):
+        self._executor = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="pdcmap-map",
+                                            initializer=numba.set_num_threads, initargs=(1,))
+
+    def map(self, jobs: list[tuple]) -> list[float]:
+        """Run :func:`_timed_integrate` on every job; their times (ms), in order. The
+        first failure is raised after all jobs have stopped (no map is left mid-frame
+        while the caller saves)."""
+        futures = [self._executor.submit(_timed_integrate, *job) for job in jobs]
+        errors = [f.exception() for f in futures]
+        for error in errors:
+            if error is not None:
+                raise error
+        return [f.result() for f in futures]
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=True)
 
 
 def _is_number(value: Any) -> bool:

@@ -61,7 +61,7 @@ _CHILD_OFFSETS = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)
 
 # ------------------------------------------------------------------ inputs
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _prepare(depth, sigma_in, has_sigma, free_in, has_free, sensor, out):
     model, k_sigma, s_min, s_max = sensor.sigma_model_id, sensor.k_sigma, sensor.sigma_min, sensor.sigma_max
     near, far = sensor.near_plane, sensor.far_plane
@@ -148,7 +148,7 @@ def prepare_frame(depth: np.ndarray, sigma: np.ndarray | None, free_only: np.nda
 
 # ------------------------------------------------------------------ traversal
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _grow(bounds, px, py, pz, fx, fy, cx, cy):
     """Bounds (u_min, u_max, v_min, v_max) grown by the projection of a camera point."""
     iz = 1.0 / pz
@@ -157,7 +157,7 @@ def _grow(bounds, px, py, pz, fx, fy, cx, cy):
     return min(bounds[0], u), max(bounds[1], u), min(bounds[2], v), max(bounds[3], v)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _pixel_index(u, limit):
     # Nearest pixel floor(u + 0.5), clamped into [-1, limit] so huge values stay ints.
     x = u + 0.5
@@ -168,7 +168,7 @@ def _pixel_index(u, limit):
     return int(np.floor(x))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx, fy, cx, cy,
                     width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free):
     """SKIP / FREE / SPLIT for a box with camera-frame corner p and edge vectors e (m).
@@ -214,7 +214,7 @@ def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx,
                                straddle, z_lo, z_hi, near, k_tau, tau_min, tau_max, can_free)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, straddle, z_lo, z_hi, near,
                         k_tau, tau_min, tau_max, can_free):
     """Label a box by its image footprint [u_lo, u_hi] x [v_lo, v_hi] (pixel coordinates)."""
@@ -242,7 +242,7 @@ def _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, st
     return SPLIT
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def classify_aabb_nb(cx_, cy_, cz_, hx, hy, hz, fx, fy, cx, cy, width, height, pcells, pinfo, near,
                      k_tau, tau_min, tau_max, can_free):
     """:func:`classify_box_nb` for a camera-frame axis-aligned box (centre, half sizes).
@@ -323,7 +323,7 @@ def classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor,
 
 # ------------------------------------------------------------------ bulk free space
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta, ch_modes,
            ch_thr, ch_flips, nid, w_max, stack):
     """:func:`~pdcmap.mapping.octree.prune_node`, stamping the watched predicates' flips."""
@@ -333,7 +333,7 @@ def _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, li
                   nid, w_max, stack)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids):
     """:func:`apply_free`, step 1: the FREE octants' nodes and everything below them.
 
@@ -413,7 +413,7 @@ PARALLEL_MIN_FREE_BLOCKS = 1024
 PARALLEL_MIN_LOOKUPS = 8192
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _free_summaries(tree, order, ends, saturated, w_max, stack):
     """:func:`apply_free`, step 3: summaries bottom-up per octant, pruning saturated ones."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -458,7 +458,7 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
 
 # ------------------------------------------------------------------ blocks
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def scale_for_depth(z, z_thresholds, max_scale):
     """Block scale for a block centre at depth z: thresholds on z, capped."""
     s = 0
@@ -467,7 +467,7 @@ def scale_for_depth(z, z_thresholds, max_scale):
     return s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _block_centre_depth(bx, by, bz, R, t, origin, voxel_size):
     h = 4.0 * voxel_size
     wx = origin[0] + bx * 8.0 * voxel_size + h
@@ -496,7 +496,7 @@ _find_blocks_serial = njit(cache=True)(_find_blocks)
 _find_blocks_parallel = njit(cache=True, parallel=True)(_find_blocks)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new):
     """Create the blocks :func:`_find_blocks` did not find; new ones get s(z) directly."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -530,7 +530,7 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
         _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_scale, bids, nids, is_new)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _coarsen(bk_o, bk_w, b, s):
     """Scale s -> s + 1 in place: mean o and rounded mean w of observed children."""
     n = 8 >> s
@@ -559,7 +559,7 @@ def _coarsen(bk_o, bk_w, b, s):
                     bk_w[b, p] = 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _refine(bk_o, bk_w, b, s):
     """Scale s -> s - 1 in place: every child copies its parent (descending order)."""
     n = 8 >> s
@@ -573,7 +573,7 @@ def _refine(bk_o, bk_w, b, s):
         bk_w[b, q] = bk_w[b, p]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _integrate_cells(bk_o, bk_w, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
                      image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max):
     """Per-cell inverse sensor model updates of cells [i0, i1) x [j0, j1) x [k0, k1).
@@ -628,7 +628,7 @@ def _integrate_cells(bk_o, bk_w, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p0z, ce
     return cnt
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _free_cells(bk_o, bk_w, b, n, i0, j0, k0, m, l_min, w_max):
     """l_min into the m^3 cells from (i0, j0, k0)."""
     for i in range(i0, i0 + m):
@@ -641,7 +641,7 @@ def _free_cells(bk_o, bk_w, b, n, i0, j0, k0, m, l_min, w_max):
     return m * m * m
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _free_pairs(bk_o, bk_w, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
                 l_min, w_max):
     """l_min into 2 x 2 x 2-cell groups of a FRONT sub-cube whose centre pixel is valid.
@@ -668,7 +668,7 @@ def _free_pairs(bk_o, bk_w, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy,
     return cnt
 
 
-@njit(parallel=True, cache=True, fastmath=FASTMATH)
+@njit(parallel=True, cache=True, nogil=True, fastmath=FASTMATH)
 def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, voxel_size, sensor,
                      z_thresholds, hysteresis, max_scale, coarse_free, n_updates):
     """Voxel-by-voxel integration of blocks (DESIGN §3.2-3.4), parallel over blocks.
@@ -788,7 +788,7 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
         nd_u[nid, ND_UNOBS] = bk_i[b, BK_UNOBS]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords, saturated, w_max, stack):
     """Release untouched new blocks; refresh summaries bottom-up along the traversal.
 
@@ -825,7 +825,7 @@ def children_of(coords: np.ndarray) -> np.ndarray:
     return (coords[:, None, :] * 2 + _CHILD_OFFSETS[None, :, :]).reshape(-1, 3)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sort_octants(coords, codes, with_children):
     """Octants by label: FREE ones, split ones (SPLIT or FRONT, in order), which of
     those are FRONT, and the split ones' children (as :func:`children_of`, if asked)."""

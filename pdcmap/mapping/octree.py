@@ -191,19 +191,19 @@ class OctreeArrays(NamedTuple):
 # tuple: taking an array out of a tuple inside a loop costs numba a reference-count
 # round trip per iteration (hundreds of ns).
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _hash_slot(key, mask):
     h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
     h = h ^ (h >> np.uint64(31))
     return np.int64(h & np.uint64(mask))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _key(level, x, y, z, n):
     return ((np.int64(level) * n + x) * n + y) * n + z
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _hash_find(hkeys, key):
     """Slot of ``key`` in the open-addressing table ``hkeys``, or -1 if absent."""
     mask = hkeys.shape[0] - 1
@@ -217,7 +217,7 @@ def _hash_find(hkeys, key):
         h = (h + 1) & mask
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def find_node(dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Node id at (level, x, y, z) in level-cell coordinates, or -1."""
     off = linfo[level, 0]
@@ -230,7 +230,7 @@ def find_node(dense, linfo, hkeys, hvals, meta, level, x, y, z):
     return hvals[h]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def index_insert(dense, linfo, hkeys, hvals, meta, level, x, y, z, value):
     """Set the node id at (level, x, y, z) (the hash must have room: see reserve)."""
     off = linfo[level, 0]
@@ -260,7 +260,7 @@ def index_insert(dense, linfo, hkeys, hvals, meta, level, x, y, z, value):
     meta[M_HASH_LIVE] += 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def index_remove(dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Remove (level, x, y, z) from the index."""
     off = linfo[level, 0]
@@ -275,7 +275,7 @@ def index_remove(dense, linfo, hkeys, hvals, meta, level, x, y, z):
         meta[M_HASH_TOMB] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rehash(old_keys, old_vals, new_keys, new_vals):
     mask = new_keys.shape[0] - 1
     live = 0
@@ -294,19 +294,19 @@ def _rehash(old_keys, old_vals, new_keys, new_vals):
 
 # ------------------------------------------------------------------ pools
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def child_coords(x, y, z, c):
     """Coordinates of child octant ``c`` (bit 2 = x, bit 1 = y, bit 0 = z) one level down."""
     return 2 * x + ((c >> 2) & 1), 2 * y + ((c >> 1) & 1), 2 * z + (c & 1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def child_index(x, y, z):
     """Octant index of a cell within its parent."""
     return ((x & 1) << 2) | ((y & 1) << 1) | (z & 1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def mark_changed(tiles, meta, level, x, y, z):
     """Stamp the tiles (a row of :class:`Changes` ``tiles`` or ``flips``) covering the
     cube (level, x, y, z) with the current change stamp."""
@@ -331,7 +331,7 @@ def mark_changed(tiles, meta, level, x, y, z):
 BELOW, ABOVE = 0, 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def hit(o, w, mode, threshold):
     """Whether a cell (o, w) satisfies the predicate (mode, threshold): observed, and
     o < threshold (``BELOW``) or o > threshold (``ABOVE``)."""
@@ -340,7 +340,7 @@ def hit(o, w, mode, threshold):
     return o < threshold if mode == BELOW else o > threshold
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def popcount(x):
     """Number of bits set in a uint64."""
     x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
@@ -349,7 +349,7 @@ def popcount(x):
     return np.int64((x * np.uint64(0x0101010101010101)) >> np.uint64(56))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, b, flip):
     """Recompute block ``b``'s masks and counts of every watched predicate.
 
@@ -380,7 +380,7 @@ def watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flip
             mark_changed(ch_flips[p], meta, BLOCK_LEVEL, bk_i[b, BK_X], bk_i[b, BK_Y], bk_i[b, BK_Z])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def watch_node_value(ch_modes, ch_thr, ch_flips, meta, level, x, y, z, mask, o_old, w_old, o_new, w_new):
     """Stamp the flips of a node's own-region value change (o_old, w_old) -> (o_new, w_new).
 
@@ -398,7 +398,7 @@ def watch_node_value(ch_modes, ch_thr, ch_flips, meta, level, x, y, z, mask, o_o
                 mark_changed(ch_flips[p], meta, level - 1, cx, cy, cz)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def watch_prune(ch_modes, ch_thr, ch_flips, meta, level, x, y, z, mx):
     """Stamp the flips of pruning a node (every voxel of its fully observed cube takes
     o = ``mx``, its summary max): only where some voxel below ``mx`` may flip."""
@@ -407,14 +407,14 @@ def watch_prune(ch_modes, ch_thr, ch_flips, meta, level, x, y, z, mx):
             mark_changed(ch_flips[p], meta, level, x, y, z)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _watch_all_blocks(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta):
     for b in range(meta[M_BLOCKS_HW]):
         if bk_i[b, BK_NODE] >= 0:
             watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, b, False)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _pool_take(free_list, meta, m_free, m_hw, m_live):
     """A slot of a pool (nodes or blocks): the last freed one, else the next unused one.
 
@@ -431,7 +431,7 @@ def _pool_take(free_list, meta, m_free, m_hw, m_live):
     return slot
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _pool_put(free_list, meta, m_free, m_live, slot):
     """Return ``slot`` to its pool's free list (see :func:`_pool_take`)."""
     free_list[meta[m_free]] = slot
@@ -439,7 +439,7 @@ def _pool_put(free_list, meta, m_free, m_live, slot):
     meta[m_live] -= 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def new_node(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
     """A new node (not yet indexed) with value (o, w) and a uniform summary."""
     nid = _pool_take(nd_free, meta, M_NODES_FREE, M_NODES_HW, M_NODES_LIVE)
@@ -457,7 +457,7 @@ def new_node(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
     return nid
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def release_node(nd_i, nd_free, meta, nid):
     """Return a node slot to the free list (the caller removes it from the index)."""
     nd_i[nid, ND_LEVEL] = -1
@@ -465,7 +465,7 @@ def release_node(nd_i, nd_free, meta, nid):
     _pool_put(nd_free, meta, M_NODES_FREE, M_NODES_LIVE, nid)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def new_block(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
     """A new block for level-3 node ``nid``, every cell set to (o, w)."""
     bid = _pool_take(bk_free, meta, M_BLOCKS_FREE, M_BLOCKS_HW, M_BLOCKS_LIVE)
@@ -489,7 +489,7 @@ def new_block(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
     return bid
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def release_block(bk_i, bk_free, nd_i, meta, bid):
     """Detach block ``bid`` from its node and return it to the free list."""
     nid = bk_i[bid, BK_NODE]
@@ -501,7 +501,7 @@ def release_block(bk_i, bk_free, nd_i, meta, bid):
 
 # ------------------------------------------------------------------ structure
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Create the missing node at (level, x, y, z) and its missing ancestors.
 
@@ -529,7 +529,7 @@ def make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level
     return pid
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z):
     """Id of the node at (level, x, y, z), created (with missing ancestors) if needed."""
     nid = find_node(dense, linfo, hkeys, hvals, meta, level, x, y, z)
@@ -538,7 +538,7 @@ def find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, met
     return np.int64(make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level, x, y, z))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
                        hvals, meta, bx, by, bz, scale):
     """Block id at block coordinates (bx, by, bz), creating node and block if needed.
@@ -554,7 +554,7 @@ def find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_fre
     return np.int64(bid), True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def block_summary(bk_o, bk_w, bk_f, bk_i, bid):
     """Recompute a block's summary: max / min of o over its cells, any unobserved.
 
@@ -577,7 +577,7 @@ def block_summary(bk_o, bk_w, bk_f, bk_i, bid):
     bk_i[bid, BK_UNOBS] = w_lo == 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
                    meta, nid, stack):
     """Remove node ``nid``, all its descendants and their blocks from the map.
@@ -608,7 +608,7 @@ def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, d
         release_node(nd_i, nd_free, meta, n)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
                nid, w_max, stack):
     """Drop the children (or block) of ``nid``; it keeps the single value (max o, w_max).
@@ -636,7 +636,7 @@ def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense
     nd_f[nid, ND_MIN] = mx
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid, saturated):
     """Recompute a node's summary from its value, block and children.
 
@@ -684,7 +684,7 @@ def summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, ni
     return has_parts and unobs == 0 and mx <= saturated
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
             nid, saturated, w_max, stack):
     """:func:`summarise` then :func:`prune_node` if saturated free.
@@ -698,7 +698,7 @@ def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, l
                    meta, nid, w_max, stack)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
     """(o, w) at finest voxel (vx, vy, vz) inside the cube (finest level holding data)."""
     nid = find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, vx >> 3, vy >> 3, vz >> 3)
@@ -718,7 +718,7 @@ def voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, 
     return np.float32(0.0), np.uint8(0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _add_root(tree):
     """Create and index the root (level K, unobserved) of an empty octree."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -729,7 +729,7 @@ def _add_root(tree):
     index_insert(dense, linfo, hkeys, hvals, meta, k, 0, 0, 0, root)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rebuild_index(tree):
     """Re-insert every live node into a cleared index (after loading or growing)."""
     nd_i = tree.nodes.i

@@ -67,7 +67,7 @@ def pyramid_shapes(height: int, width: int) -> np.ndarray:
     return np.asarray(rows, dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _build(image, info, cells):
     h0, w0 = image.shape[0], image.shape[1]
     inf = np.float32(np.inf)
@@ -164,7 +164,7 @@ def build_pyramid(depth: np.ndarray, sigma: np.ndarray) -> DepthPyramid:
     return build_pyramid_packed(np.stack([depth, inv3], axis=-1))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def query_rect_nb(cells, info, u0, u1, v0, v1):
     """Pooled (status, z_min, z_max, sigma_max) over pixels [u0, u1] x [v0, v1].
 

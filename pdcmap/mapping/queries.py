@@ -20,7 +20,7 @@ from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NO
                                    ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def lookup_points(tree, points, origin, voxel_size, out_o, out_w):
     """(o, w) at each world point (N, 3); 0 / 0 outside the cube or where unobserved."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -43,7 +43,7 @@ def lookup_points(tree, points, origin, voxel_size, out_o, out_w):
         out_w[i] = w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _popcount8(m):
     c = 0
     for b in range(8):
@@ -51,7 +51,7 @@ def _popcount8(m):
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def volume_voxels(tree, threshold, mode):
     """Observed volume, in finest voxels, with o < threshold (mode 0) or o > threshold (1).
 
@@ -89,7 +89,7 @@ def volume_voxels(tree, threshold, mode):
     return total
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi, occupied_only):
     """Append leaf (x, y, z, e) if it touches [lo, hi) (and, with ``occupied_only``, is
     observed with o > 0); returns the new count."""
@@ -105,7 +105,7 @@ def _emit(k, fill, coords, size, log_odds, observed, x, y, z, e, o, seen, lo, hi
     return k + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi, fill, k,
                   coords, size, log_odds, observed, val, obs, uni, stack, occupied_only):
     """Leaves of one block: its cells, merged into aligned uniform cubes if ``merge``.
@@ -182,7 +182,7 @@ def _block_leaves(bk_o, bk_w, b, n, ce, x0, y0, z0, observed_only, merge, lo, hi
     return k
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _node_misses_box(nd_i, nid, lo, hi):
     """Whether node slot ``nid`` is unused or its cube misses the voxel box [lo, hi)."""
     lv = nd_i[nid, ND_LEVEL]
@@ -194,7 +194,7 @@ def _node_misses_box(nd_i, nid, lo, hi):
             or (x + 1) * e <= lo[0] or (y + 1) * e <= lo[1] or (z + 1) * e <= lo[2])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _leaf_pass(tree, observed_only, merge, lo, hi, fill, coords, size, log_odds, observed, occupied_only):
     """Count (fill=False) or write the leaves intersecting voxel box [lo, hi)."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -258,7 +258,7 @@ def leaves_arrays(tree, observed_only: bool, lo: np.ndarray, hi: np.ndarray, mer
     return coords, size, log_odds, observed
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _put_cell(fill, coords, size, log_odds, k, x, y, z, e, o):
     if fill:
         coords[k, 0], coords[k, 1], coords[k, 2] = x, y, z
@@ -267,7 +267,7 @@ def _put_cell(fill, coords, size, log_odds, k, x, y, z, e, o):
     return k + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _occupied_pass(tree, fill, coords, size, log_odds):
     """Count (fill=False) or write the observed cells with o > 0 (see occupied_leaves)."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -327,7 +327,7 @@ LEAF_X, LEAF_Y, LEAF_Z, LEAF_EDGE, LEAF_CELL = range(5)
 MAX_NODE_LEAVES = 512  # a block of 8^3 cells
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _put_leaf(out, k, x0, y0, z0, e, cell):
     out[k, LEAF_X] = x0
     out[k, LEAF_Y] = y0
@@ -336,7 +336,7 @@ def _put_leaf(out, k, x0, y0, z0, e, cell):
     out[k, LEAF_CELL] = cell
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _node_observed_leaves(nd_u, nd_i, bk_w, bk_i, nid, out):
     """Write the observed leaves that live node ``nid`` holds into ``out`` (512, 5); their count.
 
@@ -375,7 +375,7 @@ def _node_observed_leaves(nd_u, nd_i, bk_w, bk_i, nid, out):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def observed_bounds(tree):
     """(lo (3,), hi (3,)) int64 voxel box of all observed data; lo > hi when none."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -395,7 +395,7 @@ def observed_bounds(tree):
     return lo, hi
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _paint(o_grid, w_grid, lo, c0x, c0y, c0z, e, o, w):
     gx, gy, gz = o_grid.shape
     x0 = max(c0x - lo[0], 0)
@@ -411,7 +411,7 @@ def _paint(o_grid, w_grid, lo, c0x, c0y, c0z, e, o, w):
                 w_grid[a, b, c] = w
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fill_dense(tree, lo, o_grid, obs_grid):
     """Paint every observed leaf into grids whose [0, 0, 0] is voxel ``lo``."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -430,7 +430,7 @@ def fill_dense(tree, lo, o_grid, obs_grid):
                    leaves[q, LEAF_EDGE], bk_o[b, c] if c >= 0 else nd_f[nid, ND_O], True)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def max_in_box(tree, lo, hi):
     """Max o over finest voxels in [lo, hi) (voxel units, inside the cube); unobserved = 0."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -498,7 +498,7 @@ def max_in_box(tree, lo, hi):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, ax, ay, az, bx, by, bz,
                   threshold):
     """Whether every finest voxel the segment a-b (voxel units) crosses has o < threshold."""
@@ -544,7 +544,7 @@ def _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals
     return True
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def segments_free(tree, a, b, origin, voxel_size, threshold, out):
     """:func:`_segment_free` for many world-space segments a[i] -> b[i] (m)."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
@@ -559,7 +559,7 @@ def segments_free(tree, a, b, origin, voxel_size, threshold, out):
                                threshold)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
     """Where voxel (vx, vy, vz) takes its value from (as :func:`~octree.voxel_value`).
 
@@ -581,7 +581,7 @@ def _voxel_region(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz
     return top, -1, np.float32(0.0), np.uint8(0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _exit_depth(c_W, dx, dy, dz, origin, voxel_size, level, x, y, z):
     """Camera depth at which the ray c_W + z d leaves the cube (level, x, y, z)."""
     e = voxel_size * (1 << level)
@@ -596,7 +596,7 @@ def _exit_depth(c_W, dx, dy, dz, origin, voxel_size, level, x, y, z):
     return best
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def first_occupied_depth(tree, camera, rows, cols, z_max, origin, voxel_size, z_min, threshold, out):
     """Camera depth z (m) of the first voxel with o > ``threshold`` along pixel rays.
 

@@ -138,7 +138,7 @@ def sensor_params(sensor: SensorConfig, near_plane: float, far_plane: float) -> 
                         int(sensor.weight_max), float(near_plane), float(far_plane))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _clamp(x: float, lo: float, hi: float) -> float:
     """x clamped into [lo, hi] (NaN stays NaN)."""
     if x < lo:
@@ -148,19 +148,19 @@ def _clamp(x: float, lo: float, hi: float) -> float:
     return x
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def sigma_nb(z: float, model: int, k_sigma: float, sigma_min: float, sigma_max: float) -> float:
     """Scalar sigma(z); ``model`` 0 = quadratic, 1 = linear."""
     return _clamp(k_sigma * z * z if model == 0 else k_sigma * z, sigma_min, sigma_max)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def tau_nb(z: float, k_tau: float, tau_min: float, tau_max: float) -> float:
     """Scalar tau(z)."""
     return _clamp(k_tau * z, tau_min, tau_max)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def inverse_sensor_model_nb(d: float, sigma: float, tau_: float, l_min: float, l_max: float) -> float:
     """Scalar l(d); NaN-free: the caller must skip d >= tau itself."""
     if d < -3.0 * sigma:
@@ -169,7 +169,7 @@ def inverse_sensor_model_nb(d: float, sigma: float, tau_: float, l_min: float, l
     return _clamp(l_max * dd / (3.0 * sigma), l_min, l_max)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def inverse_sensor_model_inv_nb(d: float, inv3sigma: float, tau_: float, l_min: float, l_max: float) -> float:
     """:func:`inverse_sensor_model_nb` taking 1 / (3 sigma) (saves a division per voxel)."""
     if d * inv3sigma < -1.0:
@@ -178,7 +178,7 @@ def inverse_sensor_model_inv_nb(d: float, inv3sigma: float, tau_: float, l_min: 
     return _clamp(l_max * dd * inv3sigma, l_min, l_max)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def fuse_o_nb(o: float, w: int, l: float, w_max: int):
     """One fusion step on (o, w) with o = L w; returns (o_new, w_new)."""
     if w <= 0:

@@ -39,7 +39,7 @@ _NONE, _ALL = -1, -2
 
 # ------------------------------------------------------------------ counting cubes
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _node_state(nd_f, nd_u, nd_i, mode, threshold, nid, lv):
     """State of node ``nid`` (level ``lv``) over its cube: its id if it has parts there
     (children or a block), else _ALL / _NONE from its value."""
@@ -48,7 +48,7 @@ def _node_state(nd_f, nd_u, nd_i, mode, threshold, nid, lv):
     return np.int64(_ALL if hit(nd_f[nid, ND_O], nd_u[nid, ND_W], mode, threshold) else _NONE)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _cube_state(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, mode, threshold, level, x, y, z):
     """A map's state over cube (level, x, y, z): its node there, or _NONE / _ALL from the
     value of the finest node above (the cube then lies in that node's own region)."""
@@ -63,7 +63,7 @@ def _cube_state(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, mode, thresh
     return np.int64(_NONE)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _child_state(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, mode, threshold, state, lv, cx, cy, cz, c):
     """State of child octant ``c`` (at (lv - 1, cx, cy, cz)) of a cube in ``state``."""
     if state < 0:
@@ -74,7 +74,7 @@ def _child_state(nd_f, nd_u, nd_i, dense, linfo, hkeys, hvals, meta, mode, thres
     return np.int64(_ALL if hit(nd_f[state, ND_O], nd_u[state, ND_W], mode, threshold) else _NONE)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _count_cubes(a_nd_f, a_nd_u, a_nd_i, a_dense, a_linfo, a_hkeys, a_hvals, a_meta, a_masks, a_counts, a_mode,
                  a_thr, b_nd_f, b_nd_u, b_nd_i, b_dense, b_linfo, b_hkeys, b_hvals, b_meta, b_masks, b_counts,
                  b_mode, b_thr, with_b, want_b, tiles, out):

@@ -116,6 +116,40 @@ def test_completion_is_shared_between_tracks(tmp_path, room):
     assert completion.calls == len(room)
 
 
+def test_maps_integrated_on_several_threads_equal_one_thread(tmp_path, room):
+    cfg = map_config()
+    tracks = [GROUND_TRUTH, "R", "C", "RC-maxdepth", "RC"]
+    runs = {}
+    for threads in (1, 3):
+        completion = OracleCompletion(sigma=0.05, noise=0.02)
+        runs[threads] = SequenceMapper(room, tracks, cfg, tmp_path / str(threads), completion=completion,
+                                       volume_every=1, progress=False, threads=threads).run()
+        assert completion.calls == len(room)  # still one completion per frame
+    for name in tracks:
+        assert_same_map(runs[3].maps[name], runs[1].maps[name])
+    key = lambda r: (r.frame, r.track, r.free_m3, r.occupied_m3)  # noqa: E731
+    assert [key(r) for r in runs[3].records] == [key(r) for r in runs[1].records]
+
+
+def test_thread_count_is_checked_and_a_failing_map_stops_the_run(tmp_path, room):
+    cfg = map_config()
+    for bad in (0, 1.5, -2):
+        with pytest.raises(ConfigError, match="threads"):
+            SequenceMapper(room, ["R"], cfg, tmp_path, threads=bad)
+    mapper = SequenceMapper(room, [GROUND_TRUTH, "R"], cfg, tmp_path, progress=False, threads=2)
+    assert mapper.threads == 2
+    assert SequenceMapper(room, ["R"], cfg, tmp_path, threads=4).threads == 1  # one track, one map
+
+    class Broken(OccupancyMap):
+        def integrate(self, *args, **kwargs):
+            raise RuntimeError("broken map")
+
+    mapper = SequenceMapper(room, [GROUND_TRUTH, "R"], cfg, tmp_path / "b", progress=False, threads=2,
+                            map_factory=lambda: Broken(cfg))
+    with pytest.raises(RuntimeError, match="broken map"):
+        mapper.run()
+
+
 def _with_pose(seq, index, T):
     frames = [seq[i] for i in range(len(seq))]
     frames[index] = replace(frames[index], T_WC=T)
