@@ -40,6 +40,7 @@ from pdcmap.completion.methods import complete_many
 from pdcmap.completion.metrics import (
     CALIBRATION_KS,
     DELTA_NAMES,
+    OVERSHOOT_TOLERANCE,
     SPARSIFICATION_FRACTIONS,
     CompletionMetrics,
     Sparsification,
@@ -209,14 +210,15 @@ def evaluate_completion(
                 res.seconds += time.perf_counter() - t0
                 res.n_frames += len(frames)
                 for frame, (pred, sigma) in zip(frames, outputs):
-                    _add_frame(res, frame.depth, frame.depth_gt, pred, sigma, frame.hole_cause)
+                    focal = None if frame.intrinsics is None else (frame.intrinsics.fx, frame.intrinsics.fy)
+                    _add_frame(res, frame.depth, frame.depth_gt, pred, sigma, frame.hole_cause, focal)
             bar.update(len(chunk))
     names = [seq.location for seq in sequences]
     return CompletionEvaluation(results, [str(n) for n in names], len(plan), config)
 
 
 def _add_frame(res: MethodResult, raw: np.ndarray, gt: np.ndarray, pred: np.ndarray, sigma: np.ndarray,
-               hole_cause: np.ndarray | None = None) -> None:
+               hole_cause: np.ndarray | None = None, focal: tuple[float, float] | None = None) -> None:
     ssim_values = ssim_map(pred, gt)
     measured = valid_depth(raw)
     regions = {"all": None, "holes": ~measured, "valid": measured}
@@ -225,11 +227,12 @@ def _add_frame(res: MethodResult, raw: np.ndarray, gt: np.ndarray, pred: np.ndar
         regions["range_holes"] = ~measured & beyond_range
         regions["other_holes"] = ~measured & ~beyond_range
     for region, mask in regions.items():
-        res.regions[region].update(pred, gt, sigma, region=mask, ssim_values=ssim_values)
+        res.regions[region].update(pred, gt, sigma, region=mask, ssim_values=ssim_values, focal=focal)
     if res.bins:
         with np.errstate(invalid="ignore"):
             for lo, hi, acc in zip(res.depth_bins[:-1], res.depth_bins[1:], res.bins):
-                acc.update(pred, gt, sigma, region=~measured & (gt >= lo) & (gt < hi), ssim_values=ssim_values)
+                acc.update(pred, gt, sigma, region=~measured & (gt >= lo) & (gt < hi), ssim_values=ssim_values,
+                           focal=focal)
 
 
 def _fmt(value: float, scale: float = 1.0, digits: int = 3) -> str:
@@ -315,6 +318,19 @@ class CompletionEvaluation:
                 cells.append(str(m["n_pixels"]))
                 lines.append("| " + " | ".join(cells) + " |")
             lines.append("")
+        lines += ["## Overshoot: depth beyond the true surface (what a map carves wrongly)", "",
+                  f"Share of pixels completed more than {100 * OVERSHOOT_TOLERANCE:g} % beyond the true depth, the "
+                  "share still beyond it one sigma nearer (today's free-space-only margin in RC), and the volume "
+                  "between the true and the completed surface over the overshooting pixels (m³ per frame).", "",
+                  "| Method | region | overshoot % | beyond after -1σ % | m³ per frame |", "|---|---|---|---|---|"]
+        for name in self.methods:
+            for region in ("range_holes", "other_holes", "holes"):
+                m = self.metrics(name, region)
+                if m["n_pixels"] == 0 or (region == "holes" and self.metrics(name, "range_holes")["n_pixels"]):
+                    continue  # the holes row only where no hole causes split them
+                lines.append(f"| {name} | {region.replace('_', ' ')} | {_fmt(m['overshoot'], 100, 1)} | "
+                             f"{_fmt(m.get('overshoot_1sigma'), 100, 1)} | {_fmt(m['overshoot_m3_per_frame'])} |")
+        lines.append("")
         lines += ["## Uncertainty and speed", "",
                   "| Method | mean σ holes [m] | mean σ measured [m] | ratio | AUSE RMSE / random (all) | ms/frame |",
                   "|---|---|---|---|---|---|"]

@@ -24,6 +24,12 @@ Conventions (DESIGN.md §2.4), stated once so that every report can repeat them:
 - Calibration: share of pixels with ``|error| <= k sigma`` for k = 1, 2, 3 (a Gaussian
   error with the true sigma gives 68.3 / 95.4 / 99.7 %); a pixel without prediction has
   infinite sigma and so counts as covered (check ``coverage``).
+- Overshoot (what matters for mapping: a completed depth beyond the true surface carves
+  free space through it): share of pixels with ``p > (1 + 0.05) g``; with sigma also
+  the share whose one-sigma lower bound still overshoots, ``p - sigma > (1 + 0.05) g``;
+  with the camera's focal lengths the volume between the true and the predicted surface
+  over the overshooting pixels, ``sum (p^3 - g^3) / (3 fx fy)`` (m^3 per frame: the free
+  space one view would carve wrongly).
 
 Pure functions take NumPy arrays (``(H, W)`` images or flat ``(N,)`` pixel arrays);
 :class:`CompletionMetrics` pools them over the frames of a test set.
@@ -44,6 +50,8 @@ DELTA_NAMES: tuple[str, ...] = ("delta_1.05", "delta_1.10", "delta_1.25", "delta
 SPARSIFICATION_FRACTIONS: np.ndarray = np.arange(100) / 100.0
 CALIBRATION_KS: tuple[float, ...] = (1.0, 2.0, 3.0)
 GAUSSIAN_CALIBRATION: tuple[float, ...] = (0.6827, 0.9545, 0.9973)
+#: Relative depth beyond the truth from which a pixel counts as overshooting.
+OVERSHOOT_TOLERANCE = 0.05
 SSIM_WINDOW = 11
 SSIM_MAX_VAL = 1.0  # metres: the data range L of SSIM's stabilising constants
 
@@ -178,6 +186,31 @@ def ssim(
     if not m.any():
         return float("nan")
     return float(np.mean(ssim_map(pred, gt, window_size, max_val)[m], dtype=np.float64))
+
+
+def overshoot_volume(pred: np.ndarray, gt: np.ndarray, fx: float, fy: float,
+                     tolerance: float = OVERSHOOT_TOLERANCE) -> float:
+    """Volume (m^3) between the true and the predicted surface where a prediction lies
+    beyond the truth by more than ``tolerance`` (relative).
+
+    Each pixel is a frustum of solid angle 1 / (fx fy) per unit depth squared, so the
+    space between depths g < p is (p^3 - g^3) / (3 fx fy): the free space one view of the
+    prediction would carve wrongly.
+
+    Parameters
+    ----------
+    pred, gt : ndarray, (H, W) or (N,)
+        Predicted and true depth (m); pixels without a valid value in either are ignored.
+    fx, fy : float
+        Focal lengths (pixels).
+    tolerance : float
+        Relative overshoot below which a pixel is not counted.
+    """
+    p, g = np.asarray(pred, np.float64), np.asarray(gt, np.float64)
+    _check_same_shape(pred=p, gt=g)
+    with np.errstate(invalid="ignore"):
+        over = valid_depth(p) & valid_depth(g) & (p > (1.0 + tolerance) * g)
+    return float(np.sum(p[over] ** 3 - g[over] ** 3) / (3.0 * fx * fy))
 
 
 def calibration(
@@ -403,6 +436,10 @@ class CompletionMetrics:
         self._sigma_sum = 0.0
         self._sigma_count = 0
         self._calib = np.zeros(len(CALIBRATION_KS))
+        self._over = 0
+        self._over_lower = 0
+        self._over_m3 = 0.0
+        self._has_focal: bool | None = None
         self._errors: list[np.ndarray] = []
         self._sigmas: list[np.ndarray] = []
         self._stored = 0
@@ -415,6 +452,7 @@ class CompletionMetrics:
         sigma: np.ndarray | None = None,
         region: np.ndarray | None = None,
         ssim_values: np.ndarray | None = None,
+        focal: tuple[float, float] | None = None,
     ) -> int:
         """Add one frame.
 
@@ -429,6 +467,9 @@ class CompletionMetrics:
         ssim_values : ndarray, (H, W), optional
             A precomputed :func:`ssim_map` of ``pred`` and ``gt`` (saves recomputing it
             when the same frame is added to several regions).
+        focal : (fx, fy), optional
+            The frame's focal lengths (pixels), for the overshoot volume. Either every
+            frame has them or none does.
 
         Returns
         -------
@@ -441,6 +482,9 @@ class CompletionMetrics:
         if (sigma is not None) != bool(self._has_sigma) and self._has_sigma is not None:
             raise ValueError("either every frame comes with sigma or none does")
         self._has_sigma = sigma is not None
+        if (focal is not None) != bool(self._has_focal) and self._has_focal is not None:
+            raise ValueError("either every frame comes with focal lengths or none does")
+        self._has_focal = focal is not None
         self.n_frames += 1
         m = evaluation_mask(gt, region)
         n = int(m.sum())
@@ -454,6 +498,10 @@ class CompletionMetrics:
         self._n_predicted += int(predicted.sum())
         self._sum_sq += float(np.sum(err**2))
         self._sum_abs += float(np.sum(np.abs(err)))
+        over = p > (1.0 + OVERSHOOT_TOLERANCE) * g
+        self._over += int(np.count_nonzero(over))
+        if focal is not None:
+            self._over_m3 += float(np.sum(p[over] ** 3 - g[over] ** 3)) / (3.0 * focal[0] * focal[1])
         ratio = delta_ratio(p, g)
         self._delta += [np.count_nonzero(ratio < t) for t in DELTA_THRESHOLDS]
         if ssim_values is None:
@@ -467,6 +515,7 @@ class CompletionMetrics:
             self._sigma_count += int(finite.sum())
             with np.errstate(invalid="ignore"):
                 self._calib += [np.count_nonzero(np.abs(err) <= k * s) for k in CALIBRATION_KS]
+                self._over_lower += int(np.count_nonzero(p - s > (1.0 + OVERSHOOT_TOLERANCE) * g))
             self._store(err.astype(np.float32), s.astype(np.float32))
         return n
 
@@ -514,9 +563,11 @@ class CompletionMetrics:
         """The pooled metrics as a flat dictionary (NaN where undefined).
 
         Keys: ``n_frames``, ``n_pixels``, ``coverage``, ``rmse``, ``mae``, the
-        :data:`DELTA_NAMES`, ``ssim``; with sigma also ``mean_sigma``, ``ause_rmse``,
+        :data:`DELTA_NAMES`, ``ssim``, ``overshoot`` (share), ``overshoot_m3_per_frame``
+        (NaN without focal lengths); with sigma also ``mean_sigma``, ``ause_rmse``,
         ``ause_mae``, ``ause_rmse_random``, ``ause_mae_random``, ``calib_1sigma``,
-        ``calib_2sigma``, ``calib_3sigma``.
+        ``calib_2sigma``, ``calib_3sigma``, ``overshoot_1sigma`` (share whose
+        ``p - sigma`` still overshoots).
         """
         n = self.n_pixels
         nan = float("nan")
@@ -527,6 +578,9 @@ class CompletionMetrics:
         for name, count in zip(DELTA_NAMES, self._delta):
             out[name] = float(count / n) if n else nan
         out["ssim"] = self._ssim_sum / n if n else nan
+        out["overshoot"] = self._over / n if n else nan
+        out["overshoot_m3_per_frame"] = (self._over_m3 / self.n_frames if self._has_focal and self.n_frames
+                                         else nan)
         if self._has_sigma:
             out["mean_sigma"] = self._sigma_sum / self._sigma_count if self._sigma_count else nan
             sp = self.sparsification()
@@ -536,6 +590,7 @@ class CompletionMetrics:
             out["ause_mae_random"] = sp.ause_mae_random if sp else nan
             for k, count in zip(CALIBRATION_KS, self._calib):
                 out[f"calib_{k:g}sigma"] = float(count / n) if n else nan
+            out["overshoot_1sigma"] = self._over_lower / n if n else nan
         return out
 
 

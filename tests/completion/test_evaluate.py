@@ -50,6 +50,12 @@ def test_evaluate_regions_and_outputs(tmp_path, holey_sequence):
         direct.update(d, f.depth_gt, s, region=f.depth == 0)
     assert ev.metrics("ipbasic", "holes")["rmse"] == pytest.approx(direct.result()["rmse"], rel=1e-9)
     assert ev.metrics("ipbasic", "holes")["ause_mae"] == pytest.approx(direct.result()["ause_mae"], rel=1e-9)
+    # The overshoot volume uses each frame's focal lengths.
+    volume = sum(M.overshoot_volume(np.where(f.depth == 0, get_baseline("ipbasic").complete(f.rgb, f.depth)[0], 0),
+                                    np.where(f.depth == 0, f.depth_gt, 0), f.intrinsics.fx, f.intrinsics.fy)
+                 for f in frames)
+    assert volume > 0
+    assert ev.metrics("ipbasic", "holes")["overshoot_m3_per_frame"] == pytest.approx(volume / len(frames), rel=1e-9)
 
     written = ev.write(tmp_path / "out")
     assert {"results.json", "results.md", "sparsification_ipbasic_holes.png",
@@ -61,6 +67,7 @@ def test_evaluate_regions_and_outputs(tmp_path, holey_sequence):
     assert len(curves["fractions"]) == 100 and curves["rmse_oracle"][0] == pytest.approx(1.0)
     md = (tmp_path / "out" / "results.md").read_text()
     assert "## Hole pixels" in md and "| ipbasic |" in md and "AUSE RMSE" in md and "δ1.25³" in md
+    assert "## Overshoot" in md and "| noisy-gt | holes |" in md
 
 
 def test_evaluate_frame_selection_and_batches(holey_sequence):

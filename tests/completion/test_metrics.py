@@ -208,3 +208,28 @@ def test_normal_metrics_pool_defined_pixels_only():
     assert (m["within_11.25"], m["within_22.5"], m["within_30"]) == (0.25, 0.5, 0.75)
     empty = M.normal_metrics(pred, gt, np.zeros(6, bool))
     assert empty["pixels"] == 0 and np.isnan(empty["mean_deg"])
+
+
+def test_overshoot_share_lower_bound_and_volume_hand_computed():
+    gt = np.array([[2.0, 2.0, 4.0, 4.0]])
+    pred = np.array([[2.05, 3.0, 3.0, 5.0]])  # +2.5 % (not counted), +50 %, -25 %, +25 %
+    sigma = np.array([[0.1, 0.5, 0.1, 1.5]])  # 3.0 - 0.5 still beyond 2.1; 5.0 - 1.5 not beyond 4.2
+    fx, fy = 100.0, 200.0
+    # Frustum volumes of the two overshooting pixels: (p^3 - g^3) / (3 fx fy).
+    expected = ((3.0**3 - 2.0**3) + (5.0**3 - 4.0**3)) / (3 * fx * fy)
+    assert M.overshoot_volume(pred, gt, fx, fy) == pytest.approx(expected)
+    acc = M.CompletionMetrics()
+    for _ in range(2):  # two identical frames: shares unchanged, volume per frame unchanged
+        acc.update(pred, gt, sigma, focal=(fx, fy))
+    r = acc.result()
+    assert r["overshoot"] == pytest.approx(2 / 4)
+    assert r["overshoot_1sigma"] == pytest.approx(1 / 4)
+    assert r["overshoot_m3_per_frame"] == pytest.approx(expected)
+    # Without focal lengths there is no volume; mixing frames with and without is refused.
+    plain = M.CompletionMetrics()
+    plain.update(pred, gt)
+    assert np.isnan(plain.result()["overshoot_m3_per_frame"]) and "overshoot_1sigma" not in plain.result()
+    with pytest.raises(ValueError, match="focal"):
+        plain.update(pred, gt, focal=(fx, fy))
+    # A pixel left without prediction is not an overshoot (it carves nothing).
+    assert M.overshoot_volume(np.zeros_like(gt), gt, fx, fy) == 0.0
