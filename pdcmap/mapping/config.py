@@ -52,6 +52,17 @@ class SensorConfig:
         Clamp of one update l (l_min is reached 3 sigma in front of the surface).
     weight_max : int
         Cap of the per-cell observation count w (1..255).
+    free_only_cap : int
+        Updates from free-space-only pixels a cell accepts (0..254; 0, the default:
+        no bound, today's maps bit for bit). A caller marks pixels free space only
+        when their depth is not a measurement (a completion's): their errors repeat
+        from view to view, so K views of the same overshoot must not count as more
+        than K. With K > 0 each cell (and each node value of free space integrated at
+        coarse levels) counts the free-only updates it took and ignores any past K;
+        sensor pixels update it as always, and the first occupied update (l > 0)
+        from a sensor pixel to a cell holding free-only evidence restarts the cell
+        from that update and closes it to free-only pixels for good (the sensor
+        overrides). Costs one byte per cell (see :mod:`pdcmap.mapping.integrator`).
     """
 
     sigma_model: str = "quadratic"
@@ -64,6 +75,7 @@ class SensorConfig:
     log_odds_min: float = -5.015
     log_odds_max: float = 5.015
     weight_max: int = 20
+    free_only_cap: int = 0
 
     def __post_init__(self) -> None:
         if self.sigma_model not in SIGMA_MODELS:
@@ -82,6 +94,8 @@ class SensorConfig:
             )
         if not (isinstance(self.weight_max, (int, np.integer)) and 1 <= self.weight_max <= 255):
             raise ValueError(f"weight_max must be an integer in 1..255, got {self.weight_max!r}")
+        if not (isinstance(self.free_only_cap, (int, np.integer)) and 0 <= self.free_only_cap <= 254):
+            raise ValueError(f"free_only_cap must be an integer in 0..254, got {self.free_only_cap!r}")
 
     @property
     def sigma_model_id(self) -> int:

@@ -20,6 +20,22 @@ Per frame:
 5. :func:`finish_frame` drops new blocks nothing reached, then recomputes summaries
    bottom-up along the traversed octants, pruning saturated free space.
 
+**Bounded free-space-only evidence** (``SensorConfig.free_only_cap`` K > 0): every
+update from a free-space-only pixel is counted in the cell (or node value) it reaches,
+and a cell that has taken K of them takes no more; sensor pixels update as always. The
+per-cell model knows each update's pixel. The bulk paths do not, so the pyramid tells
+them which footprints hold free-only pixels (:data:`~pdcmap.mapping.pyramid.HAS_FREE_ONLY`,
+:data:`~pdcmap.mapping.pyramid.HAS_SENSOR`): a FREE octant or sub-cube over free-only
+pixels alone is integrated in bulk as counted (:data:`FREE_COUNTED`), one over sensor
+pixels alone as before, and one over both is demoted to FRONT: above blocks it is split
+(so bulk free space stops at the image borders between sensor and free-only pixels),
+inside blocks its 2^3-cell groups are counted or not by their centre pixel
+(:func:`_free_pairs`; cell by cell without coarse free-space integration). The sensor
+overrides: the first occupied update (l > 0) of a sensor pixel to a cell with free-only
+evidence restarts the cell from that update (its earlier evidence is dropped), and any
+occupied sensor update closes the cell to free-only pixels
+(:data:`~pdcmap.mapping.octree.FO_CLOSED`). With K = 0 none of this runs.
+
 With ``free_space_integration_level`` 0 the result equals the dense reference
 integrator voxel for voxel. With coarse free-space integration (>= 1, the default),
 FRONT regions (wholly in front of the surface but over a partly valid footprint, e.g.
@@ -39,9 +55,10 @@ from numba import njit, prange
 from pdcmap.mapping import octree as ot
 from pdcmap.mapping.camera import Camera, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.octree import (BK_MAX, BK_MIN, BK_NODE, BK_SCALE, BK_UNOBS, BK_X, BK_Y, BK_Z,
-                                   BLOCK_LEVEL, ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_MIN, ND_O,
-                                   ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
-from pdcmap.mapping.pyramid import FULLY_VALID, NO_DATA, build_pyramid_packed, query_rect_nb
+                                   BLOCK_LEVEL, FO_CLOSED, M_FO_CAP, ND_BLOCK, ND_FO, ND_LEVEL, ND_MASK, ND_MAX,
+                                   ND_MIN, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
+from pdcmap.mapping.pyramid import (FULLY_VALID, HAS_FREE_ONLY, HAS_SENSOR, NO_DATA, build_pyramid_packed,
+                                    query_rect_nb)
 from pdcmap.mapping.sensor_model import (SensorParams, fuse_o_nb, inverse_sensor_model_inv_nb, sensor_params,
                                          sigma_nb, tau_nb)
 
@@ -49,6 +66,8 @@ SKIP, FREE, SPLIT = 0, 1, 2
 # SPLIT, refined: entirely in front of the surface, inside the image, but over a partly
 # valid footprint (holes, speckle), so only the voxels over valid pixels get l_min.
 FRONT = 3
+# FREE over free-space-only pixels alone, with the free-only cap on: counted updates.
+FREE_COUNTED = 4
 
 # fastmath without the no-NaN / no-inf assumptions: the kernels use +-inf sentinels.
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -170,7 +189,7 @@ def _pixel_index(u, limit):
 
 @njit(cache=True, inline="always")
 def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx, fy, cx, cy,
-                    width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free):
+                    width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free, counted):
     """SKIP / FREE / SPLIT for a box with camera-frame corner p and edge vectors e (m).
 
     SKIP: no voxel centre inside can get an update (behind the camera, outside the
@@ -178,6 +197,8 @@ def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx,
     surface). FREE: every voxel centre gets l_min (in front of the surface by more than
     3.75 sigma over a fully valid footprint inside the image). FRONT: as FREE but over a
     partly valid footprint (or FREE when ``can_free`` is off). SPLIT: anything else.
+    With ``counted`` (the free-only cap on), FREE becomes FREE_COUNTED over free-only
+    pixels alone and FRONT over free-only and sensor pixels together.
     """
     z_lo = p2 + min(ex2, 0.0) + min(ey2, 0.0) + min(ez2, 0.0)
     z_hi = p2 + max(ex2, 0.0) + max(ey2, 0.0) + max(ez2, 0.0)
@@ -211,12 +232,12 @@ def classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx,
                     f = (near - qz) / (rz - qz)
                     bounds = _grow(bounds, qx + f * (rx - qx), qy + f * (ry - qy), near, fx, fy, cx, cy)
     return _classify_footprint(pcells, pinfo, bounds[0], bounds[1], bounds[2], bounds[3], width, height,
-                               straddle, z_lo, z_hi, near, k_tau, tau_min, tau_max, can_free)
+                               straddle, z_lo, z_hi, near, k_tau, tau_min, tau_max, can_free, counted)
 
 
 @njit(cache=True, inline="always")
 def _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, straddle, z_lo, z_hi, near,
-                        k_tau, tau_min, tau_max, can_free):
+                        k_tau, tau_min, tau_max, can_free, counted):
     """Label a box by its image footprint [u_lo, u_hi] x [v_lo, v_hi] (pixel coordinates)."""
     u0 = _pixel_index(u_lo, width)
     u1 = _pixel_index(u_hi, width)
@@ -229,7 +250,7 @@ def _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, st
     v0 = max(v0, 0)
     u1 = min(u1, width - 1)
     v1 = min(v1, height - 1)
-    st, zmn, zmx, smx = query_rect_nb(pcells, pinfo, u0, u1, v0, v1)
+    st, zmn, zmx, smx, flags = query_rect_nb(pcells, pinfo, u0, u1, v0, v1)
     if st == NO_DATA:
         return SKIP
     # Every voxel is at least tau(z_r) behind its pixel's surface: no update.
@@ -237,14 +258,17 @@ def _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, st
         return SKIP
     if z_hi < zmn - FREE_MARGIN * smx and inside and not straddle:
         if can_free and st == FULLY_VALID:
-            return FREE
+            if not counted or not flags & HAS_FREE_ONLY:
+                return FREE
+            if not flags & HAS_SENSOR:
+                return FREE_COUNTED
         return FRONT
     return SPLIT
 
 
 @njit(cache=True, inline="always")
 def classify_aabb_nb(cx_, cy_, cz_, hx, hy, hz, fx, fy, cx, cy, width, height, pcells, pinfo, near,
-                     k_tau, tau_min, tau_max, can_free):
+                     k_tau, tau_min, tau_max, can_free, counted):
     """:func:`classify_box_nb` for a camera-frame axis-aligned box (centre, half sizes).
 
     Cheaper than projecting eight corners: the footprint of the box clipped to
@@ -267,10 +291,10 @@ def classify_aabb_nb(cx_, cy_, cz_, hx, hy, hz, fx, fy, cx, cy, width, height, p
     v_lo = fy * y0 * (iz0 if y0 < 0.0 else iz1) + cy
     v_hi = fy * y1 * (iz0 if y1 > 0.0 else iz1) + cy
     return _classify_footprint(pcells, pinfo, u_lo, u_hi, v_lo, v_hi, width, height, straddle, z_lo, z_hi,
-                               near, k_tau, tau_min, tau_max, can_free)
+                               near, k_tau, tau_min, tau_max, can_free, counted)
 
 
-def _classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, codes):
+def _classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, counted, codes):
     """Label octants at ``level`` SKIP / FREE / SPLIT (DESIGN §3.4 step 2).
 
     Parameters
@@ -285,8 +309,10 @@ def _classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor
     sensor : SensorParams
     can_free : bool
         Whether octants of this level may be integrated as free in bulk.
+    counted : bool
+        The free-only cap is on (see :func:`classify_box_nb`).
     codes : (n,) int8
-        Output labels SKIP / FREE / SPLIT / FRONT (see :func:`classify_box_nb`).
+        Output labels SKIP / FREE / SPLIT / FRONT / FREE_COUNTED (see :func:`classify_box_nb`).
     """
     R, t = camera.R_CW, camera.t_CW
     fx, fy, cx, cy, width, height = camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height
@@ -304,7 +330,7 @@ def _classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor
         p1 = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz + t[1]
         p2 = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz + t[2]
         code = classify_box_nb(p0, p1, p2, ex0, ex1, ex2, ey0, ey1, ey2, ez0, ez1, ez2, fx, fy, cx, cy,
-                               width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free)
+                               width, height, pcells, pinfo, near, k_tau, tau_min, tau_max, can_free, counted)
         codes[i] = code
 
 
@@ -315,37 +341,40 @@ _classify_parallel = njit(cache=True, fastmath=FASTMATH, parallel=True)(_classif
 PARALLEL_MIN_OCTANTS = 4096
 
 
-def classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, codes):
+def classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, codes, counted=False):
     """Label octants SKIP / FREE / SPLIT; see :func:`_classify_octants` for arguments."""
     fn = _classify_parallel if coords.shape[0] >= PARALLEL_MIN_OCTANTS else _classify_serial
-    fn(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, codes)
+    fn(coords, level, camera, pyramid, origin, voxel_size, sensor, can_free, counted, codes)
 
 
 # ------------------------------------------------------------------ bulk free space
 
 @njit(cache=True)
-def _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta, ch_modes,
-           ch_thr, ch_flips, nid, w_max, stack):
+def _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals, meta,
+           ch_modes, ch_thr, ch_flips, nid, w_max, stack):
     """:func:`~pdcmap.mapping.octree.prune_node`, stamping the watched predicates' flips."""
     ot.watch_prune(ch_modes, ch_thr, ch_flips, meta, nd_i[nid, ND_LEVEL], nd_i[nid, ND_X], nd_i[nid, ND_Y],
                    nd_i[nid, ND_Z], nd_f[nid, ND_MAX])
-    ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
-                  nid, w_max, stack)
+    ot.prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
+                  meta, nid, w_max, stack)
 
 
 @njit(cache=True)
-def _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids):
+def _free_nodes(tree, levels, coords, counted, l_min, w_max, order, ends, bids, bcounted):
     """:func:`apply_free`, step 1: the FREE octants' nodes and everything below them.
 
-    Updates every node value met on the way (an own region) and lists, per octant, the
+    Updates every node value met on the way (an own region; for ``counted[i]`` octants
+    only values below the free-only cap, counting the update) and lists, per octant, the
     subtree's nodes (``order`` up to ``ends[i]``, breadth first) and, for all octants,
-    the blocks below (returned: their number, in ``bids``).
+    the blocks below (returned: their number, in ``bids``; ``bcounted``: their octant's
+    ``counted``).
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
     tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
+    cap = meta[M_FO_CAP]
     cnt = 0
     n_blocks = 0
     for i in range(levels.shape[0]):
@@ -363,10 +392,15 @@ def _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids):
                 bid = nd_i[m, ND_BLOCK]
                 if bid >= 0:
                     bids[n_blocks] = bid
+                    bcounted[n_blocks] = counted[i]
                     n_blocks += 1
                     continue
             mask = nd_u[m, ND_MASK]
-            if mask != 255:
+            if mask != 255 and counted[i] and nd_u[m, ND_FO] >= cap:
+                pass  # the own region has taken all the free-only evidence it may
+            elif mask != 255:
+                if counted[i]:
+                    nd_u[m, ND_FO] += 1
                 o0, w0 = nd_f[m, ND_O], nd_u[m, ND_W]
                 o, w = fuse_o_nb(o0, w0, l_min, w_max)
                 nd_f[m, ND_O] = o
@@ -385,14 +419,22 @@ def _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids):
     return n_blocks
 
 
-def _free_blocks(tree, bids, l_min, w_max):
-    """:func:`apply_free`, step 2: l_min into every cell of blocks ``bids``, their summaries."""
+def _free_blocks(tree, bids, bcounted, l_min, w_max):
+    """:func:`apply_free`, step 2: l_min into every cell of blocks ``bids`` (of blocks
+    ``bcounted``, counted, into cells below the free-only cap), their summaries."""
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    bk_c = tree.block_counts
     tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     meta = tree.meta
+    cap = meta[M_FO_CAP]
     for i in prange(bids.shape[0]):
         bid = bids[i]
         n = 8 >> bk_i[bid, BK_SCALE]
+        if bcounted[i]:
+            _free_cells(bk_o, bk_w, bk_c, bid, n, 0, 0, 0, n, l_min, w_max, cap)
+            ot.block_summary(bk_o, bk_w, bk_f, bk_i, bid)
+            ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, True)
+            continue
         for c in range(n * n * n):
             # fuse_o_nb written as selects (no branches in the loop): the same values.
             o = np.float64(bk_o[bid, c])
@@ -420,18 +462,19 @@ def _free_summaries(tree, order, ends, saturated, w_max, stack):
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
+    bk_c = tree.block_counts
     tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     begin = 0
     for i in range(ends.shape[0]):
         for j in range(ends[i] - 1, begin - 1, -1):
             m = order[j]
             if ot.summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, m, saturated):
-                _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
-                       ch_modes, ch_thr, ch_flips, m, w_max, stack)
+                _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
+                       meta, ch_modes, ch_thr, ch_flips, m, w_max, stack)
         begin = ends[i]
 
 
-def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
+def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack, counted=None):
     """Integrate octants as free in bulk: their value and everything already below.
 
     Three steps: node values and the list of blocks below (serial, it may create
@@ -446,13 +489,19 @@ def apply_free(tree, levels, coords, l_min, w_max, saturated, order, stack):
     levels : (n,) int64 ; coords : (n, 3) int32
         The FREE octants.
     order, stack : int32 scratch of node capacity.
+    counted : (n,) bool, optional
+        Octants over free-space-only pixels alone (FREE_COUNTED): counted updates.
     """
+    if counted is None:
+        counted = np.zeros(levels.shape[0], np.bool_)
     ends = np.empty(levels.shape[0], np.int64)
     bids = np.empty(tree.blocks.o.shape[0], np.int64)
-    n_blocks = _free_nodes(tree, levels, coords, l_min, w_max, order, ends, bids)
+    bcounted = np.empty(tree.blocks.o.shape[0], np.bool_)
+    n_blocks = _free_nodes(tree, levels, coords, counted, l_min, w_max, order, ends, bids, bcounted)
     bids = bids[:n_blocks]
+    bcounted = bcounted[:n_blocks]
     fn = _free_blocks_parallel if n_blocks >= PARALLEL_MIN_FREE_BLOCKS else _free_blocks_serial
-    fn(tree, bids, l_min, w_max)
+    fn(tree, bids, bcounted, l_min, w_max)
     _free_summaries(tree, order, ends, saturated, w_max, stack)
 
 
@@ -511,8 +560,8 @@ def _make_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_sca
         bx, by, bz = coords[i, 0], coords[i, 1], coords[i, 2]
         z = _block_centre_depth(bx, by, bz, R, t, origin, voxel_size)
         s = scale_for_depth(z, z_thresholds, max_scale)
-        bid, new = ot.find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo,
-                                         hkeys, hvals, meta, bx, by, bz, s)
+        bid, new = ot.find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free,
+                                         tree.block_counts, dense, linfo, hkeys, hvals, meta, bx, by, bz, s)
         if new:  # masks of the inherited value (its slot may hold an old block's)
             ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, False)
         bids[i] = bid
@@ -531,8 +580,9 @@ def allocate_blocks(tree, coords, camera, origin, voxel_size, z_thresholds, max_
 
 
 @njit(cache=True, inline="always")
-def _coarsen(bk_o, bk_w, b, s):
-    """Scale s -> s + 1 in place: mean o and rounded mean w of observed children."""
+def _coarsen(bk_o, bk_w, bk_c, b, s, counted):
+    """Scale s -> s + 1 in place: mean o and rounded mean w of observed children (with
+    ``counted``, the largest free-only count of all eight)."""
     n = 8 >> s
     m = n >> 1
     for a in range(m):
@@ -551,6 +601,13 @@ def _coarsen(bk_o, bk_w, b, s):
                                 sw += wq
                                 k += 1
                 p = (a * m + bb) * m + c
+                if counted:
+                    mc = np.uint8(0)
+                    for da in range(2):
+                        for db in range(2):
+                            for dc in range(2):
+                                mc = max(mc, bk_c[b, ((2 * a + da) * n + 2 * bb + db) * n + 2 * c + dc])
+                    bk_c[b, p] = mc
                 if k > 0:
                     bk_o[b, p] = so / k
                     bk_w[b, p] = max(1, int(np.floor(sw / k + 0.5)))
@@ -560,8 +617,9 @@ def _coarsen(bk_o, bk_w, b, s):
 
 
 @njit(cache=True, inline="always")
-def _refine(bk_o, bk_w, b, s):
-    """Scale s -> s - 1 in place: every child copies its parent (descending order)."""
+def _refine(bk_o, bk_w, bk_c, b, s, counted):
+    """Scale s -> s - 1 in place: every child copies its parent (descending order),
+    with ``counted`` its free-only count too."""
     n = 8 >> s
     f = n << 1
     for q in range(f * f * f - 1, -1, -1):
@@ -571,14 +629,18 @@ def _refine(bk_o, bk_w, b, s):
         p = ((i >> 1) * n + (j >> 1)) * n + (k >> 1)
         bk_o[b, q] = bk_o[b, p]
         bk_w[b, q] = bk_w[b, p]
+        if counted:
+            bk_c[b, q] = bk_c[b, p]
 
 
 @njit(cache=True, inline="always")
-def _integrate_cells(bk_o, bk_w, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
-                     image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max):
+def _integrate_cells(bk_o, bk_w, bk_c, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
+                     image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, cap):
     """Per-cell inverse sensor model updates of cells [i0, i1) x [j0, j1) x [k0, k1).
 
-    (p0x, p0y, p0z) is the camera-frame centre of cell (0, 0, 0) of the block.
+    (p0x, p0y, p0z) is the camera-frame centre of cell (0, 0, 0) of the block. With the
+    free-only cap ``cap`` > 0, free-only updates are counted and bounded, and occupied
+    sensor updates override (see the module docstring).
     """
     height, width = image.shape[0], image.shape[1]
     cnt = 0
@@ -621,6 +683,17 @@ def _integrate_cells(bk_o, bk_w, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p0z, ce
                     if free_only and l >= 0.0:
                         continue
                 c = base + k
+                if cap > 0:
+                    n_c = bk_c[b, c]
+                    if free_only:
+                        if n_c >= cap:  # FO_CLOSED included
+                            continue
+                        bk_c[b, c] = n_c + 1
+                    elif l > 0.0:
+                        if n_c > 0 and n_c != FO_CLOSED:  # the sensor overrides free-only evidence
+                            bk_o[b, c] = 0.0
+                            bk_w[b, c] = 0
+                        bk_c[b, c] = FO_CLOSED
                 o, w = fuse_o_nb(bk_o[b, c], bk_w[b, c], l, w_max)
                 bk_o[b, c] = o
                 bk_w[b, c] = w
@@ -629,27 +702,45 @@ def _integrate_cells(bk_o, bk_w, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p0z, ce
 
 
 @njit(cache=True, inline="always")
-def _free_cells(bk_o, bk_w, b, n, i0, j0, k0, m, l_min, w_max):
-    """l_min into the m^3 cells from (i0, j0, k0)."""
+def _free_cells(bk_o, bk_w, bk_c, b, n, i0, j0, k0, m, l_min, w_max, cap):
+    """l_min into the m^3 cells from (i0, j0, k0); with ``cap`` > 0 as counted free-only
+    updates, into cells below the cap only. Returns the number of cells updated."""
+    if cap == 0:
+        for i in range(i0, i0 + m):
+            for j in range(j0, j0 + m):
+                base = (i * n + j) * n
+                for k in range(k0, k0 + m):
+                    o, w = fuse_o_nb(bk_o[b, base + k], bk_w[b, base + k], l_min, w_max)
+                    bk_o[b, base + k] = o
+                    bk_w[b, base + k] = w
+        return m * m * m
+    cnt = 0
     for i in range(i0, i0 + m):
         for j in range(j0, j0 + m):
             base = (i * n + j) * n
             for k in range(k0, k0 + m):
+                n_c = bk_c[b, base + k]
+                if n_c >= cap:
+                    continue
+                bk_c[b, base + k] = n_c + 1
                 o, w = fuse_o_nb(bk_o[b, base + k], bk_w[b, base + k], l_min, w_max)
                 bk_o[b, base + k] = o
                 bk_w[b, base + k] = w
-    return m * m * m
+                cnt += 1
+    return cnt
 
 
 @njit(cache=True, inline="always")
-def _free_pairs(bk_o, bk_w, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
-                l_min, w_max):
+def _free_pairs(bk_o, bk_w, bk_c, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
+                l_min, w_max, cap):
     """l_min into 2 x 2 x 2-cell groups of a FRONT sub-cube whose centre pixel is valid.
 
     Coarse free-space integration (as a block at the next scale would): one projection
     per group instead of eight. FRONT guarantees that every valid pixel of the
     footprint lies more than 3.75 sigma behind the sub-cube, so a group is only ever
-    given free space, over a measured pixel next to its cells' own ones.
+    given free space, over a measured pixel next to its cells' own ones. With the
+    free-only cap ``cap`` > 0, a group whose centre pixel is free space only takes
+    counted updates.
     """
     cnt = 0
     for gi in range(i0, i0 + m, 2):
@@ -664,7 +755,8 @@ def _free_pairs(bk_o, bk_w, b, n, i0, j0, k0, m, p0x, p0y, p0z, cell, R, fx, fy,
                 vi = int(fy * y * iz + cy + 0.5)
                 if image[vi, ui, 0] <= 0.0:
                     continue
-                cnt += _free_cells(bk_o, bk_w, b, n, gi, gj, gk, 2, l_min, w_max)
+                group_cap = cap if image[vi, ui, 1] < 0.0 else 0
+                cnt += _free_cells(bk_o, bk_w, bk_c, b, n, gi, gj, gk, 2, l_min, w_max, group_cap)
     return cnt
 
 
@@ -702,8 +794,11 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
+    bk_c = tree.block_counts
     tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     meta = tree.meta
+    cap = meta[M_FO_CAP]
+    counted = cap > 0
     R, t = camera.R_CW, camera.t_CW
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     pcells, pinfo = pyramid
@@ -724,11 +819,11 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
             up = scale_for_depth(zc - hysteresis, z_thresholds, max_scale)
             down = scale_for_depth(zc + hysteresis, z_thresholds, max_scale)
             if up > s:
-                _coarsen(bk_o, bk_w, b, s)
+                _coarsen(bk_o, bk_w, bk_c, b, s, counted)
                 s += 1
                 rescaled = True
             elif down < s:
-                _refine(bk_o, bk_w, b, s)
+                _refine(bk_o, bk_w, bk_c, b, s, counted)
                 s -= 1
                 rescaled = True
             bk_i[b, BK_SCALE] = s
@@ -747,11 +842,11 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
         p0z = c0z + h * (R[2, 0] + R[2, 1] + R[2, 2])
         cnt = 0
         if coarse_free and front[ii] and n >= 2:
-            cnt = _free_pairs(bk_o, bk_w, b, n, 0, 0, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
-                              l_min, w_max)
+            cnt = _free_pairs(bk_o, bk_w, bk_c, b, n, 0, 0, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
+                              l_min, w_max, cap)
         elif n < 4:
-            cnt = _integrate_cells(bk_o, bk_w, b, n, 0, n, 0, n, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
-                                   image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max)
+            cnt = _integrate_cells(bk_o, bk_w, bk_c, b, n, 0, n, 0, n, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
+                                   image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, cap)
         else:
             m = n >> 1
             e = m * cell
@@ -763,18 +858,19 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
                 qy = c0y + fa * R[1, 0] + fb * R[1, 1] + fc * R[1, 2]
                 qz = c0z + fa * R[2, 0] + fb * R[2, 1] + fc * R[2, 2]
                 code = classify_aabb_nb(qx, qy, qz, ax * e, ay * e, az * e, fx, fy, cx, cy, width, height,
-                                        pcells, pinfo, near, k_tau, tau_min, tau_max, True)
+                                        pcells, pinfo, near, k_tau, tau_min, tau_max, True, counted)
                 if code == SKIP:
                     continue
-                if code == FREE:
-                    cnt += _free_cells(bk_o, bk_w, b, n, a * m, bb * m, c * m, m, l_min, w_max)
+                if code == FREE or code == FREE_COUNTED:
+                    cnt += _free_cells(bk_o, bk_w, bk_c, b, n, a * m, bb * m, c * m, m, l_min, w_max,
+                                       cap if code == FREE_COUNTED else 0)
                 elif code == FRONT and coarse_free:
-                    cnt += _free_pairs(bk_o, bk_w, b, n, a * m, bb * m, c * m, m, p0x, p0y, p0z, cell, R,
-                                       fx, fy, cx, cy, image, l_min, w_max)
+                    cnt += _free_pairs(bk_o, bk_w, bk_c, b, n, a * m, bb * m, c * m, m, p0x, p0y, p0z, cell, R,
+                                       fx, fy, cx, cy, image, l_min, w_max, cap)
                 else:
-                    cnt += _integrate_cells(bk_o, bk_w, b, n, a * m, a * m + m, bb * m, bb * m + m,
+                    cnt += _integrate_cells(bk_o, bk_w, bk_c, b, n, a * m, a * m + m, bb * m, bb * m + m,
                                             c * m, c * m + m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
-                                            image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max)
+                                            image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, cap)
         n_updates[ii] = cnt
         if cnt or rescaled:
             ot.mark_changed(tiles, meta, BLOCK_LEVEL, bx, by, bz)
@@ -799,14 +895,15 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
+    bk_c = tree.block_counts
     tiles, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips = tree.changes
     for i in range(bids.shape[0]):
         nid = nids[i]
         if is_new[i] and n_updates[i] == 0:
             ot.release_block(bk_i, bk_free, nd_i, meta, bids[i])  # the node's value stands for it
         elif nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= saturated:
-            _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
-                   ch_modes, ch_thr, ch_flips, nid, w_max, stack)
+            _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
+                   meta, ch_modes, ch_thr, ch_flips, nid, w_max, stack)
     for i in range(split_levels.shape[0]):
         nid = ot.find_node(dense, linfo, hkeys, hvals, meta, split_levels[i], split_coords[i, 0],
                            split_coords[i, 1], split_coords[i, 2])
@@ -814,8 +911,8 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
                                      saturated):
             # Pruning raises cells to the region's max o: a change of value.
             ot.mark_changed(tiles, meta, split_levels[i], split_coords[i, 0], split_coords[i, 1], split_coords[i, 2])
-            _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
-                   ch_modes, ch_thr, ch_flips, nid, w_max, stack)
+            _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
+                   meta, ch_modes, ch_thr, ch_flips, nid, w_max, stack)
 
 
 # ------------------------------------------------------------------ driver
@@ -827,15 +924,17 @@ def children_of(coords: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def _sort_octants(coords, codes, with_children):
-    """Octants by label: FREE ones, split ones (SPLIT or FRONT, in order), which of
-    those are FRONT, and the split ones' children (as :func:`children_of`, if asked)."""
+    """Octants by label: FREE ones (FREE or FREE_COUNTED, in order), which of those are
+    FREE_COUNTED, split ones (SPLIT or FRONT, in order), which of those are FRONT, and
+    the split ones' children (as :func:`children_of`, if asked)."""
     n = codes.shape[0]
     n_free = 0
     n_split = 0
     for i in range(n):
-        n_free += codes[i] == FREE
+        n_free += codes[i] == FREE or codes[i] == FREE_COUNTED
         n_split += codes[i] == SPLIT or codes[i] == FRONT
     free = np.empty((n_free, 3), np.int32)
+    free_counted = np.empty(n_free, np.bool_)
     split = np.empty((n_split, 3), np.int32)
     front = np.empty(n_split, np.bool_)
     children = np.empty((8 * n_split if with_children else 0, 3), np.int32)
@@ -843,8 +942,9 @@ def _sort_octants(coords, codes, with_children):
     b = 0
     for i in range(n):
         code = codes[i]
-        if code == FREE:
+        if code == FREE or code == FREE_COUNTED:
             free[a, 0], free[a, 1], free[a, 2] = coords[i, 0], coords[i, 1], coords[i, 2]
+            free_counted[a] = code == FREE_COUNTED
             a += 1
         elif code == SPLIT or code == FRONT:
             x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
@@ -856,7 +956,7 @@ def _sort_octants(coords, codes, with_children):
                     children[8 * b + c, 1] = 2 * y + ((c >> 1) & 1)
                     children[8 * b + c, 2] = 2 * z + (c & 1)
             b += 1
-    return free, split, front, children
+    return free, free_counted, split, front, children
 
 
 def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr):
@@ -873,6 +973,7 @@ def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr)
     Returns
     -------
     free_levels : (n,) int64 ; free_coords : (n, 3) int32
+    free_counted : (n,) bool (those octants lie over free-space-only pixels alone)
     voxel_coords : (m, 3) int32 (blocks to integrate voxel by voxel)
     voxel_front : (m,) bool (those blocks lie wholly in front of the surface)
     split_levels : (p,) int64 ; split_coords : (p, 3) int32 (ascending level)
@@ -880,18 +981,21 @@ def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr)
     origin = config.origin_m
     bulk_min = config.bulk_free_min_level
     work = np.zeros((1, 3), np.int32)
-    free_l, free_c, split_l, split_c = [], [], [], []
+    counted = tree.free_only_cap > 0
+    free_l, free_c, free_k, split_l, split_c = [], [], [], [], []
     voxel = np.zeros((0, 3), np.int32)
     front = np.zeros(0, np.bool_)
     for level in range(tree.levels, BLOCK_LEVEL - 1, -1):
         if work.shape[0] == 0:
             break
         codes = np.empty(work.shape[0], np.int8)
-        classify_octants(work, level, camera, pyr, origin, config.voxel_size, sensor, level >= bulk_min, codes)
-        f, s, front, children = _sort_octants(work, codes, level > BLOCK_LEVEL)
+        classify_octants(work, level, camera, pyr, origin, config.voxel_size, sensor, level >= bulk_min, codes,
+                         counted)
+        f, fk, s, front, children = _sort_octants(work, codes, level > BLOCK_LEVEL)
         if f.shape[0]:
             free_l.append(np.full(f.shape[0], level, np.int64))
             free_c.append(f)
+            free_k.append(fk)
         if level > BLOCK_LEVEL:
             split_l.append(np.full(s.shape[0], level, np.int64))
             split_c.append(s)
@@ -902,8 +1006,9 @@ def traverse(tree: ot.Octree, config, camera: Camera, sensor: SensorParams, pyr)
     def cat(parts, shape, dtype):
         return np.concatenate(parts) if parts else np.zeros(shape, dtype)
 
-    return (cat(free_l, (0,), np.int64), cat(free_c, (0, 3), np.int32), np.ascontiguousarray(voxel), front,
-            cat(split_l[::-1], (0,), np.int64), cat(split_c[::-1], (0, 3), np.int32))
+    return (cat(free_l, (0,), np.int64), cat(free_c, (0, 3), np.int32), cat(free_k, (0,), np.bool_),
+            np.ascontiguousarray(voxel), front, cat(split_l[::-1], (0,), np.int64),
+            cat(split_c[::-1], (0, 3), np.int32))
 
 
 class _Stopwatch:
@@ -949,7 +1054,7 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
     camera = Camera.from_pose(R_CW, t_CW, intr, width, height)
     pyr = build_pyramid_packed(image)
     clock.lap("prepare")
-    free_l, free_c, voxel_c, voxel_front, split_l, split_c = traverse(tree, config, camera, sensor, pyr)
+    free_l, free_c, free_k, voxel_c, voxel_front, split_l, split_c = traverse(tree, config, camera, sensor, pyr)
     clock.lap("traverse")
     n_voxel = voxel_c.shape[0]
     tree.reserve(free_l.shape[0] + n_voxel + split_l.shape[0], n_voxel)
@@ -960,7 +1065,7 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
     sat = float(config.saturated_free_log_odds)
     origin = config.origin_m
     if free_l.shape[0]:
-        apply_free(arrays, free_l, free_c, sensor.log_odds_min, w_max, sat, scratch_a, scratch_b)
+        apply_free(arrays, free_l, free_c, sensor.log_odds_min, w_max, sat, scratch_a, scratch_b, free_k)
     clock.lap("bulk_free")
     bids = np.empty(n_voxel, np.int64)
     nids = np.empty(n_voxel, np.int64)

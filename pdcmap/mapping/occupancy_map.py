@@ -31,7 +31,9 @@ from pdcmap.mapping.sensor_model import probability_to_log_odds
 from pdcmap.mapping.volumes import ABOVE, BELOW, VolumeCounter
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
-STATE_VERSION = 1
+STATE_VERSION = 2
+#: Versions :meth:`OccupancyMap.from_state_dict` reads (1: before free-only counts; they load as 0).
+READABLE_STATE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -97,7 +99,7 @@ class OccupancyMap:
 
     def __init__(self, config: MapConfig | None = None):
         self.config = config if config is not None else MapConfig()
-        self._tree = Octree(self.config.size_voxels)
+        self._tree = Octree(self.config.size_voxels, free_only_cap=self.config.sensor.free_only_cap)
         self._volume_counters: dict[tuple[int, float], VolumeCounter] = {}
         self.frames_integrated = 0
         self.last_stats: dict = {}
@@ -430,7 +432,7 @@ class OccupancyMap:
         """
         if state.get("format") != STATE_FORMAT:
             raise ValueError(f"not an OccupancyMap state (format {state.get('format')!r})")
-        if int(state.get("version", -1)) != STATE_VERSION:
+        if int(state.get("version", -1)) not in READABLE_STATE_VERSIONS:
             raise ValueError(f"unsupported OccupancyMap state version {state.get('version')!r}")
         try:
             config = from_dict(MapConfig, json.loads(str(state["config"])), where="config")
@@ -444,8 +446,10 @@ class OccupancyMap:
             if f"tree.{key}" not in state:
                 raise ValueError(f"map state lacks tree.{key}")
             arrays[key] = np.asarray(state[f"tree.{key}"])
+        if "tree.block_c" in state:  # the free-only counts (version 2, free_only_cap > 0)
+            arrays["block_c"] = np.asarray(state["tree.block_c"])
         m = cls(config)
-        m._tree = Octree.from_export(config.size_voxels, arrays)
+        m._tree = Octree.from_export(config.size_voxels, arrays, free_only_cap=config.sensor.free_only_cap)
         m.frames_integrated = int(state["frames_integrated"])
         return m
 

@@ -17,6 +17,14 @@ A newly created node or block inherits the value of the finest node above it, so
 creating structure never changes the map. Cells store o = L w and the count w (uint8);
 w = 0 means unobserved, and then o = 0.
 
+With a free-space-only cap K > 0 (``SensorConfig.free_only_cap``, kept in ``meta``),
+every cell and node value also keeps a uint8 **free-only count**: how many updates it
+took from free-space-only pixels (at most K; :data:`FO_CLOSED` once the sensor has
+given it occupied evidence, see :mod:`~pdcmap.mapping.integrator`). New nodes and
+blocks inherit it with the value, a coarsened cell takes the maximum of its children,
+a pruned node the maximum over what it replaces. With K = 0 the counts are never
+written (their pages are never committed) nor saved.
+
 Everything lives in flat NumPy arrays, handed to the numba kernels as one
 :class:`OctreeArrays` (the :class:`Nodes`, the :class:`Blocks`, the :class:`Index`, the
 counters ``meta`` and the change stamps :class:`Changes`; see :meth:`Octree.arrays`). Nodes are found through a per-level
@@ -40,7 +48,7 @@ BLOCK_CELLS = 512
 
 # Column indices of the node arrays.
 ND_O, ND_MAX, ND_MIN = 0, 1, 2  # nd_f (float32)
-ND_W, ND_UNOBS, ND_MASK = 0, 1, 2  # nd_u (uint8)
+ND_W, ND_UNOBS, ND_MASK, ND_FO = 0, 1, 2, 3  # nd_u (uint8)
 ND_LEVEL, ND_X, ND_Y, ND_Z, ND_BLOCK = 0, 1, 2, 3, 4  # nd_i (int32); level -1 = free slot
 # Column indices of the block arrays.
 BK_MAX, BK_MIN = 0, 1  # bk_f (float32)
@@ -50,7 +58,14 @@ M_N, M_K, M_NODES_HW, M_NODES_FREE, M_BLOCKS_HW, M_BLOCKS_FREE, M_HASH_LIVE, M_H
 M_NODES_LIVE, M_BLOCKS_LIVE = 8, 9
 # The change stamp (incremented by every integration) and the tile level (see Changes).
 M_STAMP, M_TILE_LEVEL = 10, 11
+# The free-space-only cap K (0: off, counts unused).
+M_FO_CAP = 12
 META_SIZE = 16
+
+#: Free-only count of a cell the sensor has seen occupied: no free-only update ever again.
+FO_CLOSED = 255
+#: Largest free-space-only cap (below FO_CLOSED).
+FO_CAP_MAX = 254
 
 #: Level of the change tiles: aligned cubes of 2^TILE_LEVEL voxels (16, 2^3 blocks).
 TILE_LEVEL = 4
@@ -70,9 +85,10 @@ class Nodes(NamedTuple):
     f : (n, 3) float32
         Columns ``ND_O`` (the own region's o), ``ND_MAX``, ``ND_MIN`` (max and min o
         over the node's whole cube).
-    u : (n, 3) uint8
+    u : (n, 4) uint8
         Columns ``ND_W`` (the own region's w), ``ND_UNOBS`` (any part of the cube
-        unobserved), ``ND_MASK`` (bit c: child octant c exists).
+        unobserved), ``ND_MASK`` (bit c: child octant c exists), ``ND_FO`` (the own
+        region's free-only count; 0 unless the cap is on).
     i : (n, 5) int32
         Columns ``ND_LEVEL`` (-1: free slot), ``ND_X``, ``ND_Y``, ``ND_Z`` (in cells of
         the node's level), ``ND_BLOCK`` (block id, -1: none).
@@ -167,7 +183,9 @@ class OctreeArrays(NamedTuple):
     """All arrays of one octree, as the compiled kernels take them.
 
     ``meta`` (``META_SIZE`` int64) holds the cube (``M_N`` voxels, ``M_K`` levels),
-    the pools' and hash's counters and the change stamp (the other ``M_*`` entries).
+    the pools' and hash's counters, the change stamp and the free-only cap (the other
+    ``M_*`` entries). ``block_counts`` (b, 512) uint8 are the free-only counts of the
+    block cells (laid out as ``Blocks.o``; only written when the cap is on).
     """
 
     nodes: Nodes
@@ -175,6 +193,7 @@ class OctreeArrays(NamedTuple):
     index: Index
     meta: np.ndarray
     changes: Changes
+    block_counts: np.ndarray
 
 
 # ------------------------------------------------------------------ the index
@@ -446,6 +465,7 @@ def new_node(nd_f, nd_u, nd_i, nd_free, meta, level, x, y, z, o, w):
     nd_f[nid, ND_O] = o
     nd_u[nid, ND_W] = w
     nd_u[nid, ND_MASK] = 0
+    nd_u[nid, ND_FO] = 0
     nd_f[nid, ND_MAX] = o  # unobserved space holds o = 0
     nd_f[nid, ND_MIN] = o
     nd_u[nid, ND_UNOBS] = w == 0
@@ -466,8 +486,9 @@ def release_node(nd_i, nd_free, meta, nid):
 
 
 @njit(cache=True, inline="always")
-def new_block(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
-    """A new block for level-3 node ``nid``, every cell set to (o, w)."""
+def new_block(bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, nd_i, meta, nid, scale, o, w, count):
+    """A new block for level-3 node ``nid``, every cell set to (o, w) and free-only
+    count ``count`` (written only when the cap is on)."""
     bid = _pool_take(bk_free, meta, M_BLOCKS_FREE, M_BLOCKS_HW, M_BLOCKS_LIVE)
     n = 8 >> scale
     m = n * n * n
@@ -477,6 +498,9 @@ def new_block(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, o, w):
     for c in range(m, BLOCK_CELLS):
         bk_o[bid, c] = 0.0
         bk_w[bid, c] = 0
+    if meta[M_FO_CAP] > 0:
+        for c in range(BLOCK_CELLS):
+            bk_c[bid, c] = count if c < m else 0
     bk_i[bid, BK_X] = nd_i[nid, ND_X]
     bk_i[bid, BK_Y] = nd_i[nid, ND_Y]
     bk_i[bid, BK_Z] = nd_i[nid, ND_Z]
@@ -519,10 +543,12 @@ def make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, meta, level
         a += 1
     o = nd_f[pid, ND_O]
     w = nd_u[pid, ND_W]
+    count = nd_u[pid, ND_FO]
     for lv in range(a - 1, level - 1, -1):
         sh = lv - level
         cx, cy, cz = x >> sh, y >> sh, z >> sh
         cid = new_node(nd_f, nd_u, nd_i, nd_free, meta, lv, cx, cy, cz, o, w)
+        nd_u[cid, ND_FO] = count
         index_insert(dense, linfo, hkeys, hvals, meta, lv, cx, cy, cz, cid)
         nd_u[pid, ND_MASK] |= np.uint8(1 << child_index(cx, cy, cz))
         pid = cid
@@ -539,7 +565,7 @@ def find_or_make_node(nd_f, nd_u, nd_i, nd_free, dense, linfo, hkeys, hvals, met
 
 
 @njit(cache=True)
-def find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
+def find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys,
                        hvals, meta, bx, by, bz, scale):
     """Block id at block coordinates (bx, by, bz), creating node and block if needed.
 
@@ -550,7 +576,8 @@ def find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_fre
     bid = nd_i[nid, ND_BLOCK]
     if bid >= 0:
         return np.int64(bid), False
-    bid = new_block(bk_o, bk_w, bk_f, bk_i, bk_free, nd_i, meta, nid, scale, nd_f[nid, ND_O], nd_u[nid, ND_W])
+    bid = new_block(bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, nd_i, meta, nid, scale, nd_f[nid, ND_O],
+                    nd_u[nid, ND_W], nd_u[nid, ND_FO])
     return np.int64(bid), True
 
 
@@ -578,12 +605,15 @@ def block_summary(bk_o, bk_w, bk_f, bk_i, bid):
 
 
 @njit(cache=True)
-def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
+def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
                    meta, nid, stack):
     """Remove node ``nid``, all its descendants and their blocks from the map.
 
     The caller clears the parent's mask bit. ``stack`` is int32 scratch of node capacity.
+    Returns the largest free-only count removed (0 when the cap is off).
     """
+    counted = meta[M_FO_CAP] > 0
+    count = np.uint8(0)
     top = 0
     stack[top] = nid
     top += 1
@@ -592,8 +622,12 @@ def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, d
         n = stack[top]
         lv = nd_i[n, ND_LEVEL]
         x, y, z = nd_i[n, ND_X], nd_i[n, ND_Y], nd_i[n, ND_Z]
+        if counted:
+            count = max(count, nd_u[n, ND_FO])
         if lv == BLOCK_LEVEL:
             if nd_i[n, ND_BLOCK] >= 0:
+                if counted:
+                    count = max(count, block_max_count(bk_c, bk_i, nd_i[n, ND_BLOCK]))
                 release_block(bk_i, bk_free, nd_i, meta, nd_i[n, ND_BLOCK])
         else:
             mask = nd_u[n, ND_MASK]
@@ -606,20 +640,35 @@ def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, d
                         top += 1
         index_remove(dense, linfo, hkeys, hvals, meta, lv, x, y, z)
         release_node(nd_i, nd_free, meta, n)
+    return count
+
+
+@njit(cache=True, inline="always")
+def block_max_count(bk_c, bk_i, bid):
+    """The largest free-only count of block ``bid``'s cells."""
+    n = 8 >> bk_i[bid, BK_SCALE]
+    count = np.uint8(0)
+    for c in range(n * n * n):
+        count = max(count, bk_c[bid, c])
+    return count
 
 
 @njit(cache=True)
-def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals, meta,
                nid, w_max, stack):
-    """Drop the children (or block) of ``nid``; it keeps the single value (max o, w_max).
+    """Drop the children (or block) of ``nid``; it keeps the single value (max o, w_max)
+    and the largest free-only count of what it replaces.
 
     Out of line on purpose: it is rare, and keeping it out of the callers' loops keeps
     those loops light.
     """
     mx = nd_f[nid, ND_MAX]
     lv = nd_i[nid, ND_LEVEL]
+    count = nd_u[nid, ND_FO]
     if lv == BLOCK_LEVEL:
         if nd_i[nid, ND_BLOCK] >= 0:
+            if meta[M_FO_CAP] > 0:
+                count = max(count, block_max_count(bk_c, bk_i, nd_i[nid, ND_BLOCK]))
             release_block(bk_i, bk_free, nd_i, meta, nd_i[nid, ND_BLOCK])
     else:
         mask = nd_u[nid, ND_MASK]
@@ -628,11 +677,12 @@ def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense
             if mask & (1 << c):
                 cx, cy, cz = child_coords(x, y, z, c)
                 cid = find_node(dense, linfo, hkeys, hvals, meta, lv - 1, cx, cy, cz)
-                remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo,
-                               hkeys, hvals, meta, cid, stack)
+                count = max(count, remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free,
+                                                  bk_c, dense, linfo, hkeys, hvals, meta, cid, stack))
         nd_u[nid, ND_MASK] = 0
     nd_f[nid, ND_O] = mx
     nd_u[nid, ND_W] = w_max
+    nd_u[nid, ND_FO] = count
     nd_f[nid, ND_MIN] = mx
 
 
@@ -685,7 +735,7 @@ def summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, ni
 
 
 @njit(cache=True, inline="always")
-def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, meta,
+def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals, meta,
             nid, saturated, w_max, stack):
     """:func:`summarise` then :func:`prune_node` if saturated free.
 
@@ -694,7 +744,7 @@ def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, l
     part of it becomes more free.
     """
     if summarise(nd_f, nd_u, nd_i, bk_f, bk_i, dense, linfo, hkeys, hvals, meta, nid, saturated):
-        prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals,
+        prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
                    meta, nid, w_max, stack)
 
 
@@ -765,12 +815,19 @@ class Octree:
         Edge of the cube in finest voxels (a power of two, >= 16).
     node_capacity, block_capacity : int
         Initial pool sizes (they grow as needed).
+    free_only_cap : int
+        Free-space-only updates a cell accepts (0: no limit, counts unused; at most
+        :data:`FO_CAP_MAX`).
     """
 
-    def __init__(self, size_voxels: int, node_capacity: int = 4096, block_capacity: int = 1024):
+    def __init__(self, size_voxels: int, node_capacity: int = 4096, block_capacity: int = 1024,
+                 free_only_cap: int = 0):
         k = int(size_voxels).bit_length() - 1
         if size_voxels != (1 << k) or k < 4:
             raise ValueError(f"size_voxels must be a power of two >= 16, got {size_voxels}")
+        if not 0 <= int(free_only_cap) <= FO_CAP_MAX:
+            raise ValueError(f"free_only_cap must be in 0..{FO_CAP_MAX}, got {free_only_cap}")
+        self.free_only_cap = int(free_only_cap)
         self.size_voxels = int(size_voxels)
         self.levels = k
         self.linfo, n_dense = _level_table(k)
@@ -782,6 +839,7 @@ class Octree:
         self.meta = np.zeros(META_SIZE, dtype=np.int64)
         self.meta[M_N] = self.size_voxels
         self.meta[M_K] = k
+        self.meta[M_FO_CAP] = self.free_only_cap
         # Tiles of 2^4 voxels (2^3 blocks), at most 128^3 of them.
         self.tile_level = min(k, max(TILE_LEVEL, k - 7))
         self.meta[M_TILE_LEVEL] = self.tile_level
@@ -799,7 +857,7 @@ class Octree:
     # -- pools ---------------------------------------------------------------
     def _alloc_nodes(self, cap: int, old: "tuple | None" = None) -> None:
         nd_f = np.zeros((cap, 3), np.float32)
-        nd_u = np.zeros((cap, 3), np.uint8)
+        nd_u = np.zeros((cap, 4), np.uint8)
         nd_i = np.full((cap, 5), -1, np.int32)
         nd_free = np.zeros(cap, np.int32)
         if old is not None:
@@ -813,10 +871,14 @@ class Octree:
         bk_f = np.zeros((cap, 2), np.float32)
         bk_i = np.full((cap, 6), -1, np.int32)
         bk_free = np.zeros(cap, np.int32)
+        bk_c = np.zeros((cap, BLOCK_CELLS), np.uint8)  # pages stay uncommitted with the cap off
         if old is not None:
             n = old[0].shape[0]
-            bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n] = old
+            bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n] = old[:5]
+            if self.free_only_cap:
+                bk_c[:n] = old[5]
         self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free = bk_o, bk_w, bk_f, bk_i, bk_free
+        self.bk_c = bk_c
         if hasattr(self, "watch_masks"):
             self._grow_watch(cap)
 
@@ -831,8 +893,8 @@ class Octree:
         need = int(meta[M_BLOCKS_HW]) + max(0, n_blocks - int(meta[M_BLOCKS_FREE]))
         cap = self.bk_o.shape[0]
         if need > cap:
-            old = (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free)
-            self.bk_o = self.bk_w = None  # let the old pool go as early as possible
+            old = (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free, self.bk_c)
+            self.bk_o = self.bk_w = self.bk_c = None  # let the old pool go as early as possible
             self._alloc_blocks(max(need, 2 * cap), old)
             del old
         if self.hashed:
@@ -855,7 +917,7 @@ class Octree:
                             Blocks(self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free),
                             Index(self.dense, self.linfo, self.hkeys, self.hvals), self.meta,
                             Changes(self.tile_stamp, self.watch_modes, self.watch_thresholds, self.watch_masks,
-                                    self.watch_counts, self.watch_flips))
+                                    self.watch_counts, self.watch_flips), self.bk_c)
 
     # -- changes ---------------------------------------------------------------
     @property
@@ -930,12 +992,13 @@ class Octree:
 
     def nbytes(self, live: bool = False) -> int:
         """Bytes held by the pools and index (``live``: only live nodes and blocks)."""
+        counts = (self.bk_c,) if self.free_only_cap else ()  # with the cap off never written
         if not live:
-            nodes, blocks, index, meta, changes = self.arrays()
-            return sum(a.nbytes for a in (*nodes, *blocks, *index, meta, *changes))
+            nodes, blocks, index, meta, changes, _ = self.arrays()
+            return sum(a.nbytes for a in (*nodes, *blocks, *index, meta, *changes, *counts))
         per_node = sum(a.itemsize * (a.size // a.shape[0]) for a in (self.nd_f, self.nd_u, self.nd_i, self.nd_free))
         per_block = sum(a.itemsize * (a.size // a.shape[0])
-                        for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free))
+                        for a in (self.bk_o, self.bk_w, self.bk_f, self.bk_i, self.bk_free, *counts))
         per_block += self.watch_modes.shape[0] * (8 * 8 + 8)
         index = (self.dense.nbytes + self.hkeys.nbytes + self.hvals.nbytes + self.tile_stamp.nbytes
                  + self.watch_flips.nbytes)
@@ -946,11 +1009,12 @@ class Octree:
         """Live nodes and blocks in a canonical order, with unused cells zeroed.
 
         Nodes are sorted by (level, x, y, z), blocks by their node's order, so two
-        octrees holding the same map export identical arrays. With ``band_blocks``, the
-        cell arrays ``block_o`` and ``block_w`` come as :class:`~pdcmap.mapping.io.RowChunks`
-        of that many blocks per band (for saving a large map without copying all its
-        cells at once); their bands are gathered from the pools when written, so the
-        octree must not change before then.
+        octrees holding the same map export identical arrays. With the free-only cap on,
+        ``block_c`` holds the cells' free-only counts (node counts are in ``node_u``).
+        With ``band_blocks``, the cell arrays ``block_o``, ``block_w`` (and ``block_c``)
+        come as :class:`~pdcmap.mapping.io.RowChunks` of that many blocks per band (for
+        saving a large map without copying all its cells at once); their bands are
+        gathered from the pools when written, so the octree must not change before then.
         """
         nodes = self.live_node_ids()
         ni = self.nd_i[nodes]
@@ -965,35 +1029,30 @@ class Octree:
         bk_i = self.bk_i[blocks]
         bk_i[:, BK_NODE] = np.flatnonzero(has_block).astype(np.int32)
         ni[:, ND_BLOCK] = new_block_id
+        scale = bk_i[:, BK_SCALE].copy()
+        pools = {"block_o": self.bk_o, "block_w": self.bk_w}
+        if self.free_only_cap:
+            pools["block_c"] = self.bk_c
         if band_blocks is None:
-            bk_o, bk_w = _block_cells(self.bk_o, self.bk_w, blocks, bk_i[:, BK_SCALE])
+            cells = {key: _block_cells(pool, blocks, scale) for key, pool in pools.items()}
         else:
-            bk_o, bk_w = self._cell_bands(blocks, bk_i[:, BK_SCALE].copy(), max(1, int(band_blocks)))
+            cells = {key: _cell_bands(pool, blocks, scale, max(1, int(band_blocks))) for key, pool in pools.items()}
         return {
             "node_f": self.nd_f[nodes],
             "node_u": self.nd_u[nodes],
             "node_i": ni,
-            "block_o": bk_o,
-            "block_w": bk_w,
+            **cells,
             "block_f": self.bk_f[blocks],
             "block_i": bk_i,
         }
 
-    def _cell_bands(self, blocks: np.ndarray, scale: np.ndarray, band: int) -> tuple[RowChunks, RowChunks]:
-        """``block_o`` and ``block_w`` of :meth:`export` as bands of ``band`` blocks."""
-        def bands(which: int):
-            for start in range(0, blocks.shape[0], band):
-                rows = slice(start, start + band)
-                yield _block_cells(self.bk_o if which == 0 else None, self.bk_w if which == 1 else None,
-                                   blocks[rows], scale[rows])[which]
-
-        shape = (int(blocks.shape[0]), BLOCK_CELLS)
-        return (RowChunks(self.bk_o.dtype, shape, lambda: bands(0)),
-                RowChunks(self.bk_w.dtype, shape, lambda: bands(1)))
-
     @classmethod
-    def from_export(cls, size_voxels: int, d: dict[str, np.ndarray]) -> "Octree":
-        """Rebuild an octree from :meth:`export` arrays (validated)."""
+    def from_export(cls, size_voxels: int, d: dict[str, np.ndarray], free_only_cap: int = 0) -> "Octree":
+        """Rebuild an octree from :meth:`export` arrays (validated).
+
+        Arrays without free-only counts (an older map file: ``node_u`` of three
+        columns, no ``block_c``) load with every count 0.
+        """
         node_f = np.ascontiguousarray(d["node_f"], np.float32)
         node_u = np.ascontiguousarray(d["node_u"], np.uint8)
         node_i = np.ascontiguousarray(d["node_i"], np.int32)
@@ -1002,11 +1061,16 @@ class Octree:
         block_f = np.ascontiguousarray(d["block_f"], np.float32)
         block_i = np.ascontiguousarray(d["block_i"], np.int32)
         nn, nb = node_f.shape[0], block_o.shape[0]
-        tree = cls(size_voxels, node_capacity=nn + 16, block_capacity=nb + 16)
+        if node_u.ndim == 2 and node_u.shape[1] == 3:
+            node_u = np.concatenate([node_u, np.zeros((nn, 1), np.uint8)], axis=1)
+        block_c = d.get("block_c")
+        block_c = (np.zeros((nb, BLOCK_CELLS), np.uint8) if block_c is None
+                   else np.ascontiguousarray(block_c, np.uint8))
+        tree = cls(size_voxels, node_capacity=nn + 16, block_capacity=nb + 16, free_only_cap=free_only_cap)
         k = tree.levels
-        if (node_f.shape != (nn, 3) or node_u.shape != (nn, 3) or node_i.shape != (nn, 5)
+        if (node_f.shape != (nn, 3) or node_u.shape != (nn, 4) or node_i.shape != (nn, 5)
                 or block_o.shape != (nb, BLOCK_CELLS) or block_w.shape != (nb, BLOCK_CELLS)
-                or block_f.shape != (nb, 2) or block_i.shape != (nb, 6)):
+                or block_c.shape != (nb, BLOCK_CELLS) or block_f.shape != (nb, 2) or block_i.shape != (nb, 6)):
             raise ValueError("octree arrays have inconsistent shapes")
         lv = node_i[:, ND_LEVEL]
         if nn == 0 or lv.min() < BLOCK_LEVEL or lv.max() > k or int((lv == k).sum()) != 1:
@@ -1029,6 +1093,10 @@ class Octree:
         tree.nd_f[:nn], tree.nd_u[:nn], tree.nd_i[:nn] = node_f, node_u, node_i
         tree.nd_i[nn:] = -1
         tree.bk_o[:nb], tree.bk_w[:nb], tree.bk_f[:nb], tree.bk_i[:nb] = block_o, block_w, block_f, block_i
+        if tree.free_only_cap:
+            tree.bk_c[:nb] = block_c
+        elif node_u[:, ND_FO].any() or block_c.any():
+            raise ValueError("octree arrays hold free-only counts but the map's free_only_cap is 0")
         tree.bk_i[nb:] = -1
         m = tree.meta
         m[M_NODES_HW] = m[M_NODES_LIVE] = nn
@@ -1038,18 +1106,22 @@ class Octree:
         return tree
 
 
-def _block_cells(bk_o: np.ndarray | None, bk_w: np.ndarray | None, blocks: np.ndarray,
-                 scale: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Copies of the cell rows ``blocks`` of the pools (either may be None), with the cells
-    past a coarse block's ``(8 >> s)^3`` zeroed (they are unused)."""
-    out_o = None if bk_o is None else bk_o[blocks]  # fancy indexing: already copies
-    out_w = None if bk_w is None else bk_w[blocks]
+def _block_cells(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """A copy of the cell rows ``blocks`` of a block pool (``bk_o``, ``bk_w`` or ``bk_c``),
+    with the cells past a coarse block's ``(8 >> s)^3`` zeroed (they are unused)."""
+    out = pool[blocks]  # fancy indexing: already copies
     for s in range(1, 4):  # no full-size mask
         rows = np.flatnonzero(scale == s)
         if rows.size:
-            used = (8 >> s) ** 3
-            if out_o is not None:
-                out_o[rows, used:] = 0.0
-            if out_w is not None:
-                out_w[rows, used:] = 0
-    return out_o, out_w
+            out[rows, (8 >> s) ** 3:] = 0
+    return out
+
+
+def _cell_bands(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray, band: int) -> RowChunks:
+    """:func:`_block_cells` as a :class:`RowChunks` of bands of ``band`` blocks."""
+    def bands():
+        for start in range(0, blocks.shape[0], band):
+            rows = slice(start, start + band)
+            yield _block_cells(pool, blocks[rows], scale[rows])
+
+    return RowChunks(pool.dtype, (int(blocks.shape[0]), BLOCK_CELLS), bands)

@@ -3,7 +3,9 @@
 Level 0 is the image; level j pools 2^j x 2^j pixels. Each cell keeps the minimum and
 maximum valid depth, the maximum sigma of its valid pixels, and a status:
 :data:`NO_DATA` (no valid pixel), :data:`PARTLY_VALID` or :data:`FULLY_VALID` (every
-pixel of the cell inside the image is valid). The integrator reads the pooled values of
+pixel of the cell inside the image is valid), plus two flags: :data:`HAS_FREE_ONLY`
+(some valid pixel is free space only) and :data:`HAS_SENSOR` (some valid pixel is not),
+which the integrator needs when the map bounds free-space-only evidence. The integrator reads the pooled values of
 an octant's image footprint in O(1) with :func:`query_rect_nb`; the answer is for a
 superset of the footprint, hence conservative (min smaller, max larger, status never
 "fully valid" or "no data" wrongly).
@@ -23,6 +25,10 @@ from numba import njit
 NO_DATA = 0
 PARTLY_VALID = 1
 FULLY_VALID = 2
+#: Bits of the status value above the validity (``status & VALIDITY``).
+VALIDITY = 3
+HAS_FREE_ONLY = 4
+HAS_SENSOR = 8
 
 Z_MIN, Z_MAX, S_MAX, STATUS = 0, 1, 2, 3
 
@@ -34,7 +40,8 @@ class DepthPyramid(NamedTuple):
     ----------
     cells : (n, 4) float32
         Per cell of all levels: minimum / maximum valid depth (m; inf / -inf where
-        none), maximum sigma of the valid pixels (m; 0 where none), status (0, 1, 2).
+        none), maximum sigma of the valid pixels (m; 0 where none), status (validity
+        0, 1, 2 plus the flags ``HAS_FREE_ONLY`` and ``HAS_SENSOR``).
     info : (levels, 3) int64
         Per level: offset into ``cells``, height, width.
     """
@@ -50,8 +57,10 @@ class DepthPyramid(NamedTuple):
         """Level ``j`` as (h, w) images, for inspection and tests."""
         off, h, w = (int(v) for v in self.info[j])
         c = self.cells[off:off + h * w].reshape(h, w, 4)
+        flags = c[..., STATUS].astype(np.uint8)
         return {"z_min": c[..., Z_MIN], "z_max": c[..., Z_MAX], "sigma_max": c[..., S_MAX],
-                "status": c[..., STATUS].astype(np.uint8)}
+                "status": flags & VALIDITY, "has_free_only": (flags & HAS_FREE_ONLY) != 0,
+                "has_sensor": (flags & HAS_SENSOR) != 0}
 
 
 def pyramid_shapes(height: int, width: int) -> np.ndarray:
@@ -76,10 +85,11 @@ def _build(image, info, cells):
             i = v * w0 + u
             z = image[v, u, 0]
             if z > 0.0:
+                inv3 = image[v, u, 1]
                 cells[i, Z_MIN] = z
                 cells[i, Z_MAX] = z
-                cells[i, S_MAX] = 1.0 / (3.0 * abs(image[v, u, 1]))
-                cells[i, STATUS] = FULLY_VALID
+                cells[i, S_MAX] = 1.0 / (3.0 * abs(inv3))
+                cells[i, STATUS] = FULLY_VALID | (HAS_FREE_ONLY if inv3 < 0.0 else HAS_SENSOR)
             else:
                 cells[i, Z_MIN] = inf
                 cells[i, Z_MAX] = -inf
@@ -96,6 +106,7 @@ def _build(image, info, cells):
                 n_full = 0
                 n_none = 0
                 n = 0
+                flags = 0
                 for da in range(2):
                     pa = 2 * a + da
                     if pa >= ph:
@@ -106,7 +117,9 @@ def _build(image, info, cells):
                             continue
                         k = po + pa * pw + pb
                         n += 1
-                        st = cells[k, STATUS]
+                        st = int(cells[k, STATUS])
+                        flags |= st
+                        st &= VALIDITY
                         if st == FULLY_VALID:
                             n_full += 1
                         elif st == NO_DATA:
@@ -118,12 +131,13 @@ def _build(image, info, cells):
                 cells[i, Z_MIN] = mn
                 cells[i, Z_MAX] = mx
                 cells[i, S_MAX] = sm
+                flags &= HAS_FREE_ONLY | HAS_SENSOR
                 if n_full == n:
-                    cells[i, STATUS] = FULLY_VALID
+                    cells[i, STATUS] = FULLY_VALID | flags
                 elif n_none == n:
                     cells[i, STATUS] = NO_DATA
                 else:
-                    cells[i, STATUS] = PARTLY_VALID
+                    cells[i, STATUS] = PARTLY_VALID | flags
 
 
 def build_pyramid_packed(image: np.ndarray) -> DepthPyramid:
@@ -166,11 +180,12 @@ def build_pyramid(depth: np.ndarray, sigma: np.ndarray) -> DepthPyramid:
 
 @njit(cache=True, inline="always")
 def query_rect_nb(cells, info, u0, u1, v0, v1):
-    """Pooled (status, z_min, z_max, sigma_max) over pixels [u0, u1] x [v0, v1].
+    """Pooled (status, z_min, z_max, sigma_max, flags) over pixels [u0, u1] x [v0, v1].
 
     The rectangle (inclusive, already clipped to the image) is covered by at most
     5 x 5 cells of the level whose cells are between a quarter and a half of its
-    larger side; the result is for that superset.
+    larger side; the result is for that superset. ``status`` is the validity alone,
+    ``flags`` the union of the cells' ``HAS_FREE_ONLY`` and ``HAS_SENSOR``.
     """
     ext = max(u1 - u0 + 1, v1 - v0 + 1)
     j = 0
@@ -192,11 +207,14 @@ def query_rect_nb(cells, info, u0, u1, v0, v1):
     sm = np.float32(0.0)
     any_data = False
     all_full = True
+    flags = 0
     for a in range(a0, a1 + 1):
         row = off + a * w
         for b in range(b0, b1 + 1):
             k = row + b
-            st = cells[k, STATUS]
+            st = int(cells[k, STATUS])
+            flags |= st
+            st &= VALIDITY
             if st != NO_DATA:
                 any_data = True
                 mn = min(mn, cells[k, Z_MIN])
@@ -210,4 +228,4 @@ def query_rect_nb(cells, info, u0, u1, v0, v1):
         st_out = PARTLY_VALID
     else:
         st_out = NO_DATA
-    return st_out, mn, mx, sm
+    return st_out, mn, mx, sm, flags & (HAS_FREE_ONLY | HAS_SENSOR)

@@ -47,8 +47,8 @@ def find_or_make_block(tree, bx, by, bz, scale):
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
-    return ot.find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys,
-                                 hvals, tree.meta, bx, by, bz, scale)
+    return ot.find_or_make_block(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, tree.block_counts,
+                                 dense, linfo, hkeys, hvals, tree.meta, bx, by, bz, scale)
 
 
 @njit(cache=True)
@@ -63,8 +63,8 @@ def refresh(tree, nid, saturated, w_max, stack):
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
-    ot.refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, dense, linfo, hkeys, hvals, tree.meta,
-               nid, saturated, w_max, stack)
+    ot.refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, tree.block_counts, dense, linfo, hkeys,
+               hvals, tree.meta, nid, saturated, w_max, stack)
 
 
 @njit(cache=True)

@@ -290,15 +290,17 @@ def test_parallel_and_serial_kernels_give_the_same_map(monkeypatch):
 
 
 def test_sorted_octants_match_their_labels():
-    from pdcmap.mapping.integrator import FREE, FRONT, SPLIT, _sort_octants, children_of
+    from pdcmap.mapping.integrator import FREE, FREE_COUNTED, FRONT, SPLIT, _sort_octants, children_of
 
     rng = np.random.default_rng(2)
     coords = rng.integers(0, 500, (1000, 3)).astype(np.int32)
-    codes = rng.integers(0, 4, 1000).astype(np.int8)
-    free, split, front, children = _sort_octants(coords, codes, True)
+    codes = rng.integers(0, 5, 1000).astype(np.int8)
+    free, free_counted, split, front, children = _sort_octants(coords, codes, True)
     is_split = (codes == SPLIT) | (codes == FRONT)
-    np.testing.assert_array_equal(free, coords[codes == FREE])
+    is_free = (codes == FREE) | (codes == FREE_COUNTED)
+    np.testing.assert_array_equal(free, coords[is_free])
+    np.testing.assert_array_equal(free_counted, codes[is_free] == FREE_COUNTED)
     np.testing.assert_array_equal(split, coords[is_split])
     np.testing.assert_array_equal(front, codes[is_split] == FRONT)
     np.testing.assert_array_equal(children, children_of(coords[is_split]))
-    assert _sort_octants(coords, codes, False)[3].shape == (0, 3)
+    assert _sort_octants(coords, codes, False)[4].shape == (0, 3)

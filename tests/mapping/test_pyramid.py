@@ -44,7 +44,7 @@ def test_queries_are_conservative_supersets():
     for _ in range(400):
         u0, u1 = np.sort(rng.integers(0, w, 2))
         v0, v1 = np.sort(rng.integers(0, h, 2))
-        st, zmn, zmx, smx = query_rect_nb(pyr.cells, pyr.info, u0, u1, v0, v1)
+        st, zmn, zmx, smx, _ = query_rect_nb(pyr.cells, pyr.info, u0, u1, v0, v1)
         patch = depth[v0:v1 + 1, u0:u1 + 1]
         valid = patch > 0
         if st == FULLY_VALID:
@@ -59,7 +59,7 @@ def test_queries_are_conservative_supersets():
             assert smx >= sigma[v0:v1 + 1, u0:u1 + 1][valid].max() * (1 - 1e-6)  # stored as 1 / (3 sigma)
     # Single pixels are answered exactly.
     for v, u in [(0, 0), (15, 35), (36, 52)]:
-        st, zmn, zmx, _ = query_rect_nb(pyr.cells, pyr.info, u, u, v, v)
+        st, zmn, zmx, _, _ = query_rect_nb(pyr.cells, pyr.info, u, u, v, v)
         if depth[v, u] > 0:
             assert st == FULLY_VALID and zmn == zmx == depth[v, u]
         else:
