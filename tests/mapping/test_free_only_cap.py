@@ -1,0 +1,177 @@
+"""Bounded free-space-only evidence (``SensorConfig.free_only_cap``): repeated free-only
+overshoots stop adding up at the cap while sensor evidence does not, the cap off (or not
+reached) changes nothing, the sensor overrides, the counts survive save / load."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
+from pdcmap.mapping.octree import FO_CLOSED, ND_FO
+from pdcmap.mapping.pyramid import PARTLY_VALID, build_pyramid_packed
+
+L_MIN = -5.015
+INTR = (40.0, 40.0, 31.5, 23.5)  # 64 x 48 pixels, a wide view: large octants fit in it
+H, W = 48, 64
+
+
+def _map(cap: int) -> OccupancyMap:
+    """5.12 m cube of 5 cm voxels, camera at the origin looking along +z."""
+    return OccupancyMap(MapConfig(voxel_size=0.05, map_size=5.12, origin=(-2.56, -2.56, -0.5),
+                                  sensor=replace(SensorConfig(), free_only_cap=cap)))
+
+
+def _wall(z: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+    depth = np.full((H, W), z, np.float32)
+    return depth, np.full_like(depth, 0.02)
+
+
+def _ray_points(z_values) -> np.ndarray:
+    """Points on the optical axis (voxel centres off the axis' voxel faces)."""
+    z = np.asarray(z_values, np.float64)
+    return np.stack([np.full_like(z, 0.025), np.full_like(z, 0.025), z], axis=1)
+
+
+def _grid(m: OccupancyMap) -> tuple[np.ndarray, np.ndarray]:
+    o, obs, _ = m.dense_grid(m.origin, m.origin + m.config.cube_size)
+    return o, obs
+
+
+def test_repeated_free_only_frames_stop_at_the_cap_while_sensor_frames_add_up():
+    depth, sigma = _wall(4.0)
+    fo = np.ones((H, W), bool)
+    capped, sensor = _map(3), _map(3)
+    for _ in range(8):
+        stats = capped.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+        sensor.integrate(depth, np.eye(4), INTR, sigma=sigma)
+    assert stats["free_octants"] > 0  # the free space near the camera went through the bulk path
+    pts = _ray_points(np.arange(0.3, 3.8, 0.05))
+    np.testing.assert_allclose(capped.log_odds(pts), 3 * L_MIN, rtol=1e-5)
+    np.testing.assert_allclose(sensor.log_odds(pts), 8 * L_MIN, rtol=1e-5)
+    # Everywhere, not only on the axis: no cell holds more than three free-only updates.
+    o, obs = _grid(capped)
+    assert obs.any() and o[obs].min() >= 3 * L_MIN * (1 + 1e-5)
+    counts = capped._tree.nd_u[capped._tree.live_node_ids(), ND_FO]
+    assert counts.max() == 3
+
+
+def test_the_cap_off_or_not_reached_changes_no_value():
+    """Mixed frames (free-only and sensor pixels side by side, as at a hole's border):
+    cap 0 and a cap never reached give the same values everywhere; the sensor half keeps
+    adding up under a small cap while the free-only half stops."""
+    rng = np.random.default_rng(5)
+    fo = np.zeros((H, W), bool)
+    fo[:, : W // 2] = True
+    fo[10:20, 40:50] = True  # an island of completed pixels inside the measured half
+    maps = {cap: _map(cap) for cap in (0, 2, 254)}
+    for _ in range(5):
+        depth = (4.0 + rng.normal(0, 0.01, (H, W))).astype(np.float32)
+        sigma = np.full_like(depth, 0.02)
+        for m in maps.values():
+            m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    o0, obs0 = _grid(maps[0])
+    o_big, obs_big = _grid(maps[254])
+    np.testing.assert_array_equal(obs0, obs_big)
+    np.testing.assert_array_equal(o0, o_big)
+    # Under cap 2, left of the image centre (free only) stops at 2 l_min, right goes on.
+    z = np.arange(0.5, 3.5, 0.1)
+    left = np.stack([-0.3 * z, np.zeros_like(z) + 0.025, z], axis=1)  # u ~ 31.5 - 12 px
+    right = np.stack([0.3 * z, np.zeros_like(z) + 0.025, z], axis=1)
+    np.testing.assert_allclose(maps[2].log_odds(left), 2 * L_MIN, rtol=1e-5)
+    np.testing.assert_allclose(maps[2].log_odds(right), 5 * L_MIN, rtol=1e-5)
+    np.testing.assert_allclose(maps[0].log_odds(left), 5 * L_MIN, rtol=1e-5)
+
+
+def test_sensor_pixels_alone_give_the_same_map_with_or_without_the_cap():
+    rng = np.random.default_rng(1)
+    a, b = _map(0), _map(4)
+    for i in range(4):
+        depth = (3.0 + 0.5 * np.sin(np.arange(W) / 7.0)[None, :] + rng.normal(0, 0.01, (H, W))).astype(np.float32)
+        T = np.eye(4)
+        T[0, 3] = 0.05 * i
+        a.integrate(depth, T, INTR)
+        b.integrate(depth, T, INTR)
+    sa, sb = a.state_dict(), b.state_dict()
+    for key in ("tree.node_f", "tree.node_i", "tree.block_o", "tree.block_w", "tree.block_f", "tree.block_i"):
+        np.testing.assert_array_equal(sa[key], sb[key])
+
+
+def test_a_voxel_the_sensor_sees_occupied_is_not_held_free_by_completion_evidence():
+    """The completion overshoots a wall at 2 m (it says 3 m) in four views; then the
+    sensor sees the wall once. With the cap the wall's voxels turn occupied and stay so
+    under more overshooting views; without it the completion's evidence outweighs the
+    sensor's."""
+    overshoot, sigma = _wall(3.0)
+    wall, wall_sigma = _wall(2.0)
+    fo = np.ones((H, W), bool)
+    at_wall = _ray_points([2.025])
+    results = {}
+    for cap in (0, 6):
+        m = _map(cap)
+        for _ in range(4):
+            m.integrate(overshoot, np.eye(4), INTR, sigma=sigma, free_only=fo)
+        assert m.log_odds(at_wall)[0] < 0  # carved free
+        m.integrate(wall, np.eye(4), INTR, sigma=wall_sigma)
+        results[cap] = float(m.log_odds(at_wall)[0])
+        for _ in range(4):
+            m.integrate(overshoot, np.eye(4), INTR, sigma=sigma, free_only=fo)
+        results[(cap, "after")] = float(m.log_odds(at_wall)[0])
+    assert results[0] < 0  # today: four overshoots outvote the sensor
+    assert results[6] > 0 and results[(6, "after")] == results[6]
+
+
+def test_save_and_load_keep_the_counts(tmp_path):
+    depth, sigma = _wall(4.0)
+    fo = np.ones((H, W), bool)
+    fo[:, :8] = False
+    kept, reloaded = _map(3), _map(3)
+    for _ in range(2):
+        kept.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+        reloaded.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    reloaded = OccupancyMap.load(reloaded.save(tmp_path / "m.pdcmap"))
+    for _ in range(3):
+        kept.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+        reloaded.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    a, b = kept.state_dict(), reloaded.state_dict()
+    # Counts reached the cap in front of the wall; the wall behind sensor pixels is closed.
+    assert "tree.block_c" in a and np.isin([3, FO_CLOSED], a["tree.block_c"]).all()
+    for key in a:
+        if key.startswith("tree."):
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    np.testing.assert_allclose(reloaded.log_odds(_ray_points([1.0, 2.0])), 3 * L_MIN, rtol=1e-5)
+
+
+def test_a_version_1_state_loads_with_zero_counts():
+    depth, sigma = _wall(4.0)
+    m = _map(0)
+    m.integrate(depth, np.eye(4), INTR, sigma=sigma)
+    state = m.state_dict()
+    assert "tree.block_c" not in state  # the cap off: no counts saved
+    state["version"] = 1
+    state["tree.node_u"] = state["tree.node_u"][:, :3]  # version 1 had three columns
+    old = OccupancyMap.from_state_dict(state)
+    np.testing.assert_array_equal(old.log_odds(_ray_points([1.0, 3.0])), m.log_odds(_ray_points([1.0, 3.0])))
+    assert old._tree.nd_u[old._tree.live_node_ids(), ND_FO].max() == 0
+
+
+def test_the_cap_is_validated():
+    with pytest.raises(ValueError, match="free_only_cap"):
+        SensorConfig(free_only_cap=255)
+    with pytest.raises(ValueError, match="free_only_cap"):
+        SensorConfig(free_only_cap=-1)
+
+
+def test_the_pyramid_flags_footprints_with_free_only_and_sensor_pixels():
+    depth = np.full((8, 8), 2.0, np.float32)
+    depth[0, 0] = 0.0
+    inv3 = np.full((8, 8), 1.0 / 0.06, np.float32)
+    inv3[:, :4] *= -1  # left half free space only
+    pyr = build_pyramid_packed(np.stack([depth, inv3], axis=-1))
+    lv1 = pyr.level(1)
+    np.testing.assert_array_equal(lv1["has_free_only"], np.repeat([[True, True, False, False]], 4, axis=0))
+    np.testing.assert_array_equal(lv1["has_sensor"], ~lv1["has_free_only"])
+    top = pyr.level(pyr.n_levels - 1)
+    assert top["has_free_only"][0, 0] and top["has_sensor"][0, 0] and top["status"][0, 0] == PARTLY_VALID
