@@ -158,7 +158,17 @@ def integrate_fused(occupancy_map: OccupancyMap, fused: FusedFrame, T_WC: np.nda
     map being built (one ray per ``known_surface_stride``^2 pixels) and pulled in front
     of the first occupied voxel they meet (:func:`pdcmap.evaluation.fusion.stop_at_surfaces`).
     Returns the map's integration statistics.
+
+    Raises
+    ------
+    ConfigError
+        If the map's free-only cap is not the one ``fusion.rule`` needs (build the map
+        from :func:`~pdcmap.evaluation.fusion.map_config_for_fusion`).
     """
+    cap = occupancy_map.config.sensor.free_only_cap
+    if cap != fusion.map_free_only_cap:
+        raise ConfigError(f"fusion rule {fusion.rule!r} needs a map with free_only_cap {fusion.map_free_only_cap}, "
+                          f"this map has {cap} (build its config with map_config_for_fusion)")
     if fusion.stop_at_known_surfaces and fused.free_only is not None and fused.free_only.any():
         s = int(fusion.known_surface_stride)
         h, w = fused.depth.shape

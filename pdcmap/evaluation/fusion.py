@@ -30,6 +30,22 @@ rule gives 87.3 m^3 correct / 23.0 m^3 incorrect free space, a 1 sigma margin
 80.3 / 2.52, 2 sigma 61.4 / 0.04 (R alone: 49.4 / 0.04). ``free_only_margin_sigmas=0``
 restores the paper's rule.
 
+How free-space-only evidence is fused is a rule chosen by name (``FusionConfig.rule``,
+``--fusion-rule``; :data:`FUSION_RULES`):
+
+- ``"paper"``: every view summed, no margin (the paper);
+- ``"margin"`` (the default, today's rule): every view summed, free space only up to
+  ``free_only_margin_sigmas`` (1) sigma in front of the completed depth;
+- ``"bounded"``: the completion as one correlated source. The map counts, per voxel,
+  the updates it took from free-space-only pixels and takes at most
+  ``free_only_cap`` (K) of them (``SensorConfig.free_only_cap``, see
+  :mod:`pdcmap.mapping.integrator`), so K views of the same overshoot count as K, not
+  as every view; sensor pixels add up as always and override (a voxel the sensor sees
+  occupied is no longer held free by completion evidence). The margin
+  ``free_only_margin_sigmas`` applies as well (0 for none). The map must be built with
+  the cap (:func:`map_config_for_fusion`); :func:`~pdcmap.evaluation.frame_fusion.integrate_fused`
+  refuses a map whose cap does not match the rule.
+
 A second safeguard, also on by default (``stop_at_known_surfaces``): a free-space-only
 ray stops in front of the first surface the map already holds as occupied
 (:func:`stop_at_surfaces`, using :meth:`pdcmap.mapping.OccupancyMap.first_occupied_depth`).
@@ -49,17 +65,20 @@ mapper warns about it (:func:`pdcmap.evaluation.frame_fusion.raw_depth_problem`)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.mapping.config import SensorConfig
+from pdcmap.mapping.config import MapConfig, SensorConfig
 from pdcmap.mapping.sensor_model import sigma_from_depth
 
 #: Strategy names in the order the paper's tables list them.
 STRATEGIES: tuple[str, ...] = ("R", "C", "RC-quadratic", "RC-maxdepth", "RC")
+
+#: Rules for fusing free-space-only (completed) evidence (see the module docstring).
+FUSION_RULES: tuple[str, ...] = ("paper", "margin", "bounded")
 
 #: Strategies that need a completion (depth + sigma) of every frame.
 NEEDS_COMPLETION: frozenset[str] = frozenset({"C", "RC-quadratic", "RC"})
@@ -92,6 +111,13 @@ class FusionConfig:
         ``RC-maxdepth``: depth (m) given to pixels without raw depth.
     max_depth_three_sigma_m : float
         ``RC-maxdepth``: 3 sigma (m) of the filled pixels (paper: 8 m, so sigma = 8/3 m).
+    rule : str
+        How free-space-only evidence is fused: ``"paper"``, ``"margin"`` (default) or
+        ``"bounded"`` (see the module docstring). ``"paper"`` ignores
+        ``free_only_margin_sigmas`` (it has none).
+    free_only_cap : int
+        ``"bounded"``: how many free-space-only updates a voxel takes at most (1..254,
+        default 6; the other rules ignore it).
     free_only_margin_sigmas : float
         Default 1 (see the module docstring for why). 0 (the paper): a free-space-only pixel is integrated with its completed depth
         and network sigma, so space up to 3 sigma in front of the estimate gets full
@@ -113,6 +139,8 @@ class FusionConfig:
     """
 
     free_only_factor: float = 2.0
+    rule: str = "margin"
+    free_only_cap: int = 6
     max_depth_fill_m: float = 8.0
     max_depth_three_sigma_m: float = 8.0
     free_only_margin_sigmas: float = 1.0
@@ -129,6 +157,10 @@ class FusionConfig:
             )
         if np.isnan(self.free_only_factor):
             raise ConfigError("free_only_factor must not be NaN")
+        if self.rule not in FUSION_RULES:
+            raise ConfigError(f"unknown fusion rule {self.rule!r}; choose from {', '.join(FUSION_RULES)}")
+        if int(self.free_only_cap) != self.free_only_cap or not 1 <= self.free_only_cap <= 254:
+            raise ConfigError(f"free_only_cap must be an integer in 1..254, got {self.free_only_cap}")
         if not np.isfinite(self.free_only_margin_sigmas) or self.free_only_margin_sigmas < 0:
             raise ConfigError(f"free_only_margin_sigmas must be >= 0, got {self.free_only_margin_sigmas}")
         if not np.isfinite(self.known_surface_log_odds):
@@ -140,6 +172,28 @@ class FusionConfig:
     def free_only_enabled(self) -> bool:
         """Whether the "network sigma too large -> free space only" rule is on."""
         return bool(np.isfinite(self.free_only_factor) and self.free_only_factor > 0)
+
+    @property
+    def margin_sigmas(self) -> float:
+        """The free-only margin the rule applies (sigmas; 0 for ``"paper"``)."""
+        return 0.0 if self.rule == "paper" else float(self.free_only_margin_sigmas)
+
+    @property
+    def map_free_only_cap(self) -> int:
+        """The ``SensorConfig.free_only_cap`` the rule needs in the map (0: none)."""
+        return int(self.free_only_cap) if self.rule == "bounded" else 0
+
+
+def map_config_for_fusion(map_config: MapConfig, config: FusionConfig) -> MapConfig:
+    """``map_config`` with the free-only cap that fusion rule ``config.rule`` needs.
+
+    Every map of an evaluation is built with it: maps without free-space-only pixels
+    (``R``, the reference) are the same with or without the cap.
+    """
+    cap = config.map_free_only_cap
+    if map_config.sensor.free_only_cap == cap:
+        return map_config
+    return replace(map_config, sensor=replace(map_config.sensor, free_only_cap=cap))
 
 
 @dataclass
@@ -277,7 +331,7 @@ def _pull_free_only(fused: FusedFrame, mask: np.ndarray, depth_new: np.ndarray, 
 
 def _apply_free_only_margin(fused: FusedFrame, sensor: SensorConfig, config: FusionConfig) -> FusedFrame:
     """Pull free-space-only pixels ``k`` sigma towards the camera (see FusionConfig)."""
-    k = float(config.free_only_margin_sigmas)
+    k = config.margin_sigmas
     if k <= 0 or fused.free_only is None or fused.sigma is None or not fused.free_only.any():
         return fused
     m = fused.free_only

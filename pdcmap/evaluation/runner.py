@@ -48,7 +48,8 @@ from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, prob_to_log_odds
 from pdcmap.evaluation.frame_fusion import (GROUND_TRUTH, check_frame_pose, describe_cube, fused_inputs,
                                             integrate_fused, outside_map, raw_depth_problem)
-from pdcmap.evaluation.fusion import MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusionConfig, check_strategy
+from pdcmap.evaluation.fusion import (MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusionConfig, check_strategy,
+                                      map_config_for_fusion)
 from pdcmap.evaluation.outputs import write_records_csv
 from pdcmap.evaluation.results import FrameRecord
 from pdcmap.io_utils import atomic_write_text, to_plain
@@ -178,10 +179,11 @@ class SequenceMapper:
             raise ConfigError(f"track listed twice in {self.tracks}")
         if save_every < 0 or volume_every < 0:
             raise ConfigError("save_every and volume_every must be >= 0")
+        self.fusion = fusion or FusionConfig()
+        map_config = map_config_for_fusion(map_config, self.fusion)  # the free-only cap of the rule
         self.map_config = map_config
         self.sensor = map_config.sensor
         self.out_dir = Path(out_dir)
-        self.fusion = fusion or FusionConfig()
         needs = [t for t in self.tracks if t in NEEDS_COMPLETION]
         if needs and completion is None:
             raise ConfigError(f"strategies {', '.join(needs)} need a completion: give a model "

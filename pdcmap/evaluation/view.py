@@ -22,7 +22,7 @@ from pdcmap.completion.sources import CachedCompletion, CompletionSource
 from pdcmap.data.frame import Sequence
 from pdcmap.errors import ConfigError
 from pdcmap.evaluation.frame_fusion import check_frame_pose, fused_inputs, integrate_fused
-from pdcmap.evaluation.fusion import FusionConfig, check_strategy
+from pdcmap.evaluation.fusion import FusionConfig, check_strategy, map_config_for_fusion
 from pdcmap.mapping import MapConfig, OccupancyMap
 from pdcmap.mapping.cross_section import cross_section
 
@@ -117,6 +117,7 @@ def view_sequence(sequence: Sequence, map_config: MapConfig, strategy: str = "RC
     if map_every < 1:
         raise ConfigError(f"map_every must be >= 1, got {map_every}")
     fusion = fusion or FusionConfig()
+    map_config = map_config_for_fusion(map_config, fusion)
     cache = CachedCompletion(completion) if completion is not None else None
     if cache is not None:
         cache.check(sequence)
