@@ -7,10 +7,13 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import octree_helpers as oh
 import pytest
 
 from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
-from pdcmap.mapping.octree import FO_CLOSED, ND_FO
+from pdcmap.mapping import octree as ot
+from pdcmap.mapping.integrator import _coarsen, _refine
+from pdcmap.mapping.octree import FO_CLOSED, ND_FO, ND_MASK, ND_O, ND_W, Octree
 from pdcmap.mapping.pyramid import PARTLY_VALID, build_pyramid_packed
 
 L_MIN = -5.015
@@ -175,3 +178,42 @@ def test_the_pyramid_flags_footprints_with_free_only_and_sensor_pixels():
     np.testing.assert_array_equal(lv1["has_sensor"], ~lv1["has_free_only"])
     top = pyr.level(pyr.n_levels - 1)
     assert top["has_free_only"][0, 0] and top["has_sensor"][0, 0] and top["status"][0, 0] == PARTLY_VALID
+
+
+def test_coarsening_keeps_the_largest_count_and_refining_copies_it():
+    rng = np.random.default_rng(4)
+    o = rng.uniform(-10, 0, (1, 512)).astype(np.float32)
+    w = np.ones((1, 512), np.uint8)
+    c = rng.integers(0, 5, (1, 512)).astype(np.uint8)
+    expected = c[0].reshape(4, 2, 4, 2, 4, 2).max(axis=(1, 3, 5)).ravel()
+    _coarsen(o, w, c, 0, 0, True)
+    np.testing.assert_array_equal(c[0, :64], expected)
+    _refine(o, w, c, 0, 1, True)
+    np.testing.assert_array_equal(c[0].reshape(8, 8, 8), np.repeat(np.repeat(np.repeat(
+        expected.reshape(4, 4, 4), 2, axis=0), 2, axis=1), 2, axis=2))
+
+
+def test_pruning_keeps_the_largest_count_and_new_nodes_and_blocks_inherit_it():
+    t = Octree(256, free_only_cap=10)
+    t.reserve(64, 16)
+    T = t.arrays()
+    stack = np.empty(t.nd_f.shape[0], np.int32)
+    kids = []
+    for c in range(8):
+        x, y, z = ot.child_coords(0, 0, 0, c)
+        n = oh.find_or_make_node(T, 3, x, y, z)
+        t.nd_f[n, ND_O] = -96.0 - c
+        t.nd_u[n, ND_W] = 20
+        t.nd_u[n, ND_FO] = c  # own-region counts 0..7
+        oh.refresh(T, n, -95.0, 20, stack)
+        kids.append(n)
+    bid, _ = oh.find_or_make_block(T, 1, 1, 0, 0)  # kid 6's block inherits its value and count 6
+    assert (t.bk_c[bid, :512] == 6).all() and t.bk_o[bid, 0] == np.float32(-102.0)
+    t.bk_c[bid, 100] = 9
+    oh.refresh(T, kids[6], -95.0, 20, stack)
+    parent = oh.find_node(T, 4, 0, 0, 0)
+    oh.refresh(T, parent, -95.0, 20, stack)
+    assert t.nd_u[parent, ND_MASK] == 0  # pruned
+    assert t.nd_u[parent, ND_FO] == 9  # the largest count below it
+    child = oh.find_or_make_node(T, 3, 1, 0, 1)  # created again: inherits the parent's count
+    assert t.nd_u[child, ND_FO] == 9
