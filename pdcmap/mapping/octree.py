@@ -28,10 +28,10 @@ written (their pages are never committed) nor saved.
 Everything lives in flat NumPy arrays, handed to the numba kernels as one
 :class:`OctreeArrays` (the :class:`Nodes`, the :class:`Blocks`, the :class:`Index`, the
 counters ``meta``, the change stamps :class:`Changes` and the cells' free-only counts;
-see :meth:`Octree.arrays`). Nodes are found through a per-level index, dense for levels of at most 128^3 cells (8 MB for the block level of a 1024^3
-map), an open-addressing hash of (level, x, y, z) above that. Pools grow by doubling
-(``np.zeros`` pages are only committed when first written); freed nodes and blocks are
-reused.
+see :meth:`Octree.arrays`). Nodes are found through a per-level index, dense for levels
+of at most 128^3 cells (8 MB for the block level of a 1024^3 map), an open-addressing
+hash of (level, x, y, z) above that. Pools grow by doubling (``np.zeros`` pages are only
+committed when first written); freed nodes and blocks are reused.
 """
 
 from __future__ import annotations
