@@ -46,6 +46,12 @@ How free-space-only evidence is fused is a rule chosen by name (``FusionConfig.r
   the cap (:func:`map_config_for_fusion`); :func:`~pdcmap.evaluation.frame_fusion.integrate_fused`
   refuses a map whose cap does not match the rule.
 
+Measured (3 cm, ``benchmarks/fusion_rules.py``; the README's "Why a margin is needed at
+all"), ``bounded`` does not beat ``margin``: office 3000008 K = 8 without margin gives
+154.5 / 2.86 m^3 correct / incorrect free space against the margin's 155.6 / 0.53, the
+demo hall 72.7 / 1.63 against 80.3 / 2.52. The map keeps a voxel's first K completion
+updates, often weak ones from views where it lies just in front of the estimate.
+
 A second safeguard, also on by default (``stop_at_known_surfaces``): a free-space-only
 ray stops in front of the first surface the map already holds as occupied
 (:func:`stop_at_surfaces`, using :meth:`pdcmap.mapping.OccupancyMap.first_occupied_depth`).
