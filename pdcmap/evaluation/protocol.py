@@ -32,7 +32,7 @@ from pdcmap.completion.sources import CompletionSource
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, FREE_PROB_REFERENCE, FreeSpaceTracker, prob_to_log_odds
-from pdcmap.evaluation.fusion import STRATEGIES, FusionConfig, parse_strategies
+from pdcmap.evaluation.fusion import STRATEGIES, FusionConfig, map_config_for_fusion, parse_strategies
 from pdcmap.evaluation.mesh_accuracy import as_mesh, mean_distance_to_mesh, read_mesh, sample_surface
 from pdcmap.evaluation.outputs import safe_name, save_sections, write_curves_csv, write_mesh, write_records_csv
 from pdcmap.evaluation.results import (
@@ -225,6 +225,7 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
         settings (also in ``out_dir/results.json``).
     """
     config = config or EvaluationConfig()
+    map_config = map_config_for_fusion(map_config, config.fusion)  # the free-only cap of the fusion rule
     out_dir = _check_not_empty(sequence, out_dir)
     n = len(sequence)
     first = sequence[0]
@@ -358,6 +359,7 @@ def discover(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
         curves and the settings; also written to ``out_dir/results.json``.
     """
     config = config or EvaluationConfig(strategies=["R", "RC"])
+    map_config = map_config_for_fusion(map_config, config.fusion)  # the free-only cap of the fusion rule
     out_dir = _check_not_empty(sequence, out_dir)
     n = len(sequence)
     at = discover_frames(n)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.evaluation.fusion import STRATEGIES
+from pdcmap.evaluation.fusion import STRATEGIES, FusionConfig
 from pdcmap.evaluation.protocol import EvaluationConfig, discover, discover_frames, evaluate
 from pdcmap.mapping import OccupancyMap
 
@@ -175,3 +175,13 @@ def test_discover_resume_refuses_a_changed_sequence(tmp_path):
     with pytest.raises(DataError, match="changed"):
         discover(room_sequence(6, seed=3), cfg, tmp_path, config=config, resume=True, progress=False)
     assert discover(seq, cfg, tmp_path, config=config, resume=True, progress=False)["frames"] == 6
+
+
+def test_discover_with_the_bounded_rule_builds_and_records_capped_maps(tmp_path):
+    seq = room_sequence(4)
+    config = EvaluationConfig(strategies=["R", "RC"], curve_every=100,
+                              fusion=FusionConfig(rule="bounded", free_only_cap=3, free_only_margin_sigmas=0.0))
+    discover(seq, map_config(), tmp_path, completion=OracleCompletion(), config=config, progress=False)
+    settings = json.loads((tmp_path / "results.json").read_text())["settings"]
+    assert settings["map"]["sensor"]["free_only_cap"] == 3
+    assert settings["evaluation"]["fusion"]["rule"] == "bounded"
