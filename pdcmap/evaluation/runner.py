@@ -454,17 +454,25 @@ class _TrackPool:
     def __init__(self, threads: int):
         self._executor = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="pdcmap-map",
                                             initializer=numba.set_num_threads, initargs=(1,))
+        self._last_ms: list[float] = []
 
     def map(self, jobs: list[tuple]) -> list[float]:
         """Run :func:`_timed_integrate` on every job; their times (ms), in order. The
         first failure is raised after all jobs have stopped (no map is left mid-frame
         while the caller saves)."""
-        futures = [self._executor.submit(_timed_integrate, *job) for job in jobs]
+        # Longest first (by the last frame's times), so that no slow map starts last.
+        order = range(len(jobs))
+        if len(self._last_ms) == len(jobs):
+            order = sorted(order, key=lambda k: -self._last_ms[k])
+        futures: list = [None] * len(jobs)
+        for k in order:
+            futures[k] = self._executor.submit(_timed_integrate, *jobs[k])
         errors = [f.exception() for f in futures]
         for error in errors:
             if error is not None:
                 raise error
-        return [f.result() for f in futures]
+        self._last_ms = [f.result() for f in futures]
+        return self._last_ms
 
     def close(self) -> None:
         self._executor.shutdown(wait=True)

@@ -336,8 +336,8 @@ def _classify_octants(coords, level, camera, pyramid, origin, voxel_size, sensor
 
 # Small work lists run serially: on a shared machine a parallel region can cost a
 # scheduler time slice (milliseconds) before the second thread runs.
-_classify_serial = njit(cache=True, fastmath=FASTMATH)(_classify_octants)
-_classify_parallel = njit(cache=True, fastmath=FASTMATH, parallel=True)(_classify_octants)
+_classify_serial = njit(cache=True, nogil=True, fastmath=FASTMATH)(_classify_octants)
+_classify_parallel = njit(cache=True, nogil=True, fastmath=FASTMATH, parallel=True)(_classify_octants)
 PARALLEL_MIN_OCTANTS = 4096
 
 
@@ -447,8 +447,8 @@ def _free_blocks(tree, bids, bcounted, l_min, w_max):
         ot.watch_block(bk_o, bk_w, bk_i, ch_modes, ch_thr, ch_masks, ch_counts, ch_flips, meta, bid, True)
 
 
-_free_blocks_serial = njit(cache=True)(_free_blocks)
-_free_blocks_parallel = njit(cache=True, parallel=True)(_free_blocks)
+_free_blocks_serial = njit(cache=True, nogil=True)(_free_blocks)
+_free_blocks_parallel = njit(cache=True, nogil=True, parallel=True)(_free_blocks)
 # Shorter lists run serially: on a shared machine a parallel region can cost a
 # scheduler time slice; these lists are worth at least about a millisecond of work.
 PARALLEL_MIN_FREE_BLOCKS = 1024
@@ -541,8 +541,8 @@ def _find_blocks(tree, coords, bids, nids, is_new):
     return missing
 
 
-_find_blocks_serial = njit(cache=True)(_find_blocks)
-_find_blocks_parallel = njit(cache=True, parallel=True)(_find_blocks)
+_find_blocks_serial = njit(cache=True, nogil=True)(_find_blocks)
+_find_blocks_parallel = njit(cache=True, nogil=True, parallel=True)(_find_blocks)
 
 
 @njit(cache=True, nogil=True)
