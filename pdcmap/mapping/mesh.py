@@ -387,7 +387,11 @@ def _merge_pieces(
     number = np.full(len(first), -1, np.int64)
     number[used] = np.arange(len(used))
     vertices = all_positions[first[used]]
-    return vertices, number[all_faces]
+    del all_positions, first, used
+    # Renumbered in place (every index is valid, so "clip" never clips; it only spares
+    # the buffered copy of "raise"): one face array at the peak instead of two.
+    np.take(number, all_faces, out=all_faces, mode="clip")
+    return vertices, all_faces
 
 
 def _chunks_with_occupied(
