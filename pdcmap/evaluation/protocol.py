@@ -47,6 +47,7 @@ from pdcmap.evaluation.results import (
 from pdcmap.evaluation.runner import GROUND_TRUTH, MapperResult, SequenceMapper
 from pdcmap.io_utils import atomic_write_text, to_plain
 from pdcmap.mapping import MapConfig, OccupancyMap
+from pdcmap.mapping.mesh import merge_mesh_pieces, mesh_pieces
 
 MAPS_DIR = "maps"
 DISCOVER_PERCENTS = (25, 50, 75, 100)
@@ -283,12 +284,15 @@ def evaluate(sequence: Sequence, map_config: MapConfig, out_dir: str | Path,
         maps[name].save(maps_dir / f"{safe_name(name)}.pdcmap")  # before its mesh exists: peaks apart
         free_m3 = maps[name].free_volume(config.evaluated_free_prob)
         occupied_m3 = float(maps[name].occupied_volume())
-        mesh = _mesh_of(maps[name])
-        # Saved, measured and meshed: let its map and tracker go before the distance
-        # queries build their search structure (at 0.0146 m the maps of the R+C
-        # baselines and their meshes hold most of the memory).
+        pieces = mesh_pieces(maps[name])
+        # Saved, measured and cut into mesh pieces: let its map and tracker go before
+        # the pieces are merged and the distance queries build their search structure
+        # (at 0.0146 m the maps of the R+C baselines and their meshes hold most of the
+        # memory).
         del maps[name]
         trackers.pop(name, None)
+        mesh = as_mesh(merge_mesh_pieces(pieces))
+        del pieces
         write_mesh(maps_dir / f"{safe_name(name)}.ply", mesh)
         correct, incorrect = final[name]["correct_free_m3"], final[name]["incorrect_free_m3"]
         scores[name] = StrategyScores(

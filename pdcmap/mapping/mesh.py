@@ -17,7 +17,7 @@ free space.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from skimage.measure import marching_cubes
@@ -64,6 +64,29 @@ def mesh_from_grid(
     return origin + (vertices + 0.5) * float(voxel_size), faces
 
 
+class MeshPieces(NamedTuple):
+    """A map's marching-cubes pieces, chunk by chunk, before their vertices are shared
+    (:func:`mesh_pieces`; :func:`merge_mesh_pieces` makes the mesh).
+
+    Attributes
+    ----------
+    keys, positions, faces : list of ndarray
+        Per chunk with faces: vertex keys (int64, equal on the shared edges of
+        neighbouring chunks), vertex positions (float64, voxel units of the map) and
+        faces (int64, into the chunk's vertices).
+    origin : (3,) float64
+        The map's minimum corner (m).
+    voxel_size : float
+        The map's finest voxel edge (m).
+    """
+
+    keys: list
+    positions: list
+    faces: list
+    origin: np.ndarray
+    voxel_size: float
+
+
 def mesh_map(
     occupancy_map: Any,
     lo: np.ndarray | None = None,
@@ -71,6 +94,9 @@ def mesh_map(
     chunk_voxels: int = 128,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Marching-cubes mesh of an occupancy map (DESIGN §3.5), built chunk by chunk.
+
+    ``merge_mesh_pieces(mesh_pieces(occupancy_map, ...))``: a caller that has no further
+    use for the map can let it go between the two, before the merge's memory peak.
 
     Parameters
     ----------
@@ -91,10 +117,22 @@ def mesh_map(
     faces : (F, 3) int64
         Vertex indices, normals pointing into free space.
     """
+    return merge_mesh_pieces(mesh_pieces(occupancy_map, lo, hi, chunk_voxels))
+
+
+def mesh_pieces(
+    occupancy_map: Any,
+    lo: np.ndarray | None = None,
+    hi: np.ndarray | None = None,
+    chunk_voxels: int = 128,
+) -> MeshPieces:
+    """The marching-cubes pieces of an occupancy map, chunk by chunk (parameters as
+    :func:`mesh_map`); they no longer refer to the map."""
     if chunk_voxels < 2:
         raise ValueError(f"chunk_voxels must be at least 2, got {chunk_voxels}")
     voxel_size = float(occupancy_map.voxel_size)
     map_origin = np.asarray(occupancy_map.origin, dtype=np.float64).reshape(3)
+    pieces = MeshPieces([], [], [], map_origin.copy(), voxel_size)
     size = np.broadcast_to(np.asarray(occupancy_map.size_voxels, dtype=np.int64), (3,))
     # Only occupied leaves matter here; OccupancyMap lists them much faster than all leaves.
     occupied_leaves = getattr(occupancy_map, "occupied_leaves", None)
@@ -103,7 +141,7 @@ def mesh_map(
     seen = np.asarray(leaves.observed, dtype=bool).reshape(-1)
     occupied = seen & (log_odds > 0)
     if not occupied.any():
-        return _empty_mesh()
+        return pieces
     coords = np.asarray(leaves.coords, dtype=np.int64).reshape(-1, 3)
     extent = np.asarray(leaves.size, dtype=np.int64).reshape(-1)
 
@@ -116,7 +154,7 @@ def mesh_map(
     a = np.clip(a, 0, size)
     b = np.clip(b, 0, size)
     if np.any(b - a < 2):
-        return _empty_mesh()
+        return pieces
 
     wanted = _chunks_with_occupied(coords[occupied], extent[occupied], a, b, chunk_voxels)
     # The leaves are not needed past here; a map with millions of occupied leaves holds
@@ -124,7 +162,6 @@ def mesh_map(
     del leaves, log_odds, seen, occupied, coords, extent
 
     key_dims = size + 1
-    all_keys, all_positions, all_faces = [], [], []
     for chunk in np.argwhere(wanted):
         start = a + chunk * chunk_voxels
         # Cubes with minimum corner in [start, start + C) need samples up to start + C.
@@ -134,16 +171,22 @@ def mesh_map(
         o, observed = _dense_block(occupancy_map, start, stop, map_origin, voxel_size)
         keys, positions, faces = _mesh_pieces(o, observed, start, key_dims)
         if len(faces):
-            all_keys.append(keys)
-            all_positions.append(positions)
-            all_faces.append(faces)
-    if not all_faces:
+            pieces.keys.append(keys)
+            pieces.positions.append(positions)
+            pieces.faces.append(faces)
+    return pieces
+
+
+def merge_mesh_pieces(pieces: MeshPieces) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh of :func:`mesh_pieces` (what :func:`mesh_map` returns). Empties the
+    piece lists as it goes (each piece is released once copied)."""
+    if not pieces.faces:
         return _empty_mesh()
-    vertices, faces = _merge_pieces(all_keys, all_positions, all_faces)
-    # map_origin + (vertices + 0.5) * voxel_size, in place (the same operations in the same order)
+    vertices, faces = _merge_pieces(pieces.keys, pieces.positions, pieces.faces)
+    # origin + (vertices + 0.5) * voxel_size, in place (the same operations in the same order)
     vertices += 0.5
-    vertices *= voxel_size
-    vertices += map_origin
+    vertices *= pieces.voxel_size
+    vertices += pieces.origin
     return vertices, faces
 
 

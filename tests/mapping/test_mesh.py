@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import gc
+import weakref
+
 import numpy as np
 import pytest
 import trimesh
 
 from fake_maps import DenseFakeMap, grid_centres, sphere_map
-from pdcmap.mapping.mesh import mesh_from_grid, mesh_map, read_ply, write_ply
+from pdcmap.mapping.mesh import merge_mesh_pieces, mesh_from_grid, mesh_map, mesh_pieces, read_ply, write_ply
 
 
 def _canonical(vertices, faces):
@@ -101,6 +104,20 @@ def test_mesh_map_chunks_stitch_exactly():
         assert mesh.is_watertight, chunk
         assert len(vertices) == len(whole_v) and len(faces) == len(whole_f)
         assert _canonical(vertices, faces) == _canonical(whole_v, whole_f)
+
+
+def test_mesh_pieces_outlive_the_map_and_merge_to_its_mesh():
+    m = sphere_map(n=32, voxel_size=0.05, radius=0.55, centre=(0.03, -0.02, 0.01))
+    expected = mesh_map(m, chunk_voxels=16)
+    pieces = mesh_pieces(m, chunk_voxels=16)
+    alive = weakref.ref(m)
+    del m
+    gc.collect()
+    assert alive() is None  # the pieces hold nothing of the map: it can go before the merge
+    vertices, faces = merge_mesh_pieces(pieces)
+    np.testing.assert_array_equal(vertices, expected[0])
+    np.testing.assert_array_equal(faces, expected[1])
+    assert pieces.faces == []  # released as merged
 
 
 def test_mesh_map_box_and_empty_map():
