@@ -7,6 +7,7 @@ takes the arrays one by one (as the kernels pass them).
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from pdcmap.mapping import octree as ot
@@ -74,3 +75,23 @@ def voxel_value(tree, vx, vy, vz):
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     return ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, tree.meta, vx, vy, vz)
+
+
+def free_children(t, counts=None):
+    """Eight level-3 children of the root's first level-4 octant, each saturated free
+    (o = -96 - c, w = 20) with free-only count ``counts[c]`` when given, summarised;
+    returns (arrays, stack, children node ids)."""
+    t.reserve(64, 16)
+    T = t.arrays()
+    stack = np.empty(t.nd_f.shape[0], np.int32)
+    kids = []
+    for c in range(8):
+        x, y, z = ot.child_coords(0, 0, 0, c)
+        n = find_or_make_node(T, 3, x, y, z)
+        t.nd_f[n, ot.ND_O] = -96.0 - c
+        t.nd_u[n, ot.ND_W] = 20
+        if counts is not None:
+            t.nd_u[n, ot.ND_FO] = counts[c]
+        refresh(T, n, -95.0, 20, stack)
+        kids.append(n)
+    return T, stack, kids

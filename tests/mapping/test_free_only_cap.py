@@ -11,9 +11,8 @@ import octree_helpers as oh
 import pytest
 
 from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
-from pdcmap.mapping import octree as ot
 from pdcmap.mapping.integrator import _coarsen, _refine
-from pdcmap.mapping.octree import FO_CLOSED, ND_FO, ND_MASK, ND_O, ND_W, Octree
+from pdcmap.mapping.octree import FO_CLOSED, ND_FO, ND_MASK, Octree
 from pdcmap.mapping.pyramid import PARTLY_VALID, build_pyramid_packed
 
 L_MIN = -5.015
@@ -195,18 +194,7 @@ def test_coarsening_keeps_the_largest_count_and_refining_copies_it():
 
 def test_pruning_keeps_the_largest_count_and_new_nodes_and_blocks_inherit_it():
     t = Octree(256, free_only_cap=10)
-    t.reserve(64, 16)
-    T = t.arrays()
-    stack = np.empty(t.nd_f.shape[0], np.int32)
-    kids = []
-    for c in range(8):
-        x, y, z = ot.child_coords(0, 0, 0, c)
-        n = oh.find_or_make_node(T, 3, x, y, z)
-        t.nd_f[n, ND_O] = -96.0 - c
-        t.nd_u[n, ND_W] = 20
-        t.nd_u[n, ND_FO] = c  # own-region counts 0..7
-        oh.refresh(T, n, -95.0, 20, stack)
-        kids.append(n)
+    T, stack, kids = oh.free_children(t, counts=range(8))  # own-region counts 0..7
     bid, _ = oh.find_or_make_block(T, 1, 1, 0, 0)  # kid 6's block inherits its value and count 6
     assert (t.bk_c[bid, :512] == 6).all() and t.bk_o[bid, 0] == np.float32(-102.0)
     t.bk_c[bid, 100] = 9

@@ -86,17 +86,7 @@ def test_pools_reuse_released_slots():
 
 def test_refresh_summarises_children_and_prunes_saturated_free_space():
     t = Octree(256)
-    t.reserve(64, 16)
-    T = t.arrays()
-    stack = np.empty(t.nd_f.shape[0], np.int32)
-    kids = []
-    for c in range(8):
-        x, y, z = ot.child_coords(0, 0, 0, c)
-        n = oh.find_or_make_node(T, 3, x, y, z)
-        t.nd_f[n, ND_O] = -96.0 - c
-        t.nd_u[n, ND_W] = 20
-        oh.refresh(T, n, -95.0, 20, stack)
-        kids.append(n)
+    T, stack, kids = oh.free_children(t)
     parent = oh.find_node(T, 4, 0, 0, 0)
     # One child still partly occupied: summary only, no pruning.
     t.nd_f[kids[3], ND_O] = 2.5
