@@ -845,8 +845,12 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
             cnt = _free_pairs(bk_o, bk_w, bk_c, b, n, 0, 0, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy, image,
                               l_min, w_max, cap)
         elif n < 4:
-            cnt = _integrate_cells(bk_o, bk_w, bk_c, b, n, 0, n, 0, n, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
-                                   image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, cap)
+            if counted:
+                cnt = _integrate_cells(bk_o, bk_w, bk_c, b, n, 0, n, 0, n, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx,
+                                       cy, image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, cap)
+            else:  # a literal 0: the inlined copy has no count branches
+                cnt = _integrate_cells(bk_o, bk_w, bk_c, b, n, 0, n, 0, n, 0, n, p0x, p0y, p0z, cell, R, fx, fy, cx,
+                                       cy, image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, 0)
         else:
             m = n >> 1
             e = m * cell
@@ -867,10 +871,14 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
                 elif code == FRONT and coarse_free:
                     cnt += _free_pairs(bk_o, bk_w, bk_c, b, n, a * m, bb * m, c * m, m, p0x, p0y, p0z, cell, R,
                                        fx, fy, cx, cy, image, l_min, w_max, cap)
-                else:
+                elif counted:
                     cnt += _integrate_cells(bk_o, bk_w, bk_c, b, n, a * m, a * m + m, bb * m, bb * m + m,
                                             c * m, c * m + m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
                                             image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, cap)
+                else:  # a literal 0: the inlined copy has no count branches
+                    cnt += _integrate_cells(bk_o, bk_w, bk_c, b, n, a * m, a * m + m, bb * m, bb * m + m,
+                                            c * m, c * m + m, p0x, p0y, p0z, cell, R, fx, fy, cx, cy,
+                                            image, near, k_tau, tau_min, tau_max, l_min, l_max, w_max, 0)
         n_updates[ii] = cnt
         if cnt or rescaled:
             ot.mark_changed(tiles, meta, BLOCK_LEVEL, bx, by, bz)
