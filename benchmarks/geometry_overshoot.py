@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pdcmap.completion.geometric import PROVENANCE_NAMES, GeometryCompletion  # noqa: E402
+from pdcmap.completion.metrics import overshoot_volume  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 
 
@@ -38,14 +39,13 @@ def overshoot_by_rule(sequence, stride: int, tolerance: float) -> tuple[int, dic
             raise SystemExit(f"{sequence.name}: frame {i} has no ground-truth depth")
         result = method.complete_detailed(frame.rgb, frame.depth, frame.intrinsics, frame.T_WC)
         hole = ~(frame.depth > 0) & (frame.depth_gt > 0)
-        pixel_area = 1.0 / (frame.intrinsics.fx * frame.intrinsics.fy)  # per unit depth^2
         for code, name in PROVENANCE_NAMES.items():
             mask = hole & (result.provenance == code)
             if not mask.any():
                 continue
             z, true = result.depth[mask].astype(np.float64), frame.depth_gt[mask].astype(np.float64)
             over = z > (1.0 + tolerance) * true
-            volume = float(((z[over] ** 3 - true[over] ** 3) / 3.0).sum() * pixel_area)
+            volume = overshoot_volume(z, true, frame.intrinsics.fx, frame.intrinsics.fy, tolerance)
             row = totals.setdefault(name, [0, 0, 0.0])
             row[0] += int(mask.sum())
             row[1] += int(over.sum())

@@ -501,7 +501,7 @@ class CompletionMetrics:
         over = p > (1.0 + OVERSHOOT_TOLERANCE) * g
         self._over += int(np.count_nonzero(over))
         if focal is not None:
-            self._over_m3 += float(np.sum(p[over] ** 3 - g[over] ** 3)) / (3.0 * focal[0] * focal[1])
+            self._over_m3 += overshoot_volume(p, g, focal[0], focal[1])
         ratio = delta_ratio(p, g)
         self._delta += [np.count_nonzero(ratio < t) for t in DELTA_THRESHOLDS]
         if ssim_values is None:

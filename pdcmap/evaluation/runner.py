@@ -169,7 +169,8 @@ class SequenceMapper:
         Make an empty map / load a saved one (default: :class:`OccupancyMap`).
     threads : int, optional
         Maps integrated at once (each with one kernel thread); default: numba's thread
-        count (``NUMBA_NUM_THREADS``, the CPU count), at most the number of tracks. 1 =
+        count for the calling thread (``NUMBA_NUM_THREADS``, the CPU count, unless
+        ``numba.set_num_threads`` lowered it), at most the number of tracks. 1 =
         one map at a time, its kernels on every thread.
     """
 
@@ -211,7 +212,7 @@ class SequenceMapper:
         self.map_loader = map_loader or OccupancyMap.load
         if threads is not None and (int(threads) != threads or threads < 1):
             raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
-        self.threads = min(len(self.tracks), int(threads) if threads is not None else numba.config.NUMBA_NUM_THREADS)
+        self.threads = min(len(self.tracks), int(threads) if threads is not None else numba.get_num_threads())
         # What the maps are built from, so what a resume must find unchanged.
         self.digest_parts = ["depth", "T_WC", "timestamp"]
         if needs:
