@@ -37,6 +37,7 @@ COMMANDS = [
     "show",
     "make-dataset",
     "train",
+    "train-residual",
     "export-onnx",
     "calibrate",
     "complete",

@@ -10,6 +10,25 @@ Channel layout of the completion input ``(B, 10, H, W)``:
 8-9   predicted probabilities of occlusion and crease boundaries
 ====  ==========================================================
 
+Channel layout of the residual network's input ``(B, 17, H, W)``
+(:func:`pdcmap.completion.residual.residual_features`; depths in log space relative to
+the frame's median measured depth ``m`` or its far depth ``f``, the 99th percentile, so
+that the network sees no absolute scale):
+
+=====  ==========================================================
+0-2    RGB / 255
+3      validity mask
+4      log(raw depth / m) (0 where invalid)
+5      log(geometry depth / m)
+6      log(nearest-measurement fill / m)
+7      log(geometry / nearest)
+8      geometry sigma / geometry depth, clipped to [0, 3]
+9      distance to the nearest measurement / 32 px (at the model width), at most 4
+10-14  the geometry's rule per pixel, one-hot: thin, room plane, end wall, facing wall, free
+15     log(geometry depth / f)
+16     log(nearest fill / f)
+=====  ==========================================================
+
 The normal network takes channels 0-4 (:data:`AUX_CHANNELS`), the boundary network
 channels 0-2. Frames are scaled to the model width (aspect kept; depth by nearest
 neighbour so holes never blend with measurements) and padded at the bottom and right to
@@ -31,6 +50,9 @@ CH_NORMALS = slice(5, 8)
 CH_BOUNDARY = slice(8, 10)
 AUX_CHANNELS = 5
 COMPLETION_CHANNELS = 10
+RES_LOG_GEOMETRY = 5
+RES_LOG_NEAREST = 6
+RESIDUAL_CHANNELS = 17
 
 
 def rgb_to_tensor(rgb: np.ndarray | torch.Tensor) -> torch.Tensor:

@@ -3,8 +3,9 @@
 Every method is a :class:`Completer`, the interface of
 :class:`pdcmap.completion.pipeline.CompletionPipeline`: ``complete(rgb, depth) ->
 (depth_completed, sigma)`` and, optionally, ``complete_batch(rgbs, depths)``. A method
-that needs the frame's camera (``geometry``, :mod:`pdcmap.completion.geometric`, and
-``hybrid``, :mod:`pdcmap.completion.hybrid`) says so
+that needs the frame's camera (``geometry``, :mod:`pdcmap.completion.geometric`,
+``hybrid``, :mod:`pdcmap.completion.hybrid`, and ``residual``,
+:mod:`pdcmap.completion.residual`) says so
 with a true ``needs_geometry`` attribute and takes ``complete(rgb, depth, intrinsics=,
 T_WC=)``; :func:`complete_frame` and :func:`complete_many` pass them (and raise a
 :class:`~pdcmap.errors.ConfigError` if the caller has none).
@@ -27,6 +28,7 @@ from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.geometric import GEOMETRY, GeometryCompletion
 from pdcmap.completion.hybrid import HYBRID, HybridCompletion
 from pdcmap.completion.pipeline import CompletionPipeline
+from pdcmap.completion.residual import RESIDUAL, ResidualCompletion
 from pdcmap.errors import ConfigError, DataError
 
 NETWORK = "network"
@@ -40,7 +42,7 @@ class Completer(Protocol):
 
 def method_names() -> list[str]:
     """Names accepted by :func:`load_method`."""
-    return [NETWORK, GEOMETRY, HYBRID, *sorted(BASELINES)]
+    return [NETWORK, GEOMETRY, HYBRID, RESIDUAL, *sorted(BASELINES)]
 
 
 def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, calibrated: bool = True,
@@ -54,11 +56,14 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
         ``'geometry'`` (:class:`~pdcmap.completion.geometric.GeometryCompletion`, which
         needs each frame's intrinsics and pose), ``'hybrid'``
         (:class:`~pdcmap.completion.hybrid.HybridCompletion`: the geometry method and the
-        network, per pixel; needs the camera too) or a baseline name (``'ipbasic'``,
+        network, per pixel; needs the camera too), ``'residual'``
+        (:class:`~pdcmap.completion.residual.ResidualCompletion`: the geometry method
+        corrected by the residual network of ``checkpoint``, or the shipped one; needs the
+        camera) or a baseline name (``'ipbasic'``,
         ``'nearest'``, ``'telea'``).
     checkpoint : str or Path, optional
-        Checkpoint of the network; only with ``method='network'`` or ``'hybrid'`` (its
-        network).
+        Checkpoint of the network; only with ``method='network'``, ``'hybrid'`` (its
+        network) or ``'residual'`` (a residual model).
     calibrated : bool
         Apply the checkpoint's sigma calibration, if it has one (network and hybrid only).
     calibration : Calibration, optional
@@ -80,6 +85,10 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
         if calibration is not None:
             raise ConfigError(f"--calibration applies to the network only, not to the {what} {method!r}")
         return GeometryCompletion() if key == GEOMETRY else get_baseline(key)
+    if key == RESIDUAL:
+        if calibration is not None:
+            raise ConfigError(f"--calibration applies to the network only, not to the method {method!r}")
+        return ResidualCompletion.from_checkpoint(None if checkpoint is None else Path(checkpoint))
     if key not in (NETWORK, HYBRID):
         raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
     extra = {} if calibration is None else {"calibration": calibration}

@@ -26,6 +26,9 @@ from pdcmap.completion.inputs import (
     COMPLETION_CHANNELS,
     CH_DEPTH,
     CH_MASK,
+    RES_LOG_GEOMETRY,
+    RES_LOG_NEAREST,
+    RESIDUAL_CHANNELS,
 )
 from pdcmap.completion.layers import GatedConv2d, conv_block, push_pull_fill, upsample_to
 
@@ -252,3 +255,34 @@ def build_networks(config: ModelConfig) -> dict[str, nn.Module]:
         "completion": CompletionNet(config),
         "bc": BoundaryConsistencyNet(config.bc_width),
     }
+
+
+class ResidualNet(nn.Module):
+    """Geometry-guided residual completion: a U-Net that corrects the ``geometry`` method.
+
+    Input: the features of :func:`pdcmap.completion.residual.residual_features`
+    ``(B, RESIDUAL_CHANNELS, H, W)``, H and W multiples of ``2 ** levels``. Output: the
+    log-depth correction ``r`` of the geometry's depth, ``log z = log z_geometry + r``,
+    and the scale ``b`` of the log-depth error (Laplace or Gaussian), both ``(B, 1, H, W)``.
+
+    ``r`` is ``r_max tanh(. / r_max)`` (at most a factor ``exp(r_max)`` either way) plus a
+    learned gate that moves the estimate towards the nearest-measurement fill in log
+    space. The head starts at zero, so an untrained network returns the geometry.
+    """
+
+    def __init__(self, width: int = 8, levels: int = 4, r_max: float = 2.0, b_init: float = 0.3):
+        super().__init__()
+        self.r_max = float(r_max)
+        self.net = UNet(RESIDUAL_CHANNELS, 3, width, levels=levels)
+        nn.init.zeros_(self.net.head.weight)
+        nn.init.zeros_(self.net.head.bias)
+        self.b_offset = math.log(math.expm1(b_init))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.net(x)
+        r = self.r_max * torch.tanh(out[:, 0:1] / self.r_max)
+        b = F.softplus(out[:, 1:2] + self.b_offset) + 0.01
+        # share of the nearest fill in the log-depth estimate (starts near 0.05)
+        gate = torch.sigmoid(out[:, 2:3] - 3.0)
+        log_ratio = x[:, RES_LOG_NEAREST:RES_LOG_NEAREST + 1] - x[:, RES_LOG_GEOMETRY:RES_LOG_GEOMETRY + 1]
+        return r + gate * log_ratio, b
