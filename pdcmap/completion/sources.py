@@ -25,6 +25,7 @@ import numpy as np
 from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.completed_io import read_completion
 from pdcmap.completion.hybrid import HYBRID
+from pdcmap.completion.residual import RESIDUAL
 from pdcmap.completion.methods import NETWORK, Completer, check_completion_shape, complete_frame, load_method
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError
@@ -202,11 +203,11 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
     Parameters
     ----------
     method : str
-        ``"network"``, ``"geometry"``, ``"hybrid"`` (geometry and the network per pixel) or
-        a classical baseline (``"ipbasic"``, ``"nearest"``, ``"telea"``).
+        ``"network"``, ``"geometry"``, ``"hybrid"`` (geometry and the network per pixel),
+        ``"residual"`` (geometry corrected by a residual model) or a classical baseline (``"ipbasic"``, ``"nearest"``, ``"telea"``).
     checkpoint : str or Path, optional
-        The network's checkpoint (default: the shipped model); not with a method without
-        a network.
+        The network's checkpoint, or the residual model (default: the shipped model); not
+        with a method without a network.
     calibrated : bool
         The network with its checkpoint's sigma calibration, if it has one.
     calibration : Calibration, optional
@@ -227,6 +228,13 @@ def completion_method(method: str = NETWORK, checkpoint: str | Path | None = Non
         source = MethodCompletion(load_method(HYBRID, checkpoint, calibrated=calibrated, calibration=calibration),
                                   description=f"hybrid:{where}")
         source.method, source.checkpoint = HYBRID, where
+        return source
+    if key == RESIDUAL:  # the geometry method corrected by a residual model (of ``checkpoint``)
+        where = str(Path(checkpoint).resolve()) if checkpoint else "default"
+        if calibration is not None:
+            load_method(RESIDUAL, checkpoint, calibration=calibration)  # raises: the network's only
+        source = MethodCompletion(load_method(RESIDUAL, checkpoint), description=f"residual:{where}")
+        source.method, source.checkpoint = RESIDUAL, where
         return source
     if checkpoint is not None or calibration is not None:
         load_method(method, checkpoint, calibration=calibration)  # raises: these go with the network only

@@ -169,7 +169,8 @@ def test_every_output_option_is_declared():
     undeclared = [f"{name} {action.dest}" for name, command in sub.choices.items() for action in command._actions
                   if action.dest in ("out", "save", "runs_dir", "out_dir")
                   and action.dest not in (command.get_default("outputs") or {})]
-    assert undeclared == ["train out_dir"]  # train checks its configuration's out_dir itself
+    # the training commands check their configuration's out_dir themselves
+    assert undeclared == ["train out_dir", "train-residual out_dir"]
 
 
 def test_free_only_factor_zero_turns_the_rule_off_and_the_report_says_so(tmp_path, room, capsys):

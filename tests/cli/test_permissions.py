@@ -89,6 +89,8 @@ def test_every_writing_command_refuses_an_unwritable_output_before_working(tmp_p
         "make-dataset": ["make-dataset", out, "--train-scenes", "1", "--val-scenes", "0", "--test-scenes", "0",
                          "--frames", "1", "--size", "16x16", "--no-progress"],
         "train": ["train", "--config", str(ROOT / "pdcmap" / "configs" / "default.yaml"), "--out-dir", out],
+        "train-residual": ["train-residual", "--config", str(ROOT / "pdcmap" / "configs" / "residual.yaml"),
+                           "--out-dir", out],
         "eval-completion": ["eval-completion", seq, "--no-network", "--baselines", "ipbasic", "--out", out],
         "ablation": ["ablation", seq, "--out", out],
         "demo": ["demo", "--out", out],

@@ -10,7 +10,7 @@ from pdcmap.errors import DataError
 
 
 def test_method_names_and_baselines_by_name():
-    assert method_names() == ["network", "geometry", "hybrid", "ipbasic", "nearest", "telea"]
+    assert method_names() == ["network", "geometry", "hybrid", "residual", "ipbasic", "nearest", "telea"]
     rgb = np.zeros((12, 16, 3), np.uint8)
     depth = np.full((12, 16), 2.0, np.float32)
     depth[4:8, 4:8] = 0

@@ -191,3 +191,14 @@ def test_training_learns_and_resumes(tmp_path, holey_layout):
     other = ResidualTrainConfig(**{**cfg.__dict__, "model": ResidualModelConfig(width=6, levels=2, image_width=64)})
     with pytest.raises(CheckpointError, match="another model configuration"):
         train_residual(other, resume=True)
+
+
+def test_source_by_name_names_its_model(tmp_path):
+    from pdcmap.completion.sources import completion_method
+
+    config = ResidualModelConfig(width=4, levels=2)
+    path = save_residual_model(tmp_path / "r.pt", config.build(), config)
+    source = completion_method("residual", path)
+    assert source.method == "residual" and source.description == f"residual:{path.resolve()}"
+    with pytest.raises(CheckpointError, match="missing.pt"):
+        completion_method("residual", tmp_path / "missing.pt")
