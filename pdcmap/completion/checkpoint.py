@@ -127,6 +127,26 @@ def check_archive(path: str | Path) -> None:
                                     "damaged after it was written); use an intact copy or train it again")
 
 
+def read_torch_file(path: str | Path, what: str = "checkpoint") -> Any:
+    """``torch.load`` of a file written by ``torch.save`` (``weights_only``, on the CPU),
+    after :func:`check_archive`.
+
+    Raises
+    ------
+    CheckpointError
+        Missing (``"<what> file not found"``), truncated or corrupt file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(path, f"{what} file not found")
+    check_archive(path)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, EOFError, UnpicklingError...
+        raise CheckpointError(path, f"cannot be read; the file is truncated or corrupt ({type(exc).__name__}: "
+                                    f"{str(exc).splitlines()[0] if str(exc) else 'no detail'})") from None
+
+
 def load_checkpoint(path: str | Path, kind: str | None = None) -> dict[str, Any]:
     """Read and check a checkpoint.
 
@@ -145,14 +165,7 @@ def load_checkpoint(path: str | Path, kind: str | None = None) -> dict[str, Any]
         invalid model configuration.
     """
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(path, "checkpoint file not found")
-    check_archive(path)
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises RuntimeError, EOFError, UnpicklingError...
-        raise CheckpointError(path, f"cannot be read; the file is truncated or corrupt ({type(exc).__name__}: "
-                                    f"{str(exc).splitlines()[0] if str(exc) else 'no detail'})") from None
+    ckpt = read_torch_file(path, "checkpoint")
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(path, "not a pdcmap checkpoint (expected a file written by pdcmap train)")
     if ckpt.get("version") != VERSION:

@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from scipy import ndimage
 
 from pdcmap.completion.baselines import check_depth_input
-from pdcmap.completion.checkpoint import base_metadata, check_archive, plain
+from pdcmap.completion.checkpoint import base_metadata, plain, read_torch_file
 from pdcmap.completion.geometric import FREE, GeometryCompletion, GeometryResult
 from pdcmap.completion.inputs import RESIDUAL_CHANNELS, scaled_size
 from pdcmap.completion.networks import ResidualNet
@@ -205,13 +205,7 @@ def load_residual_model(path: str | Path | None = None) -> tuple[ResidualNet, Re
     from pdcmap.errors import ConfigError
 
     path = Path(DEFAULT_RESIDUAL_CHECKPOINT if path is None else path)
-    if not path.is_file():
-        raise CheckpointError(path, "residual model file not found")
-    check_archive(path)
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises RuntimeError, EOFError, UnpicklingError...
-        raise CheckpointError(path, f"cannot be read; the file is truncated or corrupt ({type(exc).__name__})") from None
+    ckpt = read_torch_file(path, "residual model")
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(path, "not a pdcmap residual model (expected a file written by pdcmap train-residual)")
     if ckpt.get("version") != VERSION:

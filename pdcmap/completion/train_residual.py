@@ -45,7 +45,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from pdcmap.completion.checkpoint import check_archive
+from pdcmap.completion.checkpoint import read_torch_file
 from pdcmap.completion.dataset import find_sequences
 from pdcmap.completion.geometric import GeometryCompletion
 from pdcmap.completion.residual import (
@@ -341,11 +341,7 @@ def _save_state(path: Path, net, optimizer, scheduler, step: int, config: Residu
 
 
 def _load_state(path: Path) -> dict:
-    check_archive(path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(path, f"cannot be read; the file is truncated or corrupt ({type(exc).__name__})") from None
+    state = read_torch_file(path, "training state")
     if not isinstance(state, dict) or state.get("format") != "pdcmap-residual-training":
         raise CheckpointError(path, "not a residual training state (expected last.pt of pdcmap train-residual)")
     return state
@@ -375,8 +371,18 @@ def train_residual(config: ResidualTrainConfig, resume: bool = False) -> Path:
     val_files = prepare_samples(find_sequences(config.val), out_dir / "samples" / "val",
                                 config.frames_per_sequence, config.variants, config.seed + 10_000,
                                 config.workers, config.progress, "val samples") if config.val else []
+    threads = torch.get_num_threads()
     if config.threads:
         torch.set_num_threads(config.threads)
+    try:
+        return _train(config, resume, out_dir, train_files, val_files)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(config: ResidualTrainConfig, resume: bool, out_dir: Path, train_files: list[Path],
+           val_files: list[Path]) -> Path:
+    """The training stage of :func:`train_residual` on prepared samples."""
     torch.manual_seed(config.seed)
     train = [sample_arrays(load_sample(p)) for p in train_files]
     net = config.model.build()

@@ -174,7 +174,7 @@ def test_config_checks_and_yaml(tmp_path):
 def test_training_learns_and_resumes(tmp_path, holey_layout):
     cfg = ResidualTrainConfig(train=[str(holey_layout)], val=[str(holey_layout)], out_dir=str(tmp_path / "run"),
                               frames_per_sequence=4, variants=["own"], steps=60, batch_size=2, crop=(32, 48),
-                              lr=3e-3, workers=1, threads=1, save_every=20, progress=False,
+                              lr=3e-3, workers=1, threads=0, save_every=20, progress=False,
                               model=ResidualModelConfig(width=4, levels=2, image_width=64))
     model = train_residual(cfg)
     net, config, meta = load_residual_model(model)
