@@ -261,28 +261,56 @@ class ResidualNet(nn.Module):
     """Geometry-guided residual completion: a U-Net that corrects the ``geometry`` method.
 
     Input: the features of :func:`pdcmap.completion.residual.residual_features`
-    ``(B, RESIDUAL_CHANNELS, H, W)``, H and W multiples of ``2 ** levels``. Output: the
-    log-depth correction ``r`` of the geometry's depth, ``log z = log z_geometry + r``,
-    and the scale ``b`` of the log-depth error (Laplace or Gaussian), both ``(B, 1, H, W)``.
+    ``(B, RESIDUAL_CHANNELS, H, W)``, H and W multiples of ``2 ** levels``. Output
+    (:meth:`forward`): the log-depth correction ``r`` of the geometry's depth,
+    ``log z = log z_geometry + r``, and the scale ``b`` of the log-depth error (Laplace or
+    Gaussian; ``sigma_per_scale * b`` is its standard deviation), both ``(B, 1, H, W)``.
 
-    ``r`` is ``r_max tanh(. / r_max)`` (at most a factor ``exp(r_max)`` either way) plus a
-    learned gate that moves the estimate towards the nearest-measurement fill in log
-    space. The head starts at zero, so an untrained network returns the geometry.
+    Each correction is ``r_max tanh(. / r_max)`` (at most a factor ``exp(r_max)`` either
+    way) plus a learned gate that moves the estimate towards the nearest-measurement fill
+    in log space. The head starts at zero, so an untrained network returns (nearly) the
+    geometry.
+
+    With ``causes=True`` the network models why a pixel has no depth: it predicts the
+    probability ``p`` that the pixel lies beyond the sensor's range and one correction
+    and scale per cause (range / other: material, grazing, shadow, edge), and
+    :meth:`forward` returns the mixture's mean and standard deviation in log depth
+    (``var = p v_range + (1-p) v_other + p (1-p) (r_range - r_other)^2``), so a pixel whose
+    cause is unclear gets an estimate between the two and a sigma that covers both.
     """
 
-    def __init__(self, width: int = 8, levels: int = 4, r_max: float = 2.0, b_init: float = 0.3):
+    def __init__(self, width: int = 8, levels: int = 4, r_max: float = 2.0, b_init: float = 0.3,
+                 causes: bool = False, sigma_per_scale: float = 1.0):
         super().__init__()
         self.r_max = float(r_max)
-        self.net = UNet(RESIDUAL_CHANNELS, 3, width, levels=levels)
+        self.causes = bool(causes)
+        self.sigma_per_scale = float(sigma_per_scale)
+        self.net = UNet(RESIDUAL_CHANNELS, 6 if causes else 3, width, levels=levels)
         nn.init.zeros_(self.net.head.weight)
         nn.init.zeros_(self.net.head.bias)
         self.b_offset = math.log(math.expm1(b_init))
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def components(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The raw outputs: ``r`` and ``b`` (``(B, K, H, W)``, K = 2 causes or 1) and,
+        with causes, ``range_logit`` ``(B, 1, H, W)``."""
         out = self.net(x)
-        r = self.r_max * torch.tanh(out[:, 0:1] / self.r_max)
-        b = F.softplus(out[:, 1:2] + self.b_offset) + 0.01
+        k = 2 if self.causes else 1
         # share of the nearest fill in the log-depth estimate (starts near 0.05)
-        gate = torch.sigmoid(out[:, 2:3] - 3.0)
+        gate = torch.sigmoid(out[:, 2 * k:2 * k + 1] - 3.0)
         log_ratio = x[:, RES_LOG_NEAREST:RES_LOG_NEAREST + 1] - x[:, RES_LOG_GEOMETRY:RES_LOG_GEOMETRY + 1]
-        return r + gate * log_ratio, b
+        parts = {"r": self.r_max * torch.tanh(out[:, 0:k] / self.r_max) + gate * log_ratio,
+                 "b": F.softplus(out[:, k:2 * k] + self.b_offset) + 0.01}
+        if self.causes:
+            parts["range_logit"] = out[:, 5:6]
+        return parts
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        parts = self.components(x)
+        if not self.causes:
+            return parts["r"], parts["b"]
+        p = torch.sigmoid(parts["range_logit"])
+        r_range, r_other = parts["r"][:, 0:1], parts["r"][:, 1:2]
+        s2 = (self.sigma_per_scale * parts["b"]) ** 2
+        r = p * r_range + (1 - p) * r_other
+        var = p * s2[:, 0:1] + (1 - p) * s2[:, 1:2] + p * (1 - p) * (r_range - r_other) ** 2
+        return r, torch.sqrt(var) / self.sigma_per_scale

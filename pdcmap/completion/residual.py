@@ -67,6 +67,10 @@ class ResidualModelConfig:
         network was trained with, which fixes how its scale becomes sigma.
     image_width : int
         Width (pixels) frames are scaled to before the network (aspect kept).
+    causes : bool
+        Model the hole's cause (beyond range or not) with one correction per cause
+        (:class:`~pdcmap.completion.networks.ResidualNet`); trained on frames whose holes
+        have known causes (synthetic ones; the range-cut variant's hidden pixels).
     """
 
     width: int = 8
@@ -74,6 +78,7 @@ class ResidualModelConfig:
     r_max: float = 2.0
     likelihood: str = "laplace"
     image_width: int = 320
+    causes: bool = False
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.levels < 1 or self.image_width < 2 ** self.levels:
@@ -86,7 +91,8 @@ class ResidualModelConfig:
 
     def build(self) -> ResidualNet:
         """A fresh network of this architecture."""
-        return ResidualNet(self.width, self.levels, self.r_max)
+        return ResidualNet(self.width, self.levels, self.r_max, causes=self.causes,
+                           sigma_per_scale=self.sigma_per_scale)
 
     @property
     def sigma_per_scale(self) -> float:

@@ -19,8 +19,9 @@ Two stages, both resumable:
    per sample in ``out_dir/samples`` (written atomically; existing ones are reused).
 2. **Training.** Random crops (and horizontal flips) of the cached samples; the loss is
    the negative log-likelihood of the log-depth error on hole pixels with ground truth,
-   Laplace (``|e| / b + log b``) or Gaussian (``e^2 / 2b^2 + log b``); Adam with cosine
-   decay. ``out_dir/last.pt`` holds the full training state every ``save_every`` steps
+   Laplace (``|e| / b + log b``) or Gaussian (``e^2 / 2b^2 + log b``), per hole cause
+   plus the cause's cross-entropy for a model with causes (:func:`residual_loss`); Adam
+   with cosine decay. ``out_dir/last.pt`` holds the full training state every ``save_every`` steps
    and on Ctrl-C; ``out_dir/model.pt`` the final model
    (:func:`~pdcmap.completion.residual.save_residual_model`) with the validation
    metrics in its metadata.
@@ -43,6 +44,7 @@ from typing import Iterator
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from pdcmap.completion.checkpoint import read_torch_file
@@ -257,13 +259,15 @@ def load_sample(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def sample_arrays(sample: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Features, log geometry depth, log true depth and the hole mask (with ground truth)."""
+    """Features, log geometry depth, log true depth and the hole code: 0 where no hole
+    with ground truth, else 1 + the region (:data:`REGION_RANGE`, :data:`REGION_OTHER`)."""
     x = residual_features(sample["rgb"], sample["depth"], sample["geo"], sample["geo_sigma"], sample["prov"])
     gt = sample["gt"].astype(np.float32)
     log_geo = np.log(np.maximum(sample["geo"].astype(np.float32), _MIN_DEPTH))
     log_gt = np.log(np.maximum(gt, _MIN_DEPTH))
     hole = (sample["depth"] <= 0) & (gt > 0)
-    return x, log_geo[None], log_gt[None], hole[None]
+    code = np.where(hole, 1 + np.asarray(sample["region"], np.int64), 0).astype(np.int8)
+    return x, log_geo[None], log_gt[None], code[None]
 
 
 def batch(samples: list[tuple[np.ndarray, ...]], crop: tuple[int, int] | None,
@@ -280,6 +284,27 @@ def batch(samples: list[tuple[np.ndarray, ...]], crop: tuple[int, int] | None,
         for lst, a in zip(out, arrays):
             lst.append(np.ascontiguousarray(a))
     return [torch.from_numpy(np.stack(lst)) for lst in out]
+
+
+def residual_loss(net, x: torch.Tensor, log_geo: torch.Tensor, log_gt: torch.Tensor, code: torch.Tensor,
+                  likelihood: str = "laplace") -> torch.Tensor:
+    """The training loss on a batch (``code`` from :func:`sample_arrays`).
+
+    One correction: :func:`log_depth_nll` on every hole pixel. With causes: each cause's
+    correction on the holes of that cause, plus the binary cross-entropy of the range
+    probability on all hole pixels.
+    """
+    holes = code > 0
+    if not net.causes:
+        r, b = net(x)
+        return log_depth_nll(r, b, log_geo, log_gt, holes, likelihood)
+    parts = net.components(x)
+    in_range = code == 1 + REGION_RANGE
+    loss = (log_depth_nll(parts["r"][:, 0:1], parts["b"][:, 0:1], log_geo, log_gt, in_range, likelihood)
+            + log_depth_nll(parts["r"][:, 1:2], parts["b"][:, 1:2], log_geo, log_gt, holes & ~in_range, likelihood))
+    if holes.any():
+        loss = loss + F.binary_cross_entropy_with_logits(parts["range_logit"][holes], in_range[holes].float())
+    return loss
 
 
 def log_depth_nll(r: torch.Tensor, b: torch.Tensor, log_geo: torch.Tensor, log_gt: torch.Tensor,
@@ -302,7 +327,8 @@ def validate(net, model_config: ResidualModelConfig, samples: list[tuple[np.ndar
     within 1 / 2 sigma, over whole validation frames."""
     acc: dict[str, list[float]] = {}
     net.eval()
-    for (x, log_geo, log_gt, hole), region in zip(samples, regions):
+    for (x, log_geo, log_gt, hole_code), region in zip(samples, regions):
+        hole = hole_code > 0
         r, b = run_residual_net(net, torch.from_numpy(x)[None])
         z = np.exp(log_geo[0] + r[0, 0].numpy())
         sigma = z * b[0, 0].numpy() * model_config.sigma_per_scale
@@ -408,9 +434,9 @@ def _train(config: ResidualTrainConfig, resume: bool, out_dir: Path, train_files
     try:
         net.train()
         for step, rng, idx in _batches(config, len(train), start):
-            x, log_geo, log_gt, hole = batch([train[i] for i in idx], config.crop, rng)
-            r, b = net(x.contiguous(memory_format=torch.channels_last))
-            loss = log_depth_nll(r, b, log_geo, log_gt, hole, config.model.likelihood)
+            x, log_geo, log_gt, code = batch([train[i] for i in idx], config.crop, rng)
+            loss = residual_loss(net, x.contiguous(memory_format=torch.channels_last), log_geo, log_gt, code,
+                                 config.model.likelihood)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"non-finite loss at step {step}; lower lr (now {config.lr})")
             optimizer.zero_grad()

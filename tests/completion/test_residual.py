@@ -202,3 +202,33 @@ def test_source_by_name_names_its_model(tmp_path):
     assert source.method == "residual" and source.description == f"residual:{path.resolve()}"
     with pytest.raises(CheckpointError, match="missing.pt"):
         completion_method("residual", tmp_path / "missing.pt")
+
+
+def test_cause_model_mixes_its_two_corrections():
+    config = ResidualModelConfig(width=4, levels=2, causes=True)
+    net = config.build().eval()
+    torch.manual_seed(1)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+        x = torch.randn(1, RESIDUAL_CHANNELS, 16, 16)
+        parts = net.components(x)
+        r, b = net(x)
+    p = torch.sigmoid(parts["range_logit"])
+    r1, r2 = parts["r"][:, 0:1], parts["r"][:, 1:2]
+    s1, s2 = math.sqrt(2) * parts["b"][:, 0:1], math.sqrt(2) * parts["b"][:, 1:2]
+    torch.testing.assert_close(r, p * r1 + (1 - p) * r2)
+    var = p * s1**2 + (1 - p) * s2**2 + p * (1 - p) * (r1 - r2) ** 2
+    torch.testing.assert_close(math.sqrt(2) * b, torch.sqrt(var))
+    # the mixture is at least as wide as the narrower cause
+    assert torch.all(b >= torch.minimum(parts["b"][:, 0:1], parts["b"][:, 1:2]) - 1e-6)
+
+
+def test_cause_model_trains_on_range_and_other_holes(tmp_path, holey_layout):
+    cfg = ResidualTrainConfig(train=[str(holey_layout)], val=[str(holey_layout)], out_dir=str(tmp_path / "run"),
+                              frames_per_sequence=4, variants=["own", "range"], steps=30, batch_size=2,
+                              crop=(32, 48), lr=3e-3, workers=1, save_every=30, progress=False,
+                              model=ResidualModelConfig(width=4, levels=2, image_width=64, causes=True))
+    net, config, meta = load_residual_model(train_residual(cfg))
+    assert config.causes and net.causes
+    assert {"range_rmse", "other_rmse"} <= set(meta["validation"])
