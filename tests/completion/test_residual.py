@@ -232,3 +232,16 @@ def test_cause_model_trains_on_range_and_other_holes(tmp_path, holey_layout):
     net, config, meta = load_residual_model(train_residual(cfg))
     assert config.causes and net.causes
     assert {"range_rmse", "other_rmse"} <= set(meta["validation"])
+
+
+def test_shipped_model_loads_by_name_and_completes_a_room():
+    method = load_method("residual")
+    assert method.config.width == 8 and not method.config.causes
+    T, truth, face, rgb, raw = corridor_frame(cut_m=4.0)
+    [(z, sigma)] = complete_many(method, [rgb], [raw], intrinsics=[INTR], poses=[T])
+    hole = raw == 0
+    assert np.array_equal(z[~hole], raw[~hole].astype(np.float32))
+    assert np.isfinite(z).all() and (z[hole] > 0).all() and (sigma[hole] > 0).all()
+    # the far end of the corridor (beyond the 4 m cut, at most 9 m away) is completed
+    # beyond the cut, within the network's bound of e^2 around the geometry
+    assert np.median(z[hole]) > 4.0 and z[hole].max() < 9.0 * math.exp(2.0)
