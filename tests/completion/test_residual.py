@@ -4,6 +4,7 @@ loss and training loop, on hand-made frames and a tiny sequence."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -166,6 +167,8 @@ def test_config_checks_and_yaml(tmp_path):
     (tmp_path / "c.yaml").write_text("steps: 7\nmodel: {width: 6, likelihood: gaussian}\n")
     c = load_residual_train_config(tmp_path / "c.yaml")
     assert c.steps == 7 and c.model == ResidualModelConfig(width=6, likelihood="gaussian")
+    shipped = load_residual_train_config(Path(__file__).resolve().parents[2] / "pdcmap" / "configs" / "residual.yaml")
+    assert shipped.model == load_residual_model()[1]  # the shipped model's architecture
     (tmp_path / "bad.yaml").write_text("stepz: 7\n")
     with pytest.raises(ConfigError, match="bad.yaml"):
         load_residual_train_config(tmp_path / "bad.yaml")
