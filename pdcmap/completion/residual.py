@@ -34,8 +34,9 @@ from pdcmap.completion.checkpoint import base_metadata, plain, read_torch_file
 from pdcmap.completion.geometric import FREE, GeometryCompletion, GeometryResult
 from pdcmap.completion.inputs import RESIDUAL_CHANNELS, scaled_size
 from pdcmap.completion.networks import ResidualNet
+from pdcmap.config import from_dict, to_dict
 from pdcmap.data.frame import Intrinsics
-from pdcmap.errors import CheckpointError
+from pdcmap.errors import CheckpointError, ConfigError
 from pdcmap.io_utils import atomic_open
 
 #: Name of the method in :func:`pdcmap.completion.methods.load_method`.
@@ -176,8 +177,6 @@ def _resize(image: np.ndarray, size: tuple[int, int], area: bool = False) -> np.
 def save_residual_model(path: str | Path, net: ResidualNet, config: ResidualModelConfig,
                         metadata: dict | None = None) -> Path:
     """Write a residual model (weights + architecture + metadata) atomically."""
-    from pdcmap.config import to_dict
-
     path = Path(path)
     ckpt = {"format": FORMAT, "version": VERSION, "config": to_dict(config),
             "weights": {k: v.detach().to("cpu", copy=True) for k, v in net.state_dict().items()},
@@ -207,9 +206,6 @@ def load_residual_model(path: str | Path | None = None) -> tuple[ResidualNet, Re
         Missing, truncated or corrupt file, not a residual model, unknown version, or
         weights that do not fit the architecture it records.
     """
-    from pdcmap.config import from_dict
-    from pdcmap.errors import ConfigError
-
     path = Path(DEFAULT_RESIDUAL_CHECKPOINT if path is None else path)
     ckpt = read_torch_file(path, "residual model")
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
