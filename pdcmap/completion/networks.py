@@ -280,12 +280,12 @@ class ResidualNet(nn.Module):
     """
 
     def __init__(self, width: int = 8, levels: int = 4, r_max: float = 2.0, b_init: float = 0.3,
-                 causes: bool = False, sigma_per_scale: float = 1.0):
+                 causes: bool = False, sigma_per_scale: float = 1.0, extra_channels: int = 0):
         super().__init__()
         self.r_max = float(r_max)
         self.causes = bool(causes)
         self.sigma_per_scale = float(sigma_per_scale)
-        self.net = UNet(RESIDUAL_CHANNELS, 6 if causes else 3, width, levels=levels)
+        self.net = UNet(RESIDUAL_CHANNELS + extra_channels, 6 if causes else 3, width, levels=levels)
         nn.init.zeros_(self.net.head.weight)
         nn.init.zeros_(self.net.head.bias)
         self.b_offset = math.log(math.expm1(b_init))

@@ -67,6 +67,9 @@ class ResidualModelConfig:
         network was trained with, which fixes how its scale becomes sigma.
     image_width : int
         Width (pixels) frames are scaled to before the network (aspect kept).
+    rim : bool
+        Feed the network each hole's rim depth relative to the far depth
+        (:func:`rim_depth`), one more input channel.
     causes : bool
         Model the hole's cause (beyond range or not) with one correction per cause
         (:class:`~pdcmap.completion.networks.ResidualNet`); trained on frames whose holes
@@ -79,6 +82,7 @@ class ResidualModelConfig:
     likelihood: str = "laplace"
     image_width: int = 320
     causes: bool = False
+    rim: bool = False
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.levels < 1 or self.image_width < 2 ** self.levels:
@@ -92,7 +96,7 @@ class ResidualModelConfig:
     def build(self) -> ResidualNet:
         """A fresh network of this architecture."""
         return ResidualNet(self.width, self.levels, self.r_max, causes=self.causes,
-                           sigma_per_scale=self.sigma_per_scale)
+                           sigma_per_scale=self.sigma_per_scale, extra_channels=int(self.rim))
 
     @property
     def sigma_per_scale(self) -> float:
@@ -118,8 +122,40 @@ def nearest_fill(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return depth[rows, cols].astype(np.float32), distance.astype(np.float32)
 
 
+def rim_depth(depth: np.ndarray) -> np.ndarray:
+    """Per hole pixel, the largest measured depth on the rim of its hole (m).
+
+    A hole's rim is the measured pixels 8-adjacent to it. A hole whose surfaces lie beyond
+    the sensor's range must have a rim that reaches out to near that range (the surfaces
+    around it recede into it), unless near objects frame it all round; a hole ringed by
+    near measurements is a hole *on* a near surface. 0 on measured pixels and on holes
+    without a measured rim.
+
+    Parameters
+    ----------
+    depth : ndarray, (H, W)
+        Raw depth in metres, 0 = no measurement.
+
+    Returns
+    -------
+    ndarray, (H, W) float32
+    """
+    depth = np.asarray(depth, np.float32)
+    holes = depth <= 0
+    labels, n = ndimage.label(holes, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return np.zeros(depth.shape, np.float32)
+    # each measured pixel next to a hole takes that hole's label (the largest label where
+    # two holes meet it: a pixel between two holes counts for one of them)
+    grown = ndimage.grey_dilation(labels, size=(3, 3))
+    rim = ~holes & (grown > 0)
+    per_hole = ndimage.maximum(depth, labels=np.where(rim, grown, 0), index=np.arange(1, n + 1))
+    table = np.concatenate([[0.0], np.nan_to_num(np.asarray(per_hole, np.float64))]).astype(np.float32)
+    return table[labels]
+
+
 def residual_features(rgb: np.ndarray, depth: np.ndarray, geometry_depth: np.ndarray,
-                      geometry_sigma: np.ndarray, provenance: np.ndarray) -> np.ndarray:
+                      geometry_sigma: np.ndarray, provenance: np.ndarray, rim: bool = False) -> np.ndarray:
     """The residual network's input at one resolution (layout: :mod:`pdcmap.completion.inputs`).
 
     Parameters
@@ -131,10 +167,13 @@ def residual_features(rgb: np.ndarray, depth: np.ndarray, geometry_depth: np.nda
         The geometry method's completed depth and sigma (metres).
     provenance : ndarray, (H, W) int
         The geometry's rule per pixel (:data:`~pdcmap.completion.geometric.PROVENANCE_NAMES`).
+    rim : bool
+        Append the channel ``log(rim depth / far depth)`` on hole pixels
+        (:func:`rim_depth`; 0 elsewhere).
 
     Returns
     -------
-    ndarray, (RESIDUAL_CHANNELS, H, W) float32
+    ndarray, (RESIDUAL_CHANNELS + rim, H, W) float32
     """
     depth = np.asarray(depth, np.float32)
     valid = depth > 0
@@ -147,7 +186,7 @@ def residual_features(rgb: np.ndarray, depth: np.ndarray, geometry_depth: np.nda
         nearest, distance = np.ones_like(depth), np.full(depth.shape, 1e3, np.float32)
     geo = np.maximum(np.asarray(geometry_depth, np.float32), _MIN_DEPTH)
     nearest = np.maximum(nearest, _MIN_DEPTH)
-    x = np.zeros((RESIDUAL_CHANNELS, *depth.shape), np.float32)
+    x = np.zeros((RESIDUAL_CHANNELS + int(rim), *depth.shape), np.float32)
     x[0:3] = np.asarray(rgb, np.float32).transpose(2, 0, 1) / 255.0
     x[3] = valid
     x[4] = np.where(valid, np.log(np.maximum(depth, _MIN_DEPTH) / median), 0.0)
@@ -161,6 +200,9 @@ def residual_features(rgb: np.ndarray, depth: np.ndarray, geometry_depth: np.nda
         x[10 + k] = provenance == rule
     x[15] = np.log(geo / far)
     x[16] = np.log(nearest / far)
+    if rim:
+        ring = rim_depth(depth)
+        x[17] = np.where(ring > 0, np.log(np.maximum(ring, _MIN_DEPTH) / far), 0.0)
     return x
 
 
@@ -282,7 +324,7 @@ class ResidualCompletion:
         size = scaled_size(h, w, self.config.image_width)
         x = residual_features(_resize(np.asarray(rgb, np.uint8), size, area=True), _resize(depth, size),
                               _resize(result.depth, size), _resize(result.sigma, size),
-                              _resize(result.provenance, size))
+                              _resize(result.provenance, size), rim=self.config.rim)
         r, b = run_residual_net(self.net, torch.from_numpy(x)[None])
         if (h, w) != size:
             r = F.interpolate(r, size=(h, w), mode="bilinear", align_corners=False)

@@ -258,10 +258,10 @@ def load_sample(path: str | Path) -> dict[str, np.ndarray]:
                               "have it prepared again") from None
 
 
-def sample_arrays(sample: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def sample_arrays(sample: dict[str, np.ndarray], rim: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Features, log geometry depth, log true depth and the hole code: 0 where no hole
     with ground truth, else 1 + the region (:data:`REGION_RANGE`, :data:`REGION_OTHER`)."""
-    x = residual_features(sample["rgb"], sample["depth"], sample["geo"], sample["geo_sigma"], sample["prov"])
+    x = residual_features(sample["rgb"], sample["depth"], sample["geo"], sample["geo_sigma"], sample["prov"], rim)
     gt = sample["gt"].astype(np.float32)
     log_geo = np.log(np.maximum(sample["geo"].astype(np.float32), _MIN_DEPTH))
     log_gt = np.log(np.maximum(gt, _MIN_DEPTH))
@@ -410,7 +410,7 @@ def _train(config: ResidualTrainConfig, resume: bool, out_dir: Path, train_files
            val_files: list[Path]) -> Path:
     """The training stage of :func:`train_residual` on prepared samples."""
     torch.manual_seed(config.seed)
-    train = [sample_arrays(load_sample(p)) for p in train_files]
+    train = [sample_arrays(load_sample(p), config.model.rim) for p in train_files]
     net = config.model.build()
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -458,7 +458,8 @@ def _train(config: ResidualTrainConfig, resume: bool, out_dir: Path, train_files
     metrics = {}
     if val_files:
         val = [load_sample(p) for p in val_files]
-        metrics = validate(net, config.model, [sample_arrays(s) for s in val], [s["region"] for s in val])
+        metrics = validate(net, config.model, [sample_arrays(s, config.model.rim) for s in val],
+                           [s["region"] for s in val])
     return save_residual_model(out_dir / "model.pt", net, config.model, {
         "steps": config.steps, "train_samples": len(train_files), "val_samples": len(val_files),
         "train_config": to_dict(config), "validation": metrics, "train_seconds_this_run": time.time() - started})

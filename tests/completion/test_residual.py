@@ -245,3 +245,22 @@ def test_shipped_model_loads_by_name_and_completes_a_room():
     # the far end of the corridor (beyond the 4 m cut, at most 9 m away) is completed
     # beyond the cut, within the network's bound of e^2 around the geometry
     assert np.median(z[hole]) > 4.0 and z[hole].max() < 9.0 * math.exp(2.0)
+
+
+def test_rim_depth_is_the_deepest_measurement_around_each_hole():
+    from pdcmap.completion.residual import rim_depth
+
+    depth = np.full((6, 8), 2.0, np.float32)
+    depth[1:3, 1:3] = 0.0  # a hole ringed by 2 m, one rim pixel at 3 m
+    depth[0, 1] = 3.0
+    depth[4:, 5:] = 0.0  # a hole in the corner, one rim pixel at 5 m
+    depth[3, 6] = 5.0
+    ring = rim_depth(depth)
+    assert (ring[1:3, 1:3] == 3.0).all() and (ring[4:, 5:] == 5.0).all()
+    assert (ring[depth > 0] == 0).all()
+    x = residual_features(np.zeros((6, 8, 3), np.uint8), depth, np.where(depth > 0, depth, 4.0), np.ones_like(depth),
+                          np.where(depth > 0, MEASURED, FACING_WALL).astype(np.int8), rim=True)
+    assert x.shape[0] == RESIDUAL_CHANNELS + 1
+    far = np.percentile(depth[depth > 0], 99)
+    np.testing.assert_allclose(x[17][1:3, 1:3], np.log(3.0 / far), rtol=1e-5)
+    assert (x[17][depth > 0] == 0).all()
