@@ -147,6 +147,17 @@ def read_torch_file(path: str | Path, what: str = "checkpoint") -> Any:
                                     f"{str(exc).splitlines()[0] if str(exc) else 'no detail'})") from None
 
 
+def check_format(content: Any, path: str | Path, fmt: str, version: int, what: str, written_by: str) -> None:
+    """Raise :class:`CheckpointError` unless ``content`` (a loaded file) is a dictionary
+    of format ``fmt`` and version ``version``; ``what`` names the kind of file in the
+    message ("checkpoint"), ``written_by`` the command that writes it."""
+    if not isinstance(content, dict) or content.get("format") != fmt:
+        raise CheckpointError(path, f"not a pdcmap {what} (expected a file written by {written_by})")
+    if content.get("version") != version:
+        raise CheckpointError(path, f"{what} version {content.get('version')!r} is not supported "
+                                    f"(this pdcmap reads version {version})")
+
+
 def load_checkpoint(path: str | Path, kind: str | None = None) -> dict[str, Any]:
     """Read and check a checkpoint.
 
@@ -166,11 +177,7 @@ def load_checkpoint(path: str | Path, kind: str | None = None) -> dict[str, Any]
     """
     path = Path(path)
     ckpt = read_torch_file(path, "checkpoint")
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise CheckpointError(path, "not a pdcmap checkpoint (expected a file written by pdcmap train)")
-    if ckpt.get("version") != VERSION:
-        raise CheckpointError(path, f"checkpoint version {ckpt.get('version')!r} is not supported "
-                                    f"(this pdcmap reads version {VERSION})")
+    check_format(ckpt, path, FORMAT, VERSION, "checkpoint", "pdcmap train")
     if ckpt.get("kind") not in KINDS:
         raise CheckpointError(path, f"unknown checkpoint kind {ckpt.get('kind')!r}")
     if kind == "training" and ckpt["kind"] != "training":

@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from scipy import ndimage
 
 from pdcmap.completion.baselines import check_depth_input
-from pdcmap.completion.checkpoint import base_metadata, plain, read_torch_file
+from pdcmap.completion.checkpoint import base_metadata, check_format, plain, read_torch_file
 from pdcmap.completion.geometric import FREE, GeometryCompletion, GeometryResult
 from pdcmap.completion.inputs import RESIDUAL_CHANNELS, scaled_size
 from pdcmap.completion.networks import ResidualNet
@@ -250,11 +250,7 @@ def load_residual_model(path: str | Path | None = None) -> tuple[ResidualNet, Re
     """
     path = Path(DEFAULT_RESIDUAL_CHECKPOINT if path is None else path)
     ckpt = read_torch_file(path, "residual model")
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise CheckpointError(path, "not a pdcmap residual model (expected a file written by pdcmap train-residual)")
-    if ckpt.get("version") != VERSION:
-        raise CheckpointError(path, f"residual model version {ckpt.get('version')!r} is not supported "
-                                    f"(this pdcmap reads version {VERSION})")
+    check_format(ckpt, path, FORMAT, VERSION, "residual model", "pdcmap train-residual")
     try:
         config = from_dict(ResidualModelConfig, ckpt.get("config"), where=str(path))
     except (ConfigError, ValueError, TypeError) as exc:
