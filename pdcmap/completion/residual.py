@@ -19,7 +19,6 @@ The network is trained by :func:`pdcmap.completion.train_residual.train_residual
 
 from __future__ import annotations
 
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,14 +29,13 @@ import torch.nn.functional as F
 from scipy import ndimage
 
 from pdcmap.completion.baselines import check_depth_input
-from pdcmap.completion.checkpoint import base_metadata, check_format, plain, read_torch_file
+from pdcmap.completion.checkpoint import base_metadata, check_format, plain, read_torch_file, save_checkpoint
 from pdcmap.completion.geometric import FREE, GeometryCompletion, GeometryResult
 from pdcmap.completion.inputs import RESIDUAL_CHANNELS, scaled_size
 from pdcmap.completion.networks import ResidualNet
 from pdcmap.config import from_dict, to_dict
 from pdcmap.data.frame import Intrinsics
 from pdcmap.errors import CheckpointError, ConfigError
-from pdcmap.io_utils import atomic_open
 
 #: Name of the method in :func:`pdcmap.completion.methods.load_method`.
 RESIDUAL = "residual"
@@ -223,11 +221,7 @@ def save_residual_model(path: str | Path, net: ResidualNet, config: ResidualMode
     ckpt = {"format": FORMAT, "version": VERSION, "config": to_dict(config),
             "weights": {k: v.detach().to("cpu", copy=True) for k, v in net.state_dict().items()},
             "metadata": plain({**base_metadata(), **(metadata or {})})}
-    buffer = io.BytesIO()
-    torch.save(ckpt, buffer)
-    with atomic_open(path, "wb") as handle:
-        handle.write(buffer.getvalue())
-    return path
+    return save_checkpoint(path, ckpt)
 
 
 def load_residual_model(path: str | Path | None = None) -> tuple[ResidualNet, ResidualModelConfig, dict]:

@@ -47,7 +47,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from pdcmap.completion.checkpoint import read_torch_file
+from pdcmap.completion.checkpoint import read_torch_file, save_checkpoint
 from pdcmap.completion.dataset import find_sequences
 from pdcmap.completion.geometric import GeometryCompletion
 from pdcmap.completion.residual import (
@@ -358,12 +358,9 @@ def _state_path(out_dir: Path) -> Path:
 
 
 def _save_state(path: Path, net, optimizer, scheduler, step: int, config: ResidualTrainConfig) -> None:
-    buffer = io.BytesIO()
-    torch.save({"format": "pdcmap-residual-training", "step": step, "weights": net.state_dict(),
-                "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-                "config": to_dict(config)}, buffer)
-    with atomic_open(path, "wb") as handle:
-        handle.write(buffer.getvalue())
+    save_checkpoint(path, {"format": "pdcmap-residual-training", "step": step, "weights": net.state_dict(),
+                           "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+                           "config": to_dict(config)})
 
 
 def _load_state(path: Path) -> dict:
