@@ -27,11 +27,14 @@ from pdcmap.completion.baselines import BASELINES, get_baseline
 from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.geometric import GEOMETRY, GeometryCompletion
 from pdcmap.completion.hybrid import HYBRID, HybridCompletion
-from pdcmap.completion.pipeline import CompletionPipeline
-from pdcmap.completion.residual import RESIDUAL, ResidualCompletion
 from pdcmap.errors import ConfigError, DataError
 
 NETWORK = "network"
+#: :data:`pdcmap.completion.residual.RESIDUAL`, named here so that importing this module
+#: (and :mod:`~pdcmap.completion.sources`, which every mapping command uses) does not
+#: load torch: :func:`load_method` imports the network modules when it builds one
+#: (importing torch costs about 0.2 GB of resident memory).
+RESIDUAL = "residual"
 
 
 class Completer(Protocol):
@@ -86,11 +89,15 @@ def load_method(method: str = NETWORK, checkpoint: str | Path | None = None, cal
             raise ConfigError(f"--calibration applies to the network only, not to the {what} {method!r}")
         return GeometryCompletion() if key == GEOMETRY else get_baseline(key)
     if key == RESIDUAL:
+        from pdcmap.completion.residual import ResidualCompletion
+
         if calibration is not None:
             raise ConfigError(f"--calibration applies to the network only, not to the method {method!r}")
         return ResidualCompletion.from_checkpoint(None if checkpoint is None else Path(checkpoint))
     if key not in (NETWORK, HYBRID):
         raise ConfigError(f"unknown completion method {method!r}; known: {', '.join(method_names())}")
+    from pdcmap.completion.pipeline import CompletionPipeline
+
     extra = {} if calibration is None else {"calibration": calibration}
     network = CompletionPipeline.from_checkpoint(None if checkpoint is None else Path(checkpoint),
                                                  calibrated=calibrated, **extra)
