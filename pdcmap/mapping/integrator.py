@@ -893,11 +893,18 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
 
 
 @njit(cache=True, nogil=True)
-def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords, saturated, w_max, stack):
+def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords, saturated, w_max, stack,
+                 bound_saturated=-np.inf):
     """Release untouched new blocks; refresh summaries bottom-up along the traversal.
 
     The blocks' level-3 nodes already hold their block's summary
     (:func:`integrate_blocks` writes it); here they are only checked for pruning.
+
+    With the free-only cap on, a block is also pruned when it is *saturated at the
+    bound*: fully observed, every cell at the cap (it takes no more completion evidence)
+    and its maximum o at or below ``bound_saturated`` (about cap x l_min: as free as the
+    completion alone may make it). Free space carved by the completion alone never
+    reaches ``saturated``, so without this its blocks would all stay.
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
@@ -910,6 +917,12 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
         if is_new[i] and n_updates[i] == 0:
             ot.release_block(bk_i, bk_free, nd_i, meta, bids[i])  # the node's value stands for it
         elif nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= saturated:
+            _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
+                   meta, ch_modes, ch_thr, ch_flips, nid, w_max, stack)
+        elif (nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= bound_saturated
+              and ot.block_min_count(bk_c, bk_i, bids[i]) >= meta[M_FO_CAP]):
+            # Pruning raises cells to the block's max o: a change of value.
+            ot.mark_changed(tiles, meta, BLOCK_LEVEL, nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z])
             _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
                    meta, ch_modes, ch_thr, ch_flips, nid, w_max, stack)
     for i in range(split_levels.shape[0]):
@@ -1090,7 +1103,10 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
                              sensor, z_thr, float(config.scale_hysteresis), int(config.max_scale),
                              config.free_space_integration_level > 0, n_upd)
     clock.lap("voxels")
-    finish_frame(arrays, bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a)
+    cap = tree.free_only_cap
+    # 0.1 % short of cap x l_min: float32 sums of cap equal updates land on either side of it.
+    bound_sat = 0.999 * cap * sensor.log_odds_min if cap > 0 else -np.inf
+    finish_frame(arrays, bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a, bound_sat)
     clock.lap("propagate")
     stats.update(free_octants=int(free_l.shape[0]), voxel_blocks=int(n_voxel),
                  new_blocks=int(is_new.sum()), voxel_updates=int(n_upd.sum()))

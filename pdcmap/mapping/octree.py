@@ -653,6 +653,16 @@ def block_max_count(bk_c, bk_i, bid):
     return count
 
 
+@njit(cache=True, nogil=True, inline="always")
+def block_min_count(bk_c, bk_i, bid):
+    """The smallest free-only count of block ``bid``'s cells."""
+    n = 8 >> bk_i[bid, BK_SCALE]
+    count = np.uint8(255)
+    for c in range(n * n * n):
+        count = min(count, bk_c[bid, c])
+    return count
+
+
 @njit(cache=True, nogil=True)
 def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals, meta,
                nid, w_max, stack):

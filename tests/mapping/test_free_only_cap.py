@@ -205,3 +205,47 @@ def test_pruning_keeps_the_largest_count_and_new_nodes_and_blocks_inherit_it():
     assert t.nd_u[parent, ND_FO] == 9  # the largest count below it
     child = oh.find_or_make_node(T, 3, 1, 0, 1)  # created again: inherits the parent's count
     assert t.nd_u[child, ND_FO] == 9
+
+
+def _prunable_at_the_bound(m: OccupancyMap, cap: int) -> int:
+    """Live blocks fully observed, every cell at the cap and max o <= cap x l_min."""
+    from pdcmap.mapping.octree import BK_MAX, BK_NODE, BK_SCALE, BK_UNOBS, M_BLOCKS_HW
+
+    t = m._tree
+    n = 0
+    for b in np.flatnonzero(t.bk_i[: int(t.meta[M_BLOCKS_HW]), BK_NODE] >= 0):
+        cells = (8 >> t.bk_i[b, BK_SCALE]) ** 3
+        n += bool(t.bk_f[b, BK_MAX] <= 0.999 * cap * L_MIN and t.bk_i[b, BK_UNOBS] == 0
+                  and t.bk_c[b, :cells].min() >= cap)
+    return n
+
+
+def test_blocks_saturated_at_the_bound_are_pruned_without_changing_a_value():
+    """Free space carved by the completion alone stops at cap x l_min, far from the
+    sensor's saturation (-95): its blocks are pruned once every cell is at the cap, the
+    values stay those of a map that keeps them, later completion views change nothing,
+    and sensor views still add up there."""
+    depth, sigma = _wall(4.0)
+    fo = np.ones((H, W), bool)
+    capped, kept = _map(3), _map(254)  # 254: never reached, nothing pruned at the bound
+    for _ in range(2):
+        capped.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    before = capped.n_blocks
+    capped.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    for _ in range(3):
+        kept.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    assert capped.n_blocks < before < kept.n_blocks + 1
+    assert _prunable_at_the_bound(capped, 3) == 0
+    o_capped, obs_capped = _grid(capped)
+    o_kept, obs_kept = _grid(kept)
+    np.testing.assert_array_equal(obs_capped, obs_kept)
+    np.testing.assert_array_equal(o_capped, o_kept)
+    pruned_blocks = capped.n_blocks
+    for _ in range(3):
+        capped.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    assert capped.n_blocks == pruned_blocks
+    np.testing.assert_array_equal(_grid(capped)[0], o_capped)
+    pts = _ray_points(np.arange(0.3, 3.8, 0.05))
+    np.testing.assert_allclose(capped.log_odds(pts), 3 * L_MIN, rtol=1e-5)
+    capped.integrate(depth, np.eye(4), INTR, sigma=sigma)  # the sensor sees the wall
+    assert (capped.log_odds(pts) < 3 * L_MIN * (1 + 1e-3)).all()
