@@ -59,10 +59,11 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--free-only-margin", type=non_negative_real, default=1.0, metavar="K",
                    help="integrate free-space-only pixels only up to K sigma in front of the "
                         "completed depth (default 1; 0 = the paper's rule)")
-    g.add_argument("--fusion-rule", choices=("paper", "margin", "bounded"), default="margin",
+    g.add_argument("--fusion-rule", choices=("paper", "margin", "bounded"), default="bounded",
                    help="how completed (free-space-only) evidence is fused: paper = every view summed, no "
-                        "margin; margin = summed, up to --free-only-margin sigma (default); bounded = at most "
-                        "--free-only-cap updates per voxel, the sensor overriding, with --free-only-margin")
+                        "margin; margin = summed, up to --free-only-margin sigma; bounded = at most "
+                        "--free-only-cap updates per voxel, the sensor overriding, with --free-only-margin "
+                        "(default)")
     g.add_argument("--free-only-cap", type=positive_int, default=6, metavar="N",
                    help="bounded rule: free-space-only updates a voxel takes at most (1..254, default 6)")
     g.add_argument("--no-stop-at-surfaces", dest="stop_at_surfaces", action="store_false",
@@ -173,7 +174,7 @@ def fusion_config_from_args(args: argparse.Namespace) -> FusionConfig:
     # 0 (off) stays 0: FusionConfig reads any factor <= 0 as off, and results.json
     # then holds a number (inf would be written as the string "inf").
     return FusionConfig(free_only_factor=args.free_only_factor,
-                        rule=getattr(args, "fusion_rule", "margin"),
+                        rule=getattr(args, "fusion_rule", "bounded"),
                         free_only_cap=getattr(args, "free_only_cap", 6),
                         free_only_margin_sigmas=args.free_only_margin,
                         stop_at_known_surfaces=getattr(args, "stop_at_surfaces", True))

@@ -162,11 +162,13 @@ def integrate_fused(occupancy_map: OccupancyMap, fused: FusedFrame, T_WC: np.nda
     Raises
     ------
     ConfigError
-        If the map's free-only cap is not the one ``fusion.rule`` needs (build the map
-        from :func:`~pdcmap.evaluation.fusion.map_config_for_fusion`).
+        If the frame has free-space-only pixels and the map's free-only cap is not the
+        one ``fusion.rule`` needs (build the map from
+        :func:`~pdcmap.evaluation.fusion.map_config_for_fusion`).
     """
     cap = occupancy_map.config.sensor.free_only_cap
-    if cap != fusion.map_free_only_cap:
+    has_free_only = fused.free_only is not None and bool(fused.free_only.any())
+    if has_free_only and cap != fusion.map_free_only_cap:
         raise ConfigError(f"fusion rule {fusion.rule!r} needs a map with free_only_cap {fusion.map_free_only_cap}, "
                           f"this map has {cap} (build its config with map_config_for_fusion)")
     if fusion.stop_at_known_surfaces and fused.free_only is not None and fused.free_only.any():

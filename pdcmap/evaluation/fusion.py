@@ -34,9 +34,9 @@ How free-space-only evidence is fused is a rule chosen by name (``FusionConfig.r
 ``--fusion-rule``; :data:`FUSION_RULES`):
 
 - ``"paper"``: every view summed, no margin (the paper);
-- ``"margin"`` (the default, today's rule): every view summed, free space only up to
-  ``free_only_margin_sigmas`` (1) sigma in front of the completed depth;
-- ``"bounded"``: the completion as one correlated source. The map counts, per voxel,
+- ``"margin"``: every view summed, free space only up to ``free_only_margin_sigmas``
+  (1) sigma in front of the completed depth;
+- ``"bounded"`` (the default): the completion as one correlated source. The map counts, per voxel,
   the updates it took from free-space-only pixels and takes at most
   ``free_only_cap`` (K) of them (``SensorConfig.free_only_cap``, see
   :mod:`pdcmap.mapping.integrator`), so K views of the same overshoot count as K, not
@@ -47,10 +47,18 @@ How free-space-only evidence is fused is a rule chosen by name (``FusionConfig.r
   refuses a map whose cap does not match the rule.
 
 Measured (3 cm, ``benchmarks/fusion_rules.py``; the README's "Why a margin is needed at
-all"), ``bounded`` does not beat ``margin``: office 3000008 K = 8 without margin gives
-154.5 / 2.86 m^3 correct / incorrect free space against the margin's 155.6 / 0.53, the
-demo hall 72.7 / 1.63 against 80.3 / 2.52. The map keeps a voxel's first K completion
-updates, often weak ones from views where it lies just in front of the estimate.
+all"): without a margin no K beats the margin's trade-off (office 3000008 K = 8 gives
+154.5 / 2.86 m^3 correct / incorrect free space against the margin's 155.6 / 0.53): the
+map keeps a voxel's first K completion updates, often weak ones from views where it
+lies just in front of the estimate. With the margin too (the default: K = 6, 1 sigma)
+it finds what ``margin`` finds (at most 0.14 % less) with 2-30 % less false free space
+on all sixteen README sequences (demo hall 80.16 / 2.29 against 80.30 / 2.52): where the
+sensor later sees a voxel occupied, the completion's evidence there is dropped instead
+of outvoting it. Its cost: a count byte per cell in the maps of ``C`` and ``RC`` only
+(:func:`map_config_for_fusion` gives the others none), 7-21 % more integration time per
+frame and 17-25 % more live memory on the costliest sequences, once the blocks of free
+space that the completion alone carved to its bound are pruned (see
+:func:`pdcmap.mapping.integrator.finish_frame`).
 
 A second safeguard, also on by default (``stop_at_known_surfaces``): a free-space-only
 ray stops in front of the first surface the map already holds as occupied
@@ -82,6 +90,8 @@ from pdcmap.mapping.sensor_model import sigma_from_depth
 
 #: Strategy names in the order the paper's tables list them.
 STRATEGIES: tuple[str, ...] = ("R", "C", "RC-quadratic", "RC-maxdepth", "RC")
+#: The strategies that feed free-space-only pixels (the only maps a free-only cap acts on).
+FREE_ONLY_STRATEGIES: tuple[str, ...] = ("C", "RC")
 
 #: Rules for fusing free-space-only (completed) evidence (see the module docstring).
 FUSION_RULES: tuple[str, ...] = ("paper", "margin", "bounded")
@@ -118,8 +128,8 @@ class FusionConfig:
     max_depth_three_sigma_m : float
         ``RC-maxdepth``: 3 sigma (m) of the filled pixels (paper: 8 m, so sigma = 8/3 m).
     rule : str
-        How free-space-only evidence is fused: ``"paper"``, ``"margin"`` (default) or
-        ``"bounded"`` (see the module docstring). ``"paper"`` ignores
+        How free-space-only evidence is fused: ``"paper"``, ``"margin"`` or ``"bounded"``
+        (default; see the module docstring). ``"paper"`` ignores
         ``free_only_margin_sigmas`` (it has none).
     free_only_cap : int
         ``"bounded"``: how many free-space-only updates a voxel takes at most (1..254,
@@ -145,7 +155,7 @@ class FusionConfig:
     """
 
     free_only_factor: float = 2.0
-    rule: str = "margin"
+    rule: str = "bounded"
     free_only_cap: int = 6
     max_depth_fill_m: float = 8.0
     max_depth_three_sigma_m: float = 8.0
@@ -190,13 +200,15 @@ class FusionConfig:
         return int(self.free_only_cap) if self.rule == "bounded" else 0
 
 
-def map_config_for_fusion(map_config: MapConfig, config: FusionConfig) -> MapConfig:
+def map_config_for_fusion(map_config: MapConfig, config: FusionConfig, strategy: str | None = None) -> MapConfig:
     """``map_config`` with the free-only cap that fusion rule ``config.rule`` needs.
 
-    Every map of an evaluation is built with it: maps without free-space-only pixels
-    (``R``, the reference) are the same with or without the cap.
+    With ``strategy`` one that feeds no free-space-only pixels (``R``, ``RC-quadratic``,
+    ``RC-maxdepth``, the reference ``"GT"``), the cap is 0: such maps are the same with
+    or without it, and without it their cells' counts are never written (the count
+    array's pages stay uncommitted).
     """
-    cap = config.map_free_only_cap
+    cap = config.map_free_only_cap if strategy is None or strategy in FREE_ONLY_STRATEGIES else 0
     if map_config.sensor.free_only_cap == cap:
         return map_config
     return replace(map_config, sensor=replace(map_config.sensor, free_only_cap=cap))

@@ -128,9 +128,10 @@ class MapperResult:
 StepHook = Callable[[int, Frame, dict[str, OccupancyMap], dict[str, Any]], None]
 
 
-def _default_map_factory(map_config: MapConfig) -> Callable[[], OccupancyMap]:
-    def make() -> OccupancyMap:
-        return OccupancyMap(map_config)
+def _default_map_factory(map_config: MapConfig, fusion: FusionConfig) -> Callable[[str], OccupancyMap]:
+    """Makes each track's empty map, with the free-only cap only where the track needs it."""
+    def make(track: str) -> OccupancyMap:
+        return OccupancyMap(map_config_for_fusion(map_config, fusion, track))
 
     return make
 
@@ -208,7 +209,9 @@ class SequenceMapper:
         self.free_prob = float(free_prob)
         self.progress = progress
         self.on_step = on_step
-        self.map_factory = map_factory or _default_map_factory(map_config)
+        # map_factory() makes every track's map; by default each track gets the cap it needs.
+        self._make_map = ((lambda track: map_factory()) if map_factory is not None
+                          else _default_map_factory(map_config, self.fusion))
         self.map_loader = map_loader or OccupancyMap.load
         if threads is not None and (int(threads) != threads or threads < 1):
             raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
@@ -383,7 +386,7 @@ class SequenceMapper:
             records = [FrameRecord(**r) for r in state["records"]]
             extra = state.get("extra", {})
         else:
-            maps = {name: self.map_factory() for name in self.tracks}
+            maps = {name: self._make_map(name) for name in self.tracks}
         cube = describe_cube(self.map_config)
         check_depth = any(t not in ("R", GROUND_TRUTH) for t in self.tracks)  # a completion or fill is used
         if start < n:

@@ -23,6 +23,7 @@ def test_free_only_rays_stop_at_walls_the_map_already_holds():
     behind the wall turns free; with the surface check off the rays carve through it."""
     from pdcmap.data.frame import Intrinsics
     from pdcmap.evaluation.frame_fusion import integrate_fused
+    from pdcmap.evaluation.fusion import map_config_for_fusion
     from pdcmap.mapping import OccupancyMap
     from pdcmap.mapping.config import MapConfig
 
@@ -36,8 +37,8 @@ def test_free_only_rays_stop_at_walls_the_map_already_holds():
     free = np.log(0.0004 / 0.9996)
 
     def map_with(config):
-        m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=12.8, origin=(-6.4, -6.4, -1.0),
-                                   sensor=SENSOR))
+        m = OccupancyMap(map_config_for_fusion(MapConfig(voxel_size=0.05, map_size=12.8, origin=(-6.4, -6.4, -1.0),
+                                                         sensor=SENSOR), config))
         for _ in range(3):
             integrate_fused(m, fuse("R", wall, sensor=SENSOR, config=config), np.eye(4), intr, config)
         for _ in range(20):
@@ -59,14 +60,15 @@ def test_surface_stop_checks_every_free_only_pixel_with_a_strided_cast():
     """With one ray per 2 x 2 block, free-space-only pixels off the ray grid (odd rows and
     columns here) are still stopped by the wall."""
     from pdcmap.data.frame import Intrinsics
-    from pdcmap.evaluation.fusion import FusedFrame
+    from pdcmap.evaluation.fusion import FusedFrame, map_config_for_fusion
     from pdcmap.evaluation.frame_fusion import integrate_fused
     from pdcmap.mapping import OccupancyMap
     from pdcmap.mapping.config import MapConfig
 
     intr = Intrinsics(fx=20.0, fy=20.0, cx=7.5, cy=5.5, width=16, height=12)
-    m = OccupancyMap(MapConfig(voxel_size=0.05, map_size=12.8, origin=(-6.4, -6.4, -1.0), sensor=SENSOR))
     config = FusionConfig(known_surface_stride=2)
+    m = OccupancyMap(map_config_for_fusion(MapConfig(voxel_size=0.05, map_size=12.8, origin=(-6.4, -6.4, -1.0),
+                                                     sensor=SENSOR), config))
     for _ in range(3):
         integrate_fused(m, fuse("R", np.full((12, 16), 2.0, np.float32), sensor=SENSOR), np.eye(4), intr, config)
     free_only = np.zeros((12, 16), bool)

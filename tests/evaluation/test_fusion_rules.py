@@ -64,8 +64,8 @@ def test_bounded_rule_stops_repeated_overshoots_at_the_cap_and_lets_the_sensor_a
 
 
 def test_rules_by_name_set_margin_and_cap():
-    assert FusionConfig().rule == "margin" and FusionConfig().margin_sigmas == 1.0
-    assert FusionConfig().map_free_only_cap == 0
+    assert FusionConfig().rule == "bounded" and FusionConfig().margin_sigmas == 1.0
+    assert FusionConfig().map_free_only_cap == 6 and FusionConfig(rule="margin").map_free_only_cap == 0
     assert FusionConfig(rule="paper", free_only_margin_sigmas=2.0).margin_sigmas == 0.0
     b = FusionConfig(rule="bounded", free_only_cap=4, free_only_margin_sigmas=0.5)
     assert (b.margin_sigmas, b.map_free_only_cap) == (0.5, 4)
@@ -78,7 +78,8 @@ def test_rules_by_name_set_margin_and_cap():
     rng = np.random.default_rng(1)
     raw, completed, sigma = _frame(rng)
     a = fuse("RC", raw, completed, sigma, sensor=interiornet(), config=FusionConfig(rule="paper"))
-    c = fuse("RC", raw, completed, sigma, sensor=interiornet(), config=FusionConfig(free_only_margin_sigmas=0.0))
+    c = fuse("RC", raw, completed, sigma, sensor=interiornet(),
+             config=FusionConfig(rule="margin", free_only_margin_sigmas=0.0))
     np.testing.assert_array_equal(a.depth, c.depth)
     np.testing.assert_array_equal(a.sigma, c.sigma)
 
@@ -91,7 +92,13 @@ def test_a_map_without_the_rules_cap_is_refused():
     with pytest.raises(ConfigError, match="free_only_cap 4"):
         integrate_fused(m, fused, np.eye(4), INTR, fusion)
     assert map_config_for_fusion(m.config, fusion).sensor.free_only_cap == 4
-    assert map_config_for_fusion(m.config, FusionConfig()) is m.config
+    assert map_config_for_fusion(m.config, FusionConfig(rule="margin")) is m.config
+    # Strategies without free-space-only pixels get no cap under any rule.
+    for strategy in ("R", "RC-quadratic", "RC-maxdepth", "GT"):
+        assert map_config_for_fusion(m.config, fusion, strategy) is m.config
+    assert map_config_for_fusion(m.config, fusion, "C").sensor.free_only_cap == 4
+    # A map without the cap takes frames without free-space-only pixels under any rule.
+    integrate_fused(m, fuse("R", raw, sensor=m.config.sensor, config=fusion), np.eye(4), INTR, fusion)
 
 
 def test_the_rule_comes_from_the_command_line_and_from_yaml(tmp_path):
@@ -100,7 +107,7 @@ def test_the_rule_comes_from_the_command_line_and_from_yaml(tmp_path):
     args = parser.parse_args(["--fusion-rule", "bounded", "--free-only-cap", "8", "--free-only-margin", "0"])
     f = fusion_config_from_args(args)
     assert (f.rule, f.free_only_cap, f.margin_sigmas) == ("bounded", 8, 0.0)
-    assert fusion_config_from_args(parser.parse_args([])).rule == "margin"
+    assert fusion_config_from_args(parser.parse_args([])).rule == "bounded"
     with pytest.raises(SystemExit):
         parser.parse_args(["--fusion-rule", "sum"])
     path = tmp_path / "fusion.yaml"
