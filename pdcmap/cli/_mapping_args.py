@@ -58,7 +58,7 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
                         "only (default 2; 0 disables)")
     g.add_argument("--free-only-margin", type=non_negative_real, default=1.0, metavar="K",
                    help="integrate free-space-only pixels only up to K sigma in front of the "
-                        "completed depth (default 1; 0 = the paper's rule)")
+                        "completed depth (default 1; 0 = none; the paper rule has none)")
     g.add_argument("--fusion-rule", choices=("paper", "margin", "bounded"), default="bounded",
                    help="how completed (free-space-only) evidence is fused: paper = every view summed, no "
                         "margin; margin = summed, up to --free-only-margin sigma; bounded = at most "

@@ -27,8 +27,8 @@ in every view), so the map's accumulation treats one systematic overshoot as man
 independent observations, and the paper's ramp (free updates right up to the estimate)
 then carves free space through walls. On the demo hall (240 frames, 3 cm) the paper's
 rule gives 87.3 m^3 correct / 23.0 m^3 incorrect free space, a 1 sigma margin
-80.3 / 2.52, 2 sigma 61.4 / 0.04 (R alone: 49.4 / 0.04). ``free_only_margin_sigmas=0``
-restores the paper's rule.
+80.3 / 2.52, 2 sigma 61.4 / 0.04 (R alone: 49.4 / 0.04; the ``margin`` rule).
+``rule="paper"`` restores the paper's rule.
 
 How free-space-only evidence is fused is a rule chosen by name (``FusionConfig.rule``,
 ``--fusion-rule``; :data:`FUSION_RULES`):

@@ -920,7 +920,7 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
             _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
                    meta, ch_modes, ch_thr, ch_flips, nid, w_max, stack)
         elif (nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= bound_saturated
-              and ot.block_min_count(bk_c, bk_i, bids[i]) >= meta[M_FO_CAP]):
+              and ot.block_count_range(bk_c, bk_i, bids[i])[0] >= meta[M_FO_CAP]):
             # Pruning raises cells to the block's max o: a change of value.
             ot.mark_changed(tiles, meta, BLOCK_LEVEL, nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z])
             _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,

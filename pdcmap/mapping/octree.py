@@ -627,7 +627,7 @@ def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, b
         if lv == BLOCK_LEVEL:
             if nd_i[n, ND_BLOCK] >= 0:
                 if counted:
-                    count = max(count, block_max_count(bk_c, bk_i, nd_i[n, ND_BLOCK]))
+                    count = max(count, block_count_range(bk_c, bk_i, nd_i[n, ND_BLOCK])[1])
                 release_block(bk_i, bk_free, nd_i, meta, nd_i[n, ND_BLOCK])
         else:
             mask = nd_u[n, ND_MASK]
@@ -644,23 +644,15 @@ def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, b
 
 
 @njit(cache=True, nogil=True, inline="always")
-def block_max_count(bk_c, bk_i, bid):
-    """The largest free-only count of block ``bid``'s cells."""
+def block_count_range(bk_c, bk_i, bid):
+    """The smallest and the largest free-only count of block ``bid``'s cells."""
     n = 8 >> bk_i[bid, BK_SCALE]
-    count = np.uint8(0)
+    lo = np.uint8(255)
+    hi = np.uint8(0)
     for c in range(n * n * n):
-        count = max(count, bk_c[bid, c])
-    return count
-
-
-@njit(cache=True, nogil=True, inline="always")
-def block_min_count(bk_c, bk_i, bid):
-    """The smallest free-only count of block ``bid``'s cells."""
-    n = 8 >> bk_i[bid, BK_SCALE]
-    count = np.uint8(255)
-    for c in range(n * n * n):
-        count = min(count, bk_c[bid, c])
-    return count
+        lo = min(lo, bk_c[bid, c])
+        hi = max(hi, bk_c[bid, c])
+    return lo, hi
 
 
 @njit(cache=True, nogil=True)
@@ -678,7 +670,7 @@ def prune_node(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c,
     if lv == BLOCK_LEVEL:
         if nd_i[nid, ND_BLOCK] >= 0:
             if meta[M_FO_CAP] > 0:
-                count = max(count, block_max_count(bk_c, bk_i, nd_i[nid, ND_BLOCK]))
+                count = max(count, block_count_range(bk_c, bk_i, nd_i[nid, ND_BLOCK])[1])
             release_block(bk_i, bk_free, nd_i, meta, nd_i[nid, ND_BLOCK])
     else:
         mask = nd_u[nid, ND_MASK]
