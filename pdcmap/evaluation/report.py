@@ -272,8 +272,12 @@ def free_only_rule(fusion: dict[str, Any]) -> str | None:
         return None
     if not (math.isfinite(factor) and factor > 0):
         return "free-space-only rule: off"
-    return (f"free-space-only rule: network sigma > {factor:g} x quadratic sigma, carving up to "
-            f"{float(fusion.get('free_only_margin_sigmas', 0.0)):g} sigma in front of the completed depth"
+    rule = fusion.get("rule")
+    carve = ("up to the completed depth (the paper's rule)" if rule == "paper" else
+             f"up to {float(fusion.get('free_only_margin_sigmas', 0.0)):g} sigma in front of the completed depth")
+    bound = (f", at most {int(fusion.get('free_only_cap', 0))} such updates per voxel (the sensor overriding)"
+             if rule == "bounded" else "")
+    return (f"free-space-only rule: network sigma > {factor:g} x quadratic sigma, carving {carve}{bound}"
             + (" and stopping in front of surfaces already in the map" if fusion.get("stop_at_known_surfaces")
                else ""))
 

@@ -107,6 +107,12 @@ def test_the_report_states_the_free_space_only_rule_or_that_it_is_off():
     on = free_only_rule({"free_only_factor": 2.0, "free_only_margin_sigmas": 1.0, "stop_at_known_surfaces": True})
     assert on == ("free-space-only rule: network sigma > 2 x quadratic sigma, carving up to 1 sigma in front of "
                   "the completed depth and stopping in front of surfaces already in the map")
+    bounded = free_only_rule({"free_only_factor": 2.0, "free_only_margin_sigmas": 1.0, "rule": "bounded",
+                              "free_only_cap": 6, "stop_at_known_surfaces": False})
+    assert bounded == ("free-space-only rule: network sigma > 2 x quadratic sigma, carving up to 1 sigma in front "
+                       "of the completed depth, at most 6 such updates per voxel (the sensor overriding)")
+    paper = free_only_rule({"free_only_factor": 2.0, "free_only_margin_sigmas": 1.0, "rule": "paper"})
+    assert "carving up to the completed depth (the paper's rule)" in paper
     # 0 is off; results.json of earlier versions hold "inf" (a string) for off.
     for off in (0, 0.0, -1.0, "inf", float("inf")):
         assert free_only_rule({"free_only_factor": off}) == "free-space-only rule: off"
