@@ -171,7 +171,7 @@ def integrate_fused(occupancy_map: OccupancyMap, fused: FusedFrame, T_WC: np.nda
     if has_free_only and cap != fusion.map_free_only_cap:
         raise ConfigError(f"fusion rule {fusion.rule!r} needs a map with free_only_cap {fusion.map_free_only_cap}, "
                           f"this map has {cap} (build its config with map_config_for_fusion)")
-    if fusion.stop_at_known_surfaces and fused.free_only is not None and fused.free_only.any():
+    if fusion.stop_at_known_surfaces and has_free_only:
         s = int(fusion.known_surface_stride)
         h, w = fused.depth.shape
         # One ray per s x s block, cast if any pixel of the block is free-space-only and
