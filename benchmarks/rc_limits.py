@@ -3,7 +3,8 @@
 Re-maps one evaluated synthetic sequence with ``RC`` only, against the reference map that
 ``pdcmap evaluate`` saved (``EVAL/maps/reference.pdcmap``), for:
 
-- ``network``: the completion as given, the default fusion;
+- ``network``: the completion as given, the default fusion (``bounded`` since 2026-12-24;
+  the README's figures from before are ``margin``'s);
 - ``network, margin 0``: the same with the paper's free-only rule (no margin);
 - ``oracle``: ground-truth depth wherever the network completed a pixel, with the
   network's own sigma (so the same pixels are free-space-only), the default fusion;
