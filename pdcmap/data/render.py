@@ -1,10 +1,10 @@
-"""Ray-cast rendering of a :class:`~pdcmap.data.scenes.Scene` through Embree (Open3D).
+"""Ray-cast rendering of a :class:`~pdcmap.data.scenes.Scene` (Embree through Open3D, or a numba BVH).
 
 One primary ray per pixel centre, built by hand so that pixel ``(u, v)`` (integer
 coordinates) looks along ``((u - cx) / fx, (v - cy) / fy, 1)`` in the camera frame: the
 cx = 319.5 convention of :class:`~pdcmap.data.frame.Intrinsics`. (Open3D's
 ``create_rays_pinhole`` shoots through ``u + 0.5``, a half-pixel shift.) Directions keep
-a unit z component, so the hit distance Embree returns *is* the camera-frame depth.
+a unit z component, so the hit distance the caster returns *is* the camera-frame depth.
 
 Outputs per pixel: depth, normals (camera frame, facing the camera), material and
 triangle ids, occlusion boundaries and creases, and a shaded colour image — texture x
@@ -23,11 +23,10 @@ import cv2
 import numpy as np
 from numba import njit
 
-from pdcmap._open3d import open3d
 from pdcmap.data.frame import BOUNDARY_CREASE, BOUNDARY_OCCLUSION, Intrinsics
+from pdcmap.data.raycast import make_caster
 from pdcmap.data.scenes import Scene, material_texture, texture_tile_m
 
-_INVALID = np.uint32(0xFFFFFFFF)
 _EPS = 1e-3  # metres: offset of secondary ray origins off a surface
 
 
@@ -61,6 +60,10 @@ class RenderConfig:
         a crease.
     nthreads : int
         Embree threads (0 = all cores).
+    raycaster : str
+        Ray-casting backend (:func:`pdcmap.data.raycast.make_caster`): ``auto`` (Embree
+        through Open3D where it imports, else the numba BVH), ``embree`` or ``numba``.
+        Both give the same distances to float32 rounding.
     """
 
     ambient: float = 0.15
@@ -74,6 +77,7 @@ class RenderConfig:
     occlusion_rel: float = 0.01
     crease_angle_deg: float = 30.0
     nthreads: int = 0
+    raycaster: str = "auto"
 
 
 @dataclass
@@ -410,7 +414,7 @@ def _shade_kernel(points, normals, to_eye, tri, face_material, face_axis, textur
 
 @njit(cache=True)
 def _rays_kernel(origins, dirs):
-    """Embree ray array (N, 6) float32 from origins (1 or N, 3) and directions (N, 3)."""
+    """Ray array (N, 6) float32 from origins (1 or N, 3) and directions (N, 3)."""
     n = dirs.shape[0]
     out = np.empty((n, 6), dtype=np.float32)
     single = origins.shape[0] == 1
@@ -484,8 +488,9 @@ def _encode_srgb(rad, gain, lut):
 class Renderer:
     """Renders a scene from camera poses.
 
-    Builds two Embree scenes once: every triangle (primary rays), and the opaque ones
-    only (shadow maps, projector visibility, rays continuing behind glass).
+    Builds two ray-casting scenes once (:func:`~pdcmap.data.raycast.make_caster`): every
+    triangle (primary rays), and the opaque ones only (shadow maps, projector visibility,
+    rays continuing behind glass).
 
     Parameters
     ----------
@@ -494,7 +499,6 @@ class Renderer:
     """
 
     def __init__(self, scene: Scene, config: RenderConfig | None = None):
-        o3d = open3d()
         self.scene = scene
         self.config = config or RenderConfig()
         v = scene.vertices.astype(np.float32)
@@ -516,13 +520,11 @@ class Renderer:
         self.light_int = np.array([lt.intensity for lt in scene.lights], dtype=np.float64)
         self.light_col = np.array([lt.color for lt in scene.lights], dtype=np.float64).reshape(-1, 3)
 
-        self._full = o3d.t.geometry.RaycastingScene()
-        self._full.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f))
+        backend, threads = self.config.raycaster, self.config.nthreads
+        self._full = make_caster(v, f, backend, threads)
         opaque = ~self.transparent[self.face_material] if len(f) else np.zeros(0, bool)
         self._opaque_ids = np.flatnonzero(opaque)
-        self._opaque = o3d.t.geometry.RaycastingScene()
-        if len(self._opaque_ids):
-            self._opaque.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(np.ascontiguousarray(f[self._opaque_ids])))
+        self._opaque = make_caster(v, np.ascontiguousarray(f[self._opaque_ids]), self._full.name, threads)
         self._dirs_cache: dict[tuple, np.ndarray] = {}
         self._shadow_maps: dict[int, np.ndarray] = {}
         self._cube_dirs: dict[int, np.ndarray] = {}
@@ -537,10 +539,7 @@ class Renderer:
         if opaque and len(self._opaque_ids) == 0:
             return np.full(len(dirs), np.inf), np.full(len(dirs), -1, np.int64)
         rays = _rays_kernel(np.ascontiguousarray(origins, np.float64), np.ascontiguousarray(dirs, np.float64))
-        hit = scene.cast_rays(open3d().core.Tensor(rays), nthreads=self.config.nthreads)
-        t = hit["t_hit"].numpy().astype(np.float64)
-        prim = hit["primitive_ids"].numpy()
-        tri = np.where(prim == _INVALID, -1, prim.astype(np.int64))
+        t, tri = scene.cast(rays)
         if opaque:
             tri = np.where(tri >= 0, self._opaque_ids[np.maximum(tri, 0)], -1)
         return t, tri
@@ -550,8 +549,7 @@ class Renderer:
         if len(dirs) == 0 or len(self._opaque_ids) == 0:
             return np.zeros(len(dirs), dtype=bool)
         rays = _rays_kernel(np.ascontiguousarray(origins, np.float64), np.ascontiguousarray(dirs, np.float64))
-        return self._opaque.test_occlusions(open3d().core.Tensor(rays), tnear=0.0, tfar=1.0,
-                                            nthreads=self.config.nthreads).numpy()
+        return self._opaque.occluded(rays, 0.0, 1.0)
 
     def directions(self, intrinsics: Intrinsics) -> np.ndarray:
         """Cached :func:`pixel_directions` flattened to (H*W, 3)."""

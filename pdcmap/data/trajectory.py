@@ -23,7 +23,7 @@ from scipy import ndimage
 from scipy.interpolate import make_interp_spline
 from skimage.graph import MCP_Geometric
 
-from pdcmap._open3d import open3d
+from pdcmap.data.raycast import make_caster
 from pdcmap.data.scenes import Scene
 
 # Camera axes in the world for yaw = pitch = roll = 0: looking along +x, x_c = -y, y_c = -z.
@@ -322,7 +322,8 @@ def _limit_rate(x: np.ndarray, max_step: float) -> np.ndarray:
     return out
 
 
-def sight_distances(scene: Scene, positions: np.ndarray, yaws: np.ndarray, max_range: float = 12.0) -> np.ndarray:
+def sight_distances(scene: Scene, positions: np.ndarray, yaws: np.ndarray, max_range: float = 12.0,
+                    backend: str = "auto") -> np.ndarray:
     """Horizontal free sight from each position along its own set of yaws, by ray casting.
 
     Parameters
@@ -333,20 +334,20 @@ def sight_distances(scene: Scene, positions: np.ndarray, yaws: np.ndarray, max_r
         World yaw angles in radians (0 = +x).
     max_range : float
         Cap in metres (also where a ray escapes).
+    backend : str
+        Ray-casting backend (:func:`pdcmap.data.raycast.make_caster`).
 
     Returns
     -------
     ndarray, (N, K)
         Distance in metres to the first surface.
     """
-    o3d = open3d()
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(scene.vertices.astype(np.float32)), o3d.core.Tensor(scene.faces.astype(np.uint32)))
+    caster = make_caster(scene.vertices, scene.faces, backend)
     yaws = np.asarray(yaws, dtype=np.float64)
     n, k = yaws.shape
     dirs = np.stack([np.cos(yaws), np.sin(yaws), np.zeros_like(yaws)], axis=-1).reshape(-1, 3)
     rays = np.concatenate([np.repeat(np.asarray(positions, np.float64), k, axis=0), dirs], axis=1)
-    t = rs.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy().reshape(n, k)
+    t = caster.cast(rays.astype(np.float32))[0].reshape(n, k)
     return np.minimum(t, max_range)
 
 
