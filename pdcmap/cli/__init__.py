@@ -89,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = show_warning
+            # numba falls back to another threading layer by itself; the notice is not ours.
+            warnings.filterwarnings("ignore", message="The TBB threading layer requires")
             with guarded_outputs(args):
                 result = args.func(args)
     except PdcmapError as exc:

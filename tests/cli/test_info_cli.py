@@ -83,6 +83,24 @@ def test_warnings_are_printed_plainly(only_info, synthetic_layout, capsys):
     assert "frames          2" in captured.out
 
 
+def test_numbas_threading_layer_notice_is_not_shown(only_info, synthetic_layout, capsys, monkeypatch):
+    import warnings
+
+    import pdcmap.cli.info as info_cli
+
+    real = info_cli.run
+
+    def noisy(args):
+        warnings.warn("The TBB threading layer requires TBB version 2021 update 6 or later", UserWarning)
+        warnings.warn("a warning of ours", UserWarning)
+        return real(args)
+
+    monkeypatch.setattr(info_cli, "run", noisy)
+    assert cli.main(["info", str(synthetic_layout)]) == 0
+    err = capsys.readouterr().err
+    assert "a warning of ours" in err and "TBB" not in err
+
+
 def test_missing_directory(only_info, tmp_path, capsys):
     assert cli.main(["info", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
