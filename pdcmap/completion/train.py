@@ -633,6 +633,14 @@ class Trainer:
             flag = bool(t.item() > 0)
         return flag
 
+    def request_stop(self) -> None:
+        """Checkpoint and stop at the next step boundary, as on SIGTERM.
+
+        Safe to call from another thread (a deadline timer, say): :meth:`run` then raises
+        :class:`TrainingInterrupted` after writing ``last.pt``.
+        """
+        self._interrupt = True
+
     def run(self) -> Path:
         """Train every remaining stage; returns the path of ``model.pt``."""
         with self._signals():
