@@ -36,7 +36,6 @@ import argparse
 import hashlib
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -48,6 +47,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from _host import host_info, speed_probe_ms  # noqa: E402
 
 WIDTH, HEIGHT = 640, 480
 INTRINSICS = (525.0, 525.0, 319.5, 239.5)
@@ -302,6 +304,15 @@ def load() -> list[float]:
         return []
 
 
+def print_host(result: dict) -> None:
+    """The host and its speed probes (benchmarks/_host.py) before and after the runs."""
+    m = result["machine"]
+    print(f"Host: {m.get('cpu', '?')}, {m['cpus']} cpus, {m.get('mhz', '?')} MHz, {' '.join(m.get('flags', []))}; "
+          f"load {result['load_start']} -> {result['load_end']}; speed probe (ms, arithmetic / memory) "
+          f"{result['probe_start_ms']['arithmetic']} / {result['probe_start_ms']['memory']} -> "
+          f"{result['probe_end_ms']['arithmetic']} / {result['probe_end_ms']['memory']}")
+
+
 def print_teddy(rows: list[dict]) -> None:
     print("\nCamera rate: TUM fr3/teddy, 640x480, raw depth, TUM preset")
     print(f"{'voxel m':>8} {'cube':>6} {'frames':>6} {'threads':>7} {'median ms':>9} {'p90 ms':>7} {'cpu ms':>7} "
@@ -378,8 +389,7 @@ def main(argv=None) -> int:
     resolutions = [float(r) for r in args.resolutions.split(",") if r] if args.frames else []
     growth = 2 * args.frames if args.growth_frames is None else args.growth_frames
     n_render = max([args.frames, growth, args.octomap_frames])
-    result = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
-                          "python": platform.python_version()},
+    result = {"machine": host_info(), "probe_start_ms": speed_probe_ms(),
               "load_start": load(), "intrinsics": INTRINSICS, "size": [WIDTH, HEIGHT], "resolutions": []}
     teddy = [float(r) for r in args.teddy_resolutions.split(",") if r]
     if teddy and TEDDY.is_dir():
@@ -397,6 +407,8 @@ def main(argv=None) -> int:
         print(f"[bench_mapping] TUM fr3/teddy not found at {TEDDY}: skipped", flush=True)
     if n_render == 0:
         result["load_end"] = load()
+        result["probe_end_ms"] = speed_probe_ms()
+        print_host(result)
         if result.get("teddy"):
             print_teddy(result["teddy"])
         _write_json(args.json, result)
@@ -433,6 +445,8 @@ def main(argv=None) -> int:
                 o["speedup"] = round(o["median_ms"] / max(ours["median_ms"], 1e-9), 1)
                 result["octomap"] = o
     result["load_end"] = load()
+    result["probe_end_ms"] = speed_probe_ms()
+    print_host(result)
     print_table(result)
     if result.get("teddy"):
         print_teddy(result["teddy"])
