@@ -116,8 +116,11 @@ def test_mapping_and_evaluation_do_not_load_torch():
     assert out.stdout.strip() == "False"
 
 
-def test_residual_name_is_the_methods_name():
-    from pdcmap.completion import methods, residual
+def test_method_names_have_one_definition():
+    from pdcmap.completion import geometric, hybrid, methods, names, residual
 
-    assert methods.RESIDUAL == residual.RESIDUAL
-    assert residual.RESIDUAL in methods.method_names()
+    assert methods.RESIDUAL is residual.RESIDUAL is names.RESIDUAL  # importing methods loads no torch
+    for cls, name in ((geometric.GeometryCompletion, names.GEOMETRY), (hybrid.HybridCompletion, names.HYBRID),
+                      (residual.ResidualCompletion, names.RESIDUAL)):
+        assert cls.name is name and name in methods.method_names()
+    assert names.NETWORK in methods.method_names()

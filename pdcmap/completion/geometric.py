@@ -43,11 +43,9 @@ from pdcmap.completion.geometry import (CEILING, FLOOR, WALL, Plane, PlaneSearch
                                         pixel_rays, room_planes, valid_depth)
 from pdcmap.completion.solve import (SolveSettings, block_reduce_depth, reduced_intrinsics, solve_holes,
                                      upsample_holes)
+from pdcmap.completion.names import GEOMETRY
 from pdcmap.data.frame import Intrinsics
 from pdcmap.errors import ConfigError
-
-#: Name of the method in :func:`pdcmap.completion.methods.load_method`.
-GEOMETRY = "geometry"
 
 #: Provenance codes (:attr:`GeometryResult.provenance`): which rule gave a pixel its depth.
 MEASURED = 0  #: a measured pixel (its raw depth)

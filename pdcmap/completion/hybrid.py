@@ -34,11 +34,9 @@ import numpy as np
 from pdcmap.completion.baselines import check_depth_input
 from pdcmap.completion.geometric import (END_WALL, FACING_WALL, FREE, MEASURED, ROOM_PLANE, THIN,
                                          GeometryCompletion, GeometryResult)
+from pdcmap.completion.names import HYBRID
 from pdcmap.data.frame import Intrinsics
 from pdcmap.errors import ConfigError
-
-#: Name of the method in :func:`pdcmap.completion.methods.load_method`.
-HYBRID = "hybrid"
 
 #: Source codes (:attr:`HybridResult.source`): whose depth a pixel took.
 SOURCE_MEASURED = 0  #: the raw measurement

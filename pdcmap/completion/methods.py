@@ -25,16 +25,14 @@ import numpy as np
 
 from pdcmap.completion.baselines import BASELINES, get_baseline
 from pdcmap.completion.calibration import Calibration
-from pdcmap.completion.geometric import GEOMETRY, GeometryCompletion
-from pdcmap.completion.hybrid import HYBRID, HybridCompletion
+from pdcmap.completion.geometric import GeometryCompletion
+from pdcmap.completion.hybrid import HybridCompletion
+from pdcmap.completion.names import GEOMETRY, HYBRID, NETWORK, RESIDUAL
 from pdcmap.errors import ConfigError, DataError
 
-NETWORK = "network"
-#: :data:`pdcmap.completion.residual.RESIDUAL`, named here so that importing this module
-#: (and :mod:`~pdcmap.completion.sources`, which every mapping command uses) does not
-#: load torch: :func:`load_method` imports the network modules when it builds one
-#: (importing torch costs about 0.2 GB of resident memory).
-RESIDUAL = "residual"
+# Importing this module (and :mod:`~pdcmap.completion.sources`, which every mapping
+# command uses) does not load torch: :func:`load_method` imports the network modules when
+# it builds one (importing torch costs about 0.2 GB of resident memory).
 
 
 class Completer(Protocol):

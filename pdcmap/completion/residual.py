@@ -32,13 +32,12 @@ from pdcmap.completion.baselines import check_depth_input
 from pdcmap.completion.checkpoint import base_metadata, check_format, plain, read_torch_file, save_checkpoint
 from pdcmap.completion.geometric import FREE, GeometryCompletion, GeometryResult
 from pdcmap.completion.inputs import RESIDUAL_CHANNELS, scaled_size
+from pdcmap.completion.names import RESIDUAL  # noqa: F401  (re-exported: the method's name)
 from pdcmap.completion.networks import ResidualNet
 from pdcmap.config import from_dict, to_dict
 from pdcmap.data.frame import Intrinsics
 from pdcmap.errors import CheckpointError, ConfigError
 
-#: Name of the method in :func:`pdcmap.completion.methods.load_method`.
-RESIDUAL = "residual"
 FORMAT = "pdcmap-residual"
 VERSION = 1
 LIKELIHOODS = ("laplace", "gaussian")

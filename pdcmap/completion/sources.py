@@ -24,8 +24,8 @@ import numpy as np
 
 from pdcmap.completion.calibration import Calibration
 from pdcmap.completion.completed_io import read_completion
-from pdcmap.completion.hybrid import HYBRID
-from pdcmap.completion.methods import NETWORK, RESIDUAL, Completer, check_completion_shape, complete_frame, load_method
+from pdcmap.completion.methods import Completer, check_completion_shape, complete_frame, load_method
+from pdcmap.completion.names import HYBRID, NETWORK, RESIDUAL
 from pdcmap.data.frame import Frame, Sequence
 from pdcmap.errors import ConfigError
 
