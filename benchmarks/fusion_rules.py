@@ -76,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     plain = FusionConfig()
     tracks = {GROUND_TRUTH: ("GT", plain), "R": ("R", plain)}
     tracks.update({name: ("RC", fusion) for name, fusion in rules.items()})
-    maps = {key: OccupancyMap(map_config_for_fusion(base, fusion)) for key, (_, fusion) in tracks.items()}
+    # The reference and R feed no free-space-only pixels: no count per cell (cap 0).
+    maps = {key: OccupancyMap(map_config_for_fusion(base, fusion, strategy))
+            for key, (strategy, fusion) in tracks.items()}
     seconds = {key: [] for key in rules}
     t0 = time.perf_counter()
     for i in tqdm(range(len(seq)), desc="frames"):
