@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from pdcmap.data.frame import BOUNDARY_CREASE, BOUNDARY_OCCLUSION, Intrinsics
-from pdcmap.data.raycast import make_caster
+from pdcmap.data.raycast import BACKENDS, make_caster
 from pdcmap.data.scenes import Scene, material_texture, texture_tile_m
 
 _EPS = 1e-3  # metres: offset of secondary ray origins off a surface
@@ -78,6 +78,10 @@ class RenderConfig:
     crease_angle_deg: float = 30.0
     nthreads: int = 0
     raycaster: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.raycaster not in BACKENDS:
+            raise ValueError(f"raycaster must be one of {BACKENDS}, got {self.raycaster!r}")
 
 
 @dataclass

@@ -87,6 +87,8 @@ def test_make_caster_picks_numba_without_open3d(monkeypatch):
     assert isinstance(make_caster(TRI_V, TRI_F, "numba"), BVHCaster)
     with pytest.raises(ValueError, match="backend"):
         make_caster(TRI_V, TRI_F, "optix")
+    with pytest.raises(ValueError, match="raycaster"):
+        RenderConfig(raycaster="optix")
 
 
 @needs_open3d
