@@ -164,6 +164,16 @@ def score(model_path: Path, heldout: list[Path], out: Path) -> dict:
     return metrics
 
 
+def _bring_back(out: Path, summary: dict, run_dir: Path | None = None) -> None:
+    """Write what is known so far into ``out`` (a run cut short still returns it)."""
+    if run_dir is not None:
+        for name in ("model.pt", "log.csv"):
+            src = run_dir / name
+            if src.is_file():
+                (out / name).write_bytes(src.read_bytes())
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     t0 = time.monotonic()
@@ -180,10 +190,13 @@ def main(argv=None) -> int:
 
     summary: dict = {"device": args.device, "cuda": torch.cuda.is_available(),
                      "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
-                     "raycaster": "embree" if open3d_available() else "numba", "args": vars(args) | {"size": list(args.size)}}
+                     "torch": torch.__version__, "raycaster": "embree" if open3d_available() else "numba",
+                     "args": vars(args) | {"size": list(args.size)}}
+    _bring_back(out, summary)
     root, heldout = make_data(args, work)
     summary["data_s"] = round(time.monotonic() - t0, 1)
     print(f"[device_train] data ready in {summary['data_s']} s: {root}", flush=True)
+    _bring_back(out, summary)
 
     overrides = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.set)}
     overrides.update(out_dir=str(work / "run"), device=args.device)
@@ -196,16 +209,13 @@ def main(argv=None) -> int:
     summary.update(train_s=round(time.monotonic() - t1, 1), finished=finished, model_from=source)
     print(f"[device_train] training {'finished' if finished else 'stopped at the deadline'} after "
           f"{summary['train_s']} s; model from {source}", flush=True)
+    _bring_back(out, summary, Path(config.out_dir))  # the model comes back even if scoring fails
 
     t2 = time.monotonic()
     summary["heldout"] = score(model_path, heldout, out)
     summary["eval_s"] = round(time.monotonic() - t2, 1)
     summary["total_s"] = round(time.monotonic() - t0, 1)
-    for name in ("model.pt", "log.csv"):
-        src = Path(config.out_dir) / name
-        if src.is_file():
-            (out / name).write_bytes(src.read_bytes())
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    _bring_back(out, summary, Path(config.out_dir))
     print(json.dumps(summary["heldout"], indent=1), flush=True)
     return 0
 
