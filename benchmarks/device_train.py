@@ -84,9 +84,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def make_data(args, work: Path) -> tuple[Path, list[Path]]:
     """The training set and the held-out sequences (made once; a rerun reuses them)."""
     from pdcmap.completion.dataset import make_dataset
-    from pdcmap.data.synth import SynthConfig, write_synthetic_sequence
-
-    from pdcmap.data.synth import generate_sequence
+    from pdcmap.data.synth import SynthConfig, generate_sequence, write_synthetic_sequence
 
     workers = args.workers or os.cpu_count() or 1
     # Compile (and cache) the renderer's kernels once here, not in every worker at once.
