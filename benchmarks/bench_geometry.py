@@ -24,6 +24,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from _host import host_info, speed_probe_ms  # noqa: E402
 
 from pdcmap.completion.methods import complete_frame, load_method  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
@@ -49,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         complete_frame(method, f.rgb, f.depth, f.intrinsics, f.T_WC, name)
     times: dict[str, list[float]] = {name: [] for name in methods}
     load_before = os.getloadavg()
+    probe_before = speed_probe_ms()
     for f in frames:
         for _ in range(args.repeats):
             for name, method in methods.items():
@@ -56,10 +60,14 @@ def main(argv: list[str] | None = None) -> int:
                 complete_frame(method, f.rgb, f.depth, f.intrinsics, f.T_WC, name)
                 times[name].append(time.perf_counter() - t0)
     load_after = os.getloadavg()
+    probe_after = speed_probe_ms()
     size = "x".join(str(v) for v in reversed(frames[0].depth.shape))
     results = {"frames": len(frames), "size": size, "load_1min": [load_before[0], load_after[0]],
-               "threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")}}
-    print(f"{len(frames)} frames ({size}), {args.repeats} runs each; load {load_before[0]:.1f} -> {load_after[0]:.1f}")
+               "threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")},
+               "machine": host_info(), "probe_ms": [probe_before, probe_after]}
+    print(f"{len(frames)} frames ({size}), {args.repeats} runs each; load {load_before[0]:.1f} -> {load_after[0]:.1f}; "
+          f"speed probe (ms, arithmetic / memory) {probe_before['arithmetic']} / {probe_before['memory']} -> "
+          f"{probe_after['arithmetic']} / {probe_after['memory']}")
     print("| method | median ms/frame | 90 % ms/frame |")
     print("|---|---|---|")
     for name, values in times.items():
