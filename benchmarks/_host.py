@@ -60,6 +60,12 @@ def _random_reads(table, index):
     return s
 
 
+def probe_text(before: dict, after: dict) -> str:
+    """``speed probe (ms, arithmetic / memory) A / M -> A / M`` for a benchmark's output."""
+    return (f"speed probe (ms, arithmetic / memory) {before['arithmetic']} / {before['memory']} -> "
+            f"{after['arithmetic']} / {after['memory']}")
+
+
 def speed_probe_ms(repeats: int = 9) -> dict:
     """Median wall ms of the two fixed kernels: ``{"arithmetic": ms, "memory": ms}``
     (lower = a faster host right now)."""

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _host import host_info, speed_probe_ms  # noqa: E402
+from _host import host_info, probe_text, speed_probe_ms  # noqa: E402
 
 from pdcmap.completion.methods import complete_frame, load_method  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
@@ -66,8 +66,7 @@ def main(argv: list[str] | None = None) -> int:
                "threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")},
                "machine": host_info(), "probe_ms": [probe_before, probe_after]}
     print(f"{len(frames)} frames ({size}), {args.repeats} runs each; load {load_before[0]:.1f} -> {load_after[0]:.1f}; "
-          f"speed probe (ms, arithmetic / memory) {probe_before['arithmetic']} / {probe_before['memory']} -> "
-          f"{probe_after['arithmetic']} / {probe_after['memory']}")
+          + probe_text(probe_before, probe_after))
     print("| method | median ms/frame | 90 % ms/frame |")
     print("|---|---|---|")
     for name, values in times.items():

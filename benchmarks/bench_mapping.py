@@ -49,7 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _host import host_info, speed_probe_ms  # noqa: E402
+from _host import host_info, probe_text, speed_probe_ms  # noqa: E402
 
 WIDTH, HEIGHT = 640, 480
 INTRINSICS = (525.0, 525.0, 319.5, 239.5)
@@ -308,9 +308,8 @@ def print_host(result: dict) -> None:
     """The host and its speed probes (benchmarks/_host.py) before and after the runs."""
     m = result["machine"]
     print(f"Host: {m.get('cpu', '?')}, {m['cpus']} cpus, {m.get('mhz', '?')} MHz, {' '.join(m.get('flags', []))}; "
-          f"load {result['load_start']} -> {result['load_end']}; speed probe (ms, arithmetic / memory) "
-          f"{result['probe_start_ms']['arithmetic']} / {result['probe_start_ms']['memory']} -> "
-          f"{result['probe_end_ms']['arithmetic']} / {result['probe_end_ms']['memory']}")
+          f"load {result['load_start']} -> {result['load_end']}; "
+          + probe_text(result["probe_start_ms"], result["probe_end_ms"]))
 
 
 def print_teddy(rows: list[dict]) -> None:

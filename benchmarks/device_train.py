@@ -213,7 +213,7 @@ def main(argv=None) -> int:
     summary["heldout"] = score(model_path, heldout, out)
     summary["eval_s"] = round(time.monotonic() - t2, 1)
     summary["total_s"] = round(time.monotonic() - t0, 1)
-    _bring_back(out, summary, Path(config.out_dir))
+    _bring_back(out, summary)  # the model and log came back above
     print(json.dumps(summary["heldout"], indent=1), flush=True)
     return 0
 
