@@ -90,6 +90,24 @@ non_negative_real = real(at_least=0.0)
 finite_real = real()
 
 
+def frame_range(text: str) -> tuple[int, int | None]:
+    """An argparse ``type`` reading frames as ``N`` (the first N), ``A:B`` (frames A to
+    B - 1, 0-based) or ``A:`` (frame A to the end); returns ``(start, stop)``, ``stop``
+    None for "to the end"."""
+    head, sep, tail = text.partition(":")
+    try:
+        if not sep:
+            start, stop = 0, int(head)
+        else:
+            start = int(head) if head.strip() else 0
+            stop = int(tail) if tail.strip() else None
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"frames must look like N, A:B or A:, got {text!r}") from None
+    if start < 0 or (stop is not None and stop <= start):
+        raise argparse.ArgumentTypeError(f"frames {text!r} hold no frame (need 0 <= A < B, or N >= 1)")
+    return start, stop
+
+
 def split_size(text: str) -> tuple[int, int]:
     """``"640x480"`` -> ``(640, 480)``; ValueError unless two integers joined by ``x``."""
     w, h = (int(v) for v in text.lower().split("x"))

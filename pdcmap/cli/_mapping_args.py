@@ -13,8 +13,8 @@ import argparse
 import warnings
 from typing import TYPE_CHECKING
 
-from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, finite_real, non_negative_int,
-                                     non_negative_real, positive_int, positive_real)
+from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, finite_real, frame_range,
+                                     non_negative_int, non_negative_real, positive_int, positive_real)
 from pdcmap.errors import ConfigError, ConfigWarning
 
 if TYPE_CHECKING:  # the library is imported where it is used (see pdcmap.cli)
@@ -97,7 +97,8 @@ def add_evaluation_options(parser: argparse.ArgumentParser, default_strategies: 
                         "up to date as the maps change, so this costs a few %% of the mapping)")
     p.add_argument("--every", type=non_negative_int, default=50, metavar="N", help="checkpoint every N frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
-    p.add_argument("--frames", type=positive_int, default=None, metavar="N", help="use only the first N frames")
+    p.add_argument("--frames", type=frame_range, default=None, metavar="N|A:B",
+                   help="use only the first N frames, or frames A to B-1 (0-based; 'A:' to the end)")
     p.add_argument("--section-axis", choices=("x", "y", "z"), default="z")
     p.add_argument("--section-value", type=finite_real, default=None, metavar="M",
                    help="cross-section position (default: mean camera position on that axis)")
@@ -118,11 +119,15 @@ def single_strategy_inputs(args: argparse.Namespace) -> tuple[str, Sequence, Map
 
 
 def open_for_evaluation(args: argparse.Namespace) -> Sequence:
-    """The sequence of :func:`add_evaluation_options` (its first ``--frames`` frames)."""
+    """The sequence of :func:`add_evaluation_options` (its ``--frames``: the first N, or
+    frames A to B - 1)."""
     from pdcmap.data.open import open_sequence
 
     sequence = open_sequence(args.sequence)
-    return sequence.first(args.frames) if args.frames is not None else sequence
+    if args.frames is None:
+        return sequence
+    start, stop = args.frames
+    return sequence.first(stop) if start == 0 and stop is not None else sequence.between(start, stop)
 
 
 def evaluation_config(args: argparse.Namespace) -> EvaluationConfig:

@@ -787,8 +787,14 @@ class CompletionSequence(Sequence):
         image size, and its first ``len(sequence)`` frames at the sequence's timestamps.
 
         A completion of a whole sequence so covers the view of its first frames
-        (``sequence.first(n)``, ``--frames N``).
+        (``sequence.first(n)``, ``--frames N``), but not a view that starts later
+        (``sequence.between(a, b)``, ``--frames A:B``): its frames are served by index.
         """
+        start = getattr(sequence, "start", 0)
+        if start:
+            raise DataError(self.path, f"a completion folder serves a sequence from its first frame, and this view "
+                                       f"starts at frame {start} (--frames A:B): complete on the fly instead "
+                                       "(--checkpoint or --method)")
         if sequence.intrinsics.shape != self._shape:
             h, w = sequence.intrinsics.shape
             raise DataError(self.path, f"completed images are {self._shape[1]}x{self._shape[0]} but the sequence's "

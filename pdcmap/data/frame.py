@@ -298,6 +298,16 @@ class Sequence(ABC):
         """
         return FirstFrames(self, n)
 
+    def between(self, start: int, stop: int | None = None) -> "FrameRange":
+        """Frames ``start`` to ``stop - 1`` (to the end without ``stop``), as a view.
+
+        Raises
+        ------
+        ConfigError
+            If the range holds no frame.
+        """
+        return FrameRange(self, start, stop)
+
     def __getitem__(self, index: int | slice) -> Frame | list[Frame]:
         if isinstance(index, slice):
             return [self.load(i) for i in range(*index.indices(len(self)))]
@@ -383,7 +393,56 @@ class DerivedSequence(Sequence):
         return self.base.location
 
 
-class FirstFrames(DerivedSequence):
+class FrameRange(DerivedSequence):
+    """Frames ``start`` to ``stop - 1`` of a sequence (:meth:`Sequence.between`): same
+    name, path, intrinsics, metadata and scene mesh; frame ``i`` of the view is frame
+    ``start + i`` of the sequence.
+
+    Parameters
+    ----------
+    sequence : Sequence
+        The full sequence (kept as :attr:`base`).
+    start : int
+        First frame kept, >= 0.
+    stop : int, optional
+        One past the last frame kept (default and at most ``len(sequence)``).
+
+    Raises
+    ------
+    ConfigError
+        If the range is empty or starts past the sequence's end.
+    """
+
+    def __init__(self, sequence: Sequence, start: int, stop: int | None = None):
+        n = len(sequence)
+        start = int(start)
+        stop = n if stop is None else min(int(stop), n)
+        if start < 0 or start >= stop:
+            raise ConfigError(f"frames {start}:{stop} of a sequence of {n} frames hold no frame "
+                              "(start must be >= 0 and before the end)")
+        self.base = sequence
+        self.start, self.stop = start, stop
+        self.name = sequence.name
+        self.path = sequence.path
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+    def load(self, index: int) -> Frame:
+        if not 0 <= index < len(self):
+            raise IndexError(f"frame index {index} out of range for {len(self)} frames")
+        return self.base.load(self.start + index)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return np.asarray(self.base.timestamps)[self.start:self.stop]
+
+    @property
+    def poses(self) -> np.ndarray:
+        return np.asarray(self.base.poses)[self.start:self.stop]
+
+
+class FirstFrames(FrameRange):
     """The first ``n`` frames of a sequence (:meth:`Sequence.first`): same name, path,
     intrinsics, metadata and scene mesh, shorter.
 
@@ -403,23 +462,8 @@ class FirstFrames(DerivedSequence):
     def __init__(self, sequence: Sequence, n: int):
         if n < 1:
             raise ConfigError(f"the number of frames must be >= 1, got {n}")
-        self.base = sequence
-        self.n = min(int(n), len(sequence))
-        self.name = sequence.name
-        self.path = sequence.path
-
-    def __len__(self) -> int:
-        return self.n
-
-    def load(self, index: int) -> Frame:
-        if not 0 <= index < self.n:
-            raise IndexError(f"frame index {index} out of range for {self.n} frames")
-        return self.base.load(index)
+        super().__init__(sequence, 0, n)
 
     @property
-    def timestamps(self) -> np.ndarray:
-        return np.asarray(self.base.timestamps)[: self.n]
-
-    @property
-    def poses(self) -> np.ndarray:
-        return np.asarray(self.base.poses)[: self.n]
+    def n(self) -> int:
+        return len(self)

@@ -7,7 +7,7 @@ import argparse
 import pytest
 
 from pdcmap import cli
-from pdcmap.cli._common_args import integer, real, size_type, split_size
+from pdcmap.cli._common_args import frame_range, integer, real, size_type, split_size
 
 
 def test_size_type_reads_and_checks_sizes():
@@ -19,6 +19,17 @@ def test_size_type_reads_and_checks_sizes():
         size("15x100")
     with pytest.raises(ValueError):
         split_size("1x2x3")
+
+
+def test_frame_range_reads_counts_and_ranges():
+    assert frame_range("12") == (0, 12) and frame_range("3:9") == (3, 9)
+    assert frame_range("5:") == (5, None) and frame_range(":4") == (0, 4)
+    for text in ("0", "4:4", "5:2", "-1:3"):
+        with pytest.raises(argparse.ArgumentTypeError, match="hold no frame"):
+            frame_range(text)
+    for text in ("a:b", "1.5", "1:2:3"):
+        with pytest.raises(argparse.ArgumentTypeError, match="look like"):
+            frame_range(text)
 
 
 def test_number_types_refuse_values_out_of_range():

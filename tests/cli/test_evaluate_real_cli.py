@@ -120,3 +120,13 @@ def test_evaluate_real_refuses_real_folders_it_cannot_score_and_leaves_no_output
         with pytest.raises(SystemExit):
             cli.main(["evaluate-real", str(shallow), "--range-cut", "2", option, value, "--out", str(tmp_path / "x")])
         assert f"argument {option}" in capsys.readouterr().err
+
+
+def test_evaluate_real_scores_only_the_frames_given(tmp_path, real_layout, capsys):
+    # --frames A:B keeps frames apart (e.g. from those a model was adapted on)
+    out = tmp_path / "later"
+    args = ["evaluate-real", str(real_layout), "--frames", "2:6", "--range-cut", "1.8", "--map-modes", "none",
+            "--no-network", "--baselines", "nearest", "--out", str(out), *MAP_ARGS]
+    assert cli.main(args) == 0, capsys.readouterr().err
+    data = json.loads((out / "results.json").read_text())
+    assert data["modes"]["range1.8m"]["hidden"]["frames"] == 4

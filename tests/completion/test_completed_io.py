@@ -262,6 +262,8 @@ def test_a_completion_covers_the_first_frames_of_its_sequence(tmp_path, holey_se
     comp = cio.read_completion(out)
     comp.check_covers(holey_sequence.first(2))  # a view of its first frames: served
     comp.check_covers(holey_sequence)
+    with pytest.raises(DataError, match="starts at frame 1 .*complete on the fly"):
+        comp.check_covers(holey_sequence.between(1, 3))  # frames are served by index: refused
     with pytest.raises(DataError, match="holds 4 completed frames but the sequence .* has 2"):
         comp.check_matches(holey_sequence.first(2))  # its own source must be all of it
     later = conftest.make_holey_sequence()

@@ -1,4 +1,4 @@
-"""The sequence base class: typed attributes and a view of the first frames."""
+"""The sequence base class: typed attributes, and views of its first frames or of a range of frames."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 import conftest
 
-from pdcmap.data.frame import FirstFrames, Sequence
+from pdcmap.data.frame import FirstFrames, FrameRange, Sequence
 from pdcmap.errors import ConfigError
 
 
@@ -30,6 +30,22 @@ def test_first_frames_is_a_shorter_view_of_the_same_sequence():
         first[3]
     with pytest.raises(ConfigError, match="must be >= 1"):
         seq.first(0)
+
+
+def test_a_frame_range_is_a_view_of_later_frames():
+    seq = conftest.make_holey_sequence(n_frames=6)
+    later = seq.between(2, 5)
+    assert isinstance(later, FrameRange) and (later.start, later.stop) == (2, 5) and len(later) == 3
+    np.testing.assert_array_equal(later.timestamps, seq.timestamps[2:5])
+    np.testing.assert_array_equal(later.poses, seq.poses[2:5])
+    np.testing.assert_array_equal(later[0].depth, seq[2].depth)
+    np.testing.assert_array_equal(later[-1].rgb, seq[4].rgb)
+    assert len(seq.between(4)) == 2 and len(seq.between(1, 99)) == 5  # to the end; clipped to it
+    with pytest.raises(IndexError):
+        later[3]
+    for start, stop in ((6, None), (3, 3), (-1, 2)):
+        with pytest.raises(ConfigError, match="hold no frame"):
+            seq.between(start, stop)
 
 
 def test_first_frames_of_a_layout_keep_its_files(tmp_path):
