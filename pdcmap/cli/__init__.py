@@ -38,6 +38,7 @@ COMMANDS = [
     "make-dataset",
     "train",
     "train-residual",
+    "adapt",
     "export-onnx",
     "calibrate",
     "complete",

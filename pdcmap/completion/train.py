@@ -321,11 +321,16 @@ class Trainer:
         of this invocation; for tests of resumption.
     train_data, val_data : CompletionDataset, optional
         Use these instead of the folders named in ``config.data``.
+    metadata : dict, optional
+        Recorded in every checkpoint's metadata (e.g. what the data sets are when they
+        are not ``config.data``'s folders).
     """
 
     def __init__(self, config: TrainConfig, resume: bool = False, stop_after_steps: int | None = None,
-                 train_data: CompletionDataset | None = None, val_data: CompletionDataset | None = None):
+                 train_data: CompletionDataset | None = None, val_data: CompletionDataset | None = None,
+                 metadata: dict[str, Any] | None = None):
         self.config = cfg = config
+        self.extra_metadata = dict(metadata or {})
         self.dist = init_distributed(cfg.device)
         self.device = resolve_device(cfg.device, self.dist.local_rank)
         if cfg.threads > 0:
@@ -469,6 +474,7 @@ class Trainer:
             "device": str(self.device),
             "amp_bf16": self.amp,
             "world_size": self.dist.world,
+            **self.extra_metadata,
         }
 
     def _tick(self) -> None:
