@@ -20,6 +20,13 @@ Training samples are the frames with one hide mode each, in equal shares of two 
 Each mode's masks are drawn from its own seed, so every sample is reproducible, and a
 mode listed twice (``transplant`` with two seeds) gives different donors.
 
+Hidden depth teaches nothing about the pixels the sensor itself left empty: their depth
+is unknown, and it is there that the truth often lies beyond the sensor's range. Left
+alone the model drifts on them towards what the hidden pixels taught (depth just past
+the cut, a small sigma). With ``teacher_weight`` > 0 the starting model's depth and
+sigma on those pixels, computed once on the full raw frames, are a second target
+(:func:`pdcmap.completion.loss.teacher_loss`): learning without forgetting.
+
 After training, the adapted network's sigma is calibrated
 (:mod:`pdcmap.completion.calibration`) on the same frames with every mode's masks drawn
 again from other seeds, and the calibration is stored in the model's metadata, so the
@@ -33,10 +40,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from pdcmap.completion.checkpoint import load_checkpoint
 from pdcmap.completion.config import TrainConfig
-from pdcmap.completion.dataset import CompletionDataset
+from pdcmap.completion.dataset import CompletionDataset, SampleKey, crop_sample, frame_tensors
+from pdcmap.completion.inputs import depth_to_tensor, padded_size, resize_nearest
 from pdcmap.completion.pipeline import DEFAULT_MODEL
 from pdcmap.config import from_dict, load_yaml, to_dict
 from pdcmap.data.frame import Sequence
@@ -80,6 +89,9 @@ class AdaptConfig:
         the last epoch.
     seed : int
         Seed of the masks, crops and training.
+    teacher_weight : float
+        Weight of the starting model's depth and sigma on the sensor's own holes (module
+        doc; 0 = off).
     calibrate : bool
         Fit the sigma calibration after training (module doc) and store it in the model.
     calibration_frames : int
@@ -103,6 +115,7 @@ class AdaptConfig:
     batch_size: int = 4
     val_frames: int = 16
     seed: int = 0
+    teacher_weight: float = 1.0
     calibrate: bool = True
     calibration_frames: int = 28
     calibration_dist_bins: list[float] = field(default_factory=lambda: [0.01, 0.03, 0.08])
@@ -124,6 +137,8 @@ class AdaptConfig:
                               "warmup_steps and max_samples >= 0")
         if not self.lr > 0:
             raise ConfigError(f"lr must be positive, got {self.lr}")
+        if not self.teacher_weight >= 0:
+            raise ConfigError(f"teacher_weight must be >= 0, got {self.teacher_weight}")
         if len(self.size) != 2 or min(self.size) < 16:
             raise ConfigError(f"size must be [height, width] >= 16, got {self.size}")
 
@@ -177,6 +192,7 @@ def _train_config(config: AdaptConfig, start: dict[str, Any]) -> TrainConfig:
         data={"size": list(config.size), "augment": True}, batch_size=config.batch_size,
         device=config.device, amp=config.amp, threads=config.threads, tensorboard=False,
         progress=config.progress, checkpoint_every=50, log_every=10, select_metric="hole_rmse",
+        loss={**values.get("loss", {}), "lambda_teacher": config.teacher_weight},
         aux={**values.get("aux", {}), "epochs": 0}, completion=stage,
         finetune={**values.get("finetune", {}), "epochs": 0},
     )
@@ -219,8 +235,13 @@ def adapt_to_sequence(sequence: Sequence, config: AdaptConfig | None = None, res
     train_config = _train_config(config, start)
     width = train_config.model.image_width
     plan = hide_plan(sequence, config)
-    train = CompletionDataset([HiddenSequence(sequence, mode, seed) for mode, seed in plan], width,
-                              tuple(config.size), augment=True, max_frames=config.max_samples)
+    hidden = [HiddenSequence(sequence, mode, seed) for mode, seed in plan]
+    if config.teacher_weight > 0:
+        labels = teacher_labels(sequence, start["path"], config)
+        train = TeacherDataset(hidden, labels, width, tuple(config.size), augment=True,
+                               max_frames=config.max_samples)
+    else:
+        train = CompletionDataset(hidden, width, tuple(config.size), augment=True, max_frames=config.max_samples)
     val = None
     if config.val_frames:
         # the same frames with masks of other seeds: picks the epoch, says nothing of other frames
@@ -275,11 +296,53 @@ def _frames(sequence: Sequence) -> list[int]:
     return [start, start + len(sequence)]
 
 
+def teacher_labels(sequence: Sequence, checkpoint: str | Path, config: AdaptConfig
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The starting model's depth and sigma (its own, uncalibrated) on every frame of
+    ``sequence`` as measured, 0 where the frame has a measurement: the teacher targets
+    of the sensor's own holes (module doc)."""
+    from tqdm.auto import tqdm
+
+    from pdcmap.completion.pipeline import CompletionPipeline
+
+    device = "cpu" if config.device == "auto" else config.device
+    teacher = CompletionPipeline.from_checkpoint(checkpoint, device=device, calibrated=False)
+    labels = []
+    for i in tqdm(range(len(sequence)), desc="teacher", unit="frame", disable=not config.progress):
+        frame = sequence[i]
+        depth, sigma = teacher.complete(frame.rgb, frame.depth)
+        own = ~measured(frame.depth) & np.isfinite(depth) & (depth > 0) & np.isfinite(sigma) & (sigma > 0)
+        labels.append((np.where(own, depth, 0.0).astype(np.float32), np.where(own, sigma, 0.0).astype(np.float32)))
+    return labels
+
+
+class TeacherDataset(CompletionDataset):
+    """:class:`~pdcmap.completion.dataset.CompletionDataset` over hidden views of one
+    sequence whose samples also carry ``teacher_depth`` and ``teacher_sigma`` ``(1, H, W)``
+    (metres, 0 where there is no teacher target), from ``labels[i]`` for frame ``i``."""
+
+    def __init__(self, sources: list[Sequence], labels: list[tuple[np.ndarray, np.ndarray]], *args, **kwargs):
+        super().__init__(sources, *args, **kwargs)
+        self.labels = labels
+
+    def __getitem__(self, item: int | SampleKey) -> dict[str, torch.Tensor]:
+        if not isinstance(item, SampleKey):
+            item = SampleKey(int(item))
+        j = self.items[item.index][1]
+        sample = frame_tensors(self.frame(item.index), self.image_width)
+        size_hw = tuple(sample["rgb"].shape[-2:])
+        for name, values in zip(("teacher_depth", "teacher_sigma"), self.labels[j]):
+            sample[name] = resize_nearest(depth_to_tensor(values), size_hw)[0]
+        size = item.size or self.size or padded_size(*size_hw, self.multiple)
+        rng = np.random.default_rng([*item.key, item.index]) if self.augment else None
+        return crop_sample(sample, size, rng)
+
+
 def describe_plan(sequence: Sequence, config: AdaptConfig) -> str:
     """One line naming the hide modes (for logs)."""
     plan = hide_plan(sequence, config)
     return f"{len(sequence)} frames x {len(plan)} hide modes: " + ", ".join(m.name for m, _ in plan)
 
 
-__all__ = ["AdaptConfig", "OTHER_MODES", "adapt_to_sequence", "calibrate_adapted", "describe_plan", "hide_plan",
-           "load_adapt_config", "range_cuts"]
+__all__ = ["AdaptConfig", "OTHER_MODES", "TeacherDataset", "adapt_to_sequence", "calibrate_adapted", "describe_plan",
+           "hide_plan", "load_adapt_config", "range_cuts", "teacher_labels"]

@@ -126,6 +126,10 @@ class LossConfig:
         SSIM window (pixels).
     boundary_class_weights : list of float
         Cross-entropy weights of none / occlusion / crease.
+    lambda_teacher : float
+        Weight of the teacher term (:func:`pdcmap.completion.loss.teacher_loss`) on
+        samples that carry a teacher's depth and sigma (``pdcmap adapt``); others
+        ignore it.
     """
 
     mode: str = "nll"
@@ -135,13 +139,14 @@ class LossConfig:
     edge_rel_threshold: float = 0.05
     ssim_window: int = 11
     boundary_class_weights: list[float] = field(default_factory=lambda: [1.0, 8.0, 4.0])
+    lambda_teacher: float = 1.0
 
     def __post_init__(self) -> None:
         if self.mode not in LOSS_MODES:
             raise ValueError(f"loss mode must be one of {LOSS_MODES}, got {self.mode!r}")
         if len(self.boundary_class_weights) != 3:
             raise ValueError("boundary_class_weights needs 3 values (none, occlusion, crease)")
-        if self.lambda_bc < 0 or self.lambda_ssim < 0:
+        if self.lambda_bc < 0 or self.lambda_ssim < 0 or self.lambda_teacher < 0:
             raise ValueError("loss weights must be >= 0")
         if not 0.0 <= self.nll_beta <= 1.0:
             raise ValueError(f"nll_beta must be in [0, 1], got {self.nll_beta}")

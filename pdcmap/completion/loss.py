@@ -111,6 +111,23 @@ def masked_ssim_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tenso
     return 1.0 - _masked_mean(ssim, mask)
 
 
+def teacher_loss(depth: torch.Tensor, sigma: torch.Tensor, teacher_depth: torch.Tensor,
+                 teacher_sigma: torch.Tensor) -> torch.Tensor:
+    """Mean ``|log(depth / teacher_depth)| + |log(sigma / teacher_sigma)|`` over the pixels
+    where the teacher's depth is > 0 (0 when there are none).
+
+    Fine-tuning on a sequence's own hidden depth (``pdcmap adapt``) has no target where
+    the sensor itself measured nothing; there the starting model (the teacher) holds
+    what the synthetic training taught (beyond-range walls, glossy surfaces), and this
+    term keeps the model close to it instead of letting it drift.
+    """
+    mask = teacher_depth > 0
+    eps = 1e-6
+    log_d = torch.log(depth.clamp_min(eps)) - torch.log(teacher_depth.clamp_min(eps))
+    log_s = torch.log(sigma.clamp_min(eps)) - torch.log(teacher_sigma.clamp_min(eps))
+    return _masked_mean(log_d.abs() + log_s.abs(), mask)
+
+
 def normals_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """``mean(1 - cos)`` between unit normals ``(B, 3, H, W)`` where the target is a unit
     vector (``(0, 0, 0)`` = no surface / padding)."""
@@ -149,9 +166,11 @@ class CompletionLoss(nn.Module):
         self.bc_net = bc_net
         self.depth_norm_m = depth_norm_m
 
-    def forward(self, depth: torch.Tensor, sigma: torch.Tensor,
-                depth_gt: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Total loss and its parts (detached) for predictions ``(B, 1, H, W)``."""
+    def forward(self, depth: torch.Tensor, sigma: torch.Tensor, depth_gt: torch.Tensor,
+                teacher: tuple[torch.Tensor, torch.Tensor] | None = None
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Total loss and its parts (detached) for predictions ``(B, 1, H, W)``; with
+        ``teacher`` (its depth and sigma, 0 where it gives none) also the teacher term."""
         cfg = self.config
         depth = depth.float()
         sigma = sigma.float()
@@ -171,6 +190,9 @@ class CompletionLoss(nn.Module):
         if cfg.lambda_ssim > 0:
             parts["ssim"] = masked_ssim_loss(depth, gt, mask, cfg.ssim_window)
             total = total + cfg.lambda_ssim * parts["ssim"]
+        if teacher is not None and cfg.lambda_teacher > 0:
+            parts["teacher"] = teacher_loss(depth, sigma, teacher[0].float(), teacher[1].float())
+            total = total + cfg.lambda_teacher * parts["teacher"]
         with torch.no_grad():
             err = torch.where(mask, depth - gt, torch.zeros_like(gt))
             n = mask.sum().clamp_min(1)

@@ -236,9 +236,12 @@ class CompletionModel(nn.Module):
         self.completion = completion
         self.loss = loss
 
-    def forward(self, x: torch.Tensor, depth_gt: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def forward(self, x: torch.Tensor, depth_gt: torch.Tensor,
+                teacher: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         depth, sigma = self.completion(x)
-        return self.loss(depth, sigma, depth_gt)
+        if teacher is None:
+            return self.loss(depth, sigma, depth_gt)
+        return self.loss(depth, sigma, depth_gt, teacher)
 
 
 # --- the trainer ----------------------------------------------------------------------
@@ -733,7 +736,8 @@ class Trainer:
             if run.kind == "aux":
                 loss, parts = run.train_model(batch)
             else:
-                loss, parts = run.train_model(self._aux_predictions(batch), batch["depth_gt"])
+                teacher = (batch["teacher_depth"], batch["teacher_sigma"]) if "teacher_depth" in batch else None
+                loss, parts = run.train_model(self._aux_predictions(batch), batch["depth_gt"], teacher)
         finite = self._all_finite(loss)
         if finite:
             loss.backward()

@@ -8,7 +8,7 @@ import torch
 import yaml
 from completion_toy import tiny_train_config, toy_datasets, toy_sequence, write_toy_layout
 
-from pdcmap.completion.adapt import AdaptConfig, adapt_to_sequence, hide_plan, range_cuts
+from pdcmap.completion.adapt import AdaptConfig, TeacherDataset, adapt_to_sequence, hide_plan, range_cuts, teacher_labels
 from pdcmap.completion.checkpoint import load_checkpoint
 from pdcmap.completion.evaluate import CompletionEvalConfig, evaluate_completion
 from pdcmap.completion.pipeline import CompletionPipeline
@@ -59,6 +59,23 @@ def test_hide_plan_has_equal_shares_of_range_cuts_and_other_holes():
         AdaptConfig(range_quantiles=[1.5])
 
 
+def test_teacher_targets_lie_on_the_sensors_own_holes_only(tiny_model):
+    seq = toy_sequence(3, seed=4)
+    cfg = AdaptConfig(progress=False)
+    labels = teacher_labels(seq, tiny_model, cfg)
+    for frame, (depth, sigma) in zip(seq, labels):
+        own = ~measured(frame.depth)
+        assert own.any() and (depth[own] > 0).all() and (sigma[own] > 0).all()
+        assert (depth[~own] == 0).all() and (sigma[~own] == 0).all()
+    hidden = [HiddenSequence(seq, HideMode("range", range_cuts(seq, [0.5])[0]), 0)]
+    data = TeacherDataset(hidden, labels, 64, None)
+    sample = data[1]
+    assert sample["teacher_depth"].shape == sample["depth"].shape
+    # a hidden pixel has its raw depth as target and no teacher target; an own hole the reverse
+    own = sample["teacher_depth"] > 0
+    assert (sample["depth_gt"][own] == 0).all() and (sample["depth_gt"][~own & (sample["depth"] == 0)] > 0).any()
+
+
 def test_adapting_learns_the_sequence_and_records_what_it_saw(tmp_path, tiny_model):
     seq = toy_sequence(12, seed=5).between(2, 12)
     model = adapt_to_sequence(seq, _config(tmp_path / "adapt", tiny_model, epochs=4))
@@ -100,7 +117,7 @@ def test_command_line_adapt(tmp_path, tiny_model, capsys):
     layout = write_toy_layout(tmp_path / "seq", n=6, seed=7)
     cfg = tmp_path / "adapt.yaml"
     cfg.write_text(yaml.safe_dump({"size": [32, 48], "batch_size": 2, "val_frames": 2, "threads": 1,
-                                   "epochs": 1, "warmup_steps": 1}))
+                                   "epochs": 1, "warmup_steps": 1, "teacher_weight": 0.0}))
     out = tmp_path / "run"
     code = main(["adapt", str(layout), "--frames", "1:5", "--out", str(out), "--checkpoint", str(tiny_model),
                  "--config", str(cfg), "--no-progress"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -15,6 +17,7 @@ from pdcmap.completion.loss import (
     gaussian_nll,
     masked_ssim_loss,
     normals_loss,
+    teacher_loss,
 )
 from pdcmap.completion.networks import BoundaryConsistencyNet
 
@@ -103,6 +106,23 @@ def test_completion_loss_total_and_modes():
     total, _ = loss(pred, sigma, gt)
     total.backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in bc.parameters())
+
+
+def test_teacher_term_compares_log_depth_and_log_sigma_where_the_teacher_speaks():
+    depth = torch.tensor([[[[2.0, 4.0], [1.0, 3.0]]]])
+    sigma = torch.tensor([[[[0.5, 1.0], [0.1, 0.3]]]])
+    teacher_depth = torch.tensor([[[[2.0, 2.0], [0.0, 0.0]]]])  # no target on the bottom row
+    teacher_sigma = torch.tensor([[[[1.0, 1.0], [0.0, 0.0]]]])
+    expected = (abs(math.log(0.5)) + abs(math.log(2.0)) + 0.0) / 2
+    assert float(teacher_loss(depth, sigma, teacher_depth, teacher_sigma)) == pytest.approx(expected, rel=1e-6)
+    assert float(teacher_loss(depth, sigma, torch.zeros_like(depth), torch.zeros_like(depth))) == 0.0
+    # in the completion loss it is weighted by lambda_teacher, and only when given
+    gt = torch.full_like(depth, 2.0)
+    loss = CompletionLoss(LossConfig(lambda_bc=0, lambda_ssim=0, lambda_teacher=3.0), BoundaryConsistencyNet(4), 10.0)
+    plain, parts = loss(depth, sigma, gt)
+    total, parts_t = loss(depth, sigma, gt, (teacher_depth, teacher_sigma))
+    assert "teacher" not in parts and float(parts_t["teacher"]) == pytest.approx(expected, rel=1e-6)
+    assert float(total - plain) == pytest.approx(3.0 * expected, rel=1e-5)
 
 
 def test_normals_and_boundary_losses():
