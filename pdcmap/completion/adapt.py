@@ -27,10 +27,12 @@ the cut, a small sigma). With ``teacher_weight`` > 0 the starting model's depth 
 sigma on those pixels, computed once on the full raw frames, are a second target
 (:func:`pdcmap.completion.loss.teacher_loss`): learning without forgetting.
 
-After training, the adapted network's sigma is calibrated
+With ``calibrate`` the adapted network's sigma is then calibrated
 (:mod:`pdcmap.completion.calibration`) on the same frames with every mode's masks drawn
-again from other seeds, and the calibration is stored in the model's metadata, so the
-model returns the calibrated sigma and gives lower bounds wherever it is loaded.
+again from other seeds, and the calibration is stored in the model's metadata. It is off
+by default: hidden depth lies within the sensor's range, and a calibration fitted there
+makes the sigma of the sensor's own range holes far too small (office 3000008: 65 -> 45 %
+of its range holes within one sigma; README, "Adapting the network to a real sequence").
 """
 
 from __future__ import annotations
@@ -93,7 +95,8 @@ class AdaptConfig:
         Weight of the starting model's depth and sigma on the sensor's own holes (module
         doc; 0 = off).
     calibrate : bool
-        Fit the sigma calibration after training (module doc) and store it in the model.
+        Fit the sigma calibration after training on the hidden depth and store it in the
+        model (module doc: off by default, for a reason).
     calibration_frames : int
         Frames of each mode used for the calibration (spread evenly over the sequence).
     calibration_dist_bins : list of float
@@ -116,7 +119,7 @@ class AdaptConfig:
     val_frames: int = 16
     seed: int = 0
     teacher_weight: float = 1.0
-    calibrate: bool = True
+    calibrate: bool = False
     calibration_frames: int = 28
     calibration_dist_bins: list[float] = field(default_factory=lambda: [0.01, 0.03, 0.08])
     device: str = "auto"

@@ -82,6 +82,7 @@ def test_adapting_learns_the_sequence_and_records_what_it_saw(tmp_path, tiny_mod
     before, after = load_checkpoint(tiny_model, kind="model"), load_checkpoint(model, kind="model")
     meta = after["metadata"]["adapted"]
     assert meta["frames"] == [2, 12] and meta["from"] == str(tiny_model)
+    assert after["metadata"].get("calibration") is None  # not calibrated unless asked
     assert [name for name, _ in meta["hide"]][3:] == ["transplant", "blobs", "edges"]
     # only the completion network (and its boundary-consistency net) learnt
     for name in ("normals", "boundaries"):
@@ -102,8 +103,12 @@ def test_adapting_learns_the_sequence_and_records_what_it_saw(tmp_path, tiny_mod
 
 def test_an_adapt_folder_is_not_overwritten(tmp_path, tiny_model):
     seq = toy_sequence(4, seed=6)
-    cfg = _config(tmp_path / "adapt", tiny_model, epochs=1, val_frames=0)
-    adapt_to_sequence(seq, cfg)
+    cfg = _config(tmp_path / "adapt", tiny_model, epochs=1, val_frames=0, calibrate=True, calibration_frames=2)
+    model = adapt_to_sequence(seq, cfg)
+    # asked for, the calibration is fitted on the hidden depth and travels in the model
+    calibration = load_checkpoint(model, kind="model")["metadata"]["calibration"]
+    assert "hidden again: range" in calibration["info"]["fitted_on"]
+    assert CompletionPipeline.from_checkpoint(model, device="cpu").calibration is not None
     with pytest.raises(ConfigError, match="already holds a training run"):
         adapt_to_sequence(seq, cfg)
     adapt_to_sequence(seq, cfg, resume=True)  # a finished run resumes to the same model
