@@ -108,6 +108,15 @@ def frame_range(text: str) -> tuple[int, int | None]:
     return start, stop
 
 
+def frames_view(sequence, frames: tuple[int, int | None] | None):
+    """The view of ``sequence`` that a :func:`frame_range` value names (the sequence
+    itself for None)."""
+    if frames is None:
+        return sequence
+    start, stop = frames
+    return sequence.first(stop) if start == 0 and stop is not None else sequence.between(start, stop)
+
+
 def split_size(text: str) -> tuple[int, int]:
     """``"640x480"`` -> ``(640, 480)``; ValueError unless two integers joined by ``x``."""
     w, h = (int(v) for v in text.lower().split("x"))

@@ -14,7 +14,7 @@ import warnings
 from typing import TYPE_CHECKING
 
 from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, finite_real, frame_range,
-                                     non_negative_int, non_negative_real, positive_int, positive_real)
+                                     frames_view, non_negative_int, non_negative_real, positive_int, positive_real)
 from pdcmap.errors import ConfigError, ConfigWarning
 
 if TYPE_CHECKING:  # the library is imported where it is used (see pdcmap.cli)
@@ -123,11 +123,7 @@ def open_for_evaluation(args: argparse.Namespace) -> Sequence:
     frames A to B - 1)."""
     from pdcmap.data.open import open_sequence
 
-    sequence = open_sequence(args.sequence)
-    if args.frames is None:
-        return sequence
-    start, stop = args.frames
-    return sequence.first(stop) if start == 0 and stop is not None else sequence.between(start, stop)
+    return frames_view(open_sequence(args.sequence), args.frames)
 
 
 def evaluation_config(args: argparse.Namespace) -> EvaluationConfig:

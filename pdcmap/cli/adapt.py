@@ -18,8 +18,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, frame_range, positive_int,
-                                     positive_real, seed_int)
+from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, frame_range, frames_view,
+                                     positive_int, positive_real, seed_int)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -55,9 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_progress:
         changes["progress"] = False
     cfg = dataclasses.replace(cfg, **changes)
-    sequence = open_sequence(args.sequence)
-    if args.frames is not None:
-        sequence = sequence.between(*args.frames)
+    sequence = frames_view(open_sequence(args.sequence), args.frames)
     print(f"pdcmap adapt: {describe_plan(sequence, cfg)}")
     try:
         model = adapt_to_sequence(sequence, cfg, resume=args.resume)

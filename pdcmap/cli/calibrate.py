@@ -64,8 +64,7 @@ def _edges(text: str | None, option: str) -> tuple[float, ...] | None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pdcmap.completion.calibration import (DEFAULT_BINS, CalibrationSamples, collect_samples, file_sha256,
-                                               fit_calibration, hole_coverage, save_calibration)
+    from pdcmap.completion.calibration import DEFAULT_BINS, calibrate_method, file_sha256, save_calibration
     from pdcmap.completion.checkpoint import save_with_metadata
     from pdcmap.completion.pipeline import DEFAULT_MODEL, CompletionPipeline
     from pdcmap.data.open import open_sequence
@@ -79,18 +78,14 @@ def run(args: argparse.Namespace) -> int:
     checkpoint = Path(args.checkpoint) if args.checkpoint else DEFAULT_MODEL
     pipe = CompletionPipeline.from_checkpoint(checkpoint, calibrated=False)
     sequences = [open_sequence(s) for s in args.data]
-    samples = collect_samples(pipe, sequences, stride=args.stride, max_frames=args.max_frames,
-                              batch_size=args.batch_size, samples=CalibrationSamples(keep_measured=args.keep_measured),
-                              progress=not args.no_progress)
-    before = hole_coverage(samples)
-    info = {"fitted_on": [str(s.location) for s in sequences], "n_frames": samples.n_frames,
-            "n_pixels": len(samples), "stride": args.stride, "max_frames": args.max_frames,
-            "checkpoint": str(checkpoint), "checkpoint_sha256": file_sha256(checkpoint), "min_count": args.min_count, "balance": args.balance}
-    calibration = fit_calibration(samples, bins=bins, space=args.space, min_count=args.min_count, info=info,
-                                  balance=args.balance)
-    after = hole_coverage(samples, calibration)
-    calibration.info["hole_coverage_before"] = before
-    calibration.info["hole_coverage_after"] = after
+    info = {"fitted_on": [str(s.location) for s in sequences], "stride": args.stride, "max_frames": args.max_frames,
+            "checkpoint": str(checkpoint), "checkpoint_sha256": file_sha256(checkpoint), "min_count": args.min_count,
+            "balance": args.balance}
+    calibration = calibrate_method(pipe, sequences, bins=bins, space=args.space, min_count=args.min_count,
+                                   balance=args.balance, stride=args.stride, max_frames=args.max_frames,
+                                   batch_size=args.batch_size, keep_measured=args.keep_measured, info=info,
+                                   progress=not args.no_progress)
+    before, after = calibration.info["hole_coverage_before"], calibration.info["hole_coverage_after"]
     if Path(args.out).suffix.lower() == ".json":
         save_calibration(calibration, args.out)
     else:
@@ -101,5 +96,5 @@ def run(args: argparse.Namespace) -> int:
           f"{100 * after['within_2sigma']:.1f} % after; true depth above the lower bound at q = 0.05 / 0.1 / 0.2: "
           f"{100 * after['above_lb_q0.05']:.1f} / {100 * after['above_lb_q0.1']:.1f} / "
           f"{100 * after['above_lb_q0.2']:.1f} %")
-    print(f"wrote {args.out} ({samples.n_frames} frames, {len(samples)} pixels)")
+    print(f"wrote {args.out} ({calibration.info['n_frames']} frames, {calibration.info['n_pixels']} pixels)")
     return 0

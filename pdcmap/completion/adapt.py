@@ -46,8 +46,8 @@ import torch
 
 from pdcmap.completion.checkpoint import load_checkpoint
 from pdcmap.completion.config import TrainConfig
-from pdcmap.completion.dataset import CompletionDataset, SampleKey, crop_sample, frame_tensors
-from pdcmap.completion.inputs import depth_to_tensor, padded_size, resize_nearest
+from pdcmap.completion.dataset import CompletionDataset
+from pdcmap.completion.inputs import depth_to_tensor, resize_nearest
 from pdcmap.completion.pipeline import DEFAULT_MODEL
 from pdcmap.config import from_dict, load_yaml, to_dict
 from pdcmap.data.frame import Sequence
@@ -272,25 +272,25 @@ def calibrate_adapted(model: Path, sequence: Sequence, plan: list[tuple[HideMode
         Hole-pixel coverage on the calibration frames before and after
         (:func:`~pdcmap.completion.calibration.hole_coverage`).
     """
-    from pdcmap.completion.calibration import collect_samples, file_sha256, fit_calibration, hole_coverage
+    from pdcmap.completion.calibration import calibrate_method, file_sha256
     from pdcmap.completion.checkpoint import save_with_metadata
     from pdcmap.completion.pipeline import CompletionPipeline
 
-    device = "cpu" if config.device == "auto" else config.device
-    pipe = CompletionPipeline.from_checkpoint(model, device=device, calibrated=False)
+    pipe = CompletionPipeline.from_checkpoint(model, device=_device(config), calibrated=False)
     checks = [HiddenSequence(sequence, mode, config.seed + 2000 + k) for k, (mode, _) in enumerate(plan)]
-    stride = max(1, -(-len(sequence) // config.calibration_frames))
-    samples = collect_samples(pipe, checks, stride=stride, progress=config.progress)
-    before = hole_coverage(samples)
     info = {"fitted_on": f"{sequence.location} frames {_frames(sequence)}, hidden again: "
                          + ", ".join(m.name for m, _ in plan),
-            "n_frames": samples.n_frames, "n_pixels": len(samples), "checkpoint_sha256": file_sha256(model)}
+            "checkpoint_sha256": file_sha256(model)}
     bins = {"dist": tuple(config.calibration_dist_bins)} if config.calibration_dist_bins else {}
-    calibration = fit_calibration(samples, bins=bins, info=info)
-    after = hole_coverage(samples, calibration)
-    calibration.info.update(hole_coverage_before=before, hole_coverage_after=after)
+    stride = max(1, -(-len(sequence) // config.calibration_frames))
+    calibration = calibrate_method(pipe, checks, bins=bins, stride=stride, info=info, progress=config.progress)
     save_with_metadata(model, model, {"calibration": calibration.to_dict()})
-    return {"before": before, "after": after}
+    return {"before": calibration.info["hole_coverage_before"], "after": calibration.info["hole_coverage_after"]}
+
+
+def _device(config: AdaptConfig) -> str:
+    """Where the starting model runs outside training (the CPU unless a device is named)."""
+    return "cpu" if config.device == "auto" else config.device
 
 
 def _frames(sequence: Sequence) -> list[int]:
@@ -308,8 +308,7 @@ def teacher_labels(sequence: Sequence, checkpoint: str | Path, config: AdaptConf
 
     from pdcmap.completion.pipeline import CompletionPipeline
 
-    device = "cpu" if config.device == "auto" else config.device
-    teacher = CompletionPipeline.from_checkpoint(checkpoint, device=device, calibrated=False)
+    teacher = CompletionPipeline.from_checkpoint(checkpoint, device=_device(config), calibrated=False)
     labels = []
     for i in tqdm(range(len(sequence)), desc="teacher", unit="frame", disable=not config.progress):
         frame = sequence[i]
@@ -328,17 +327,12 @@ class TeacherDataset(CompletionDataset):
         super().__init__(sources, *args, **kwargs)
         self.labels = labels
 
-    def __getitem__(self, item: int | SampleKey) -> dict[str, torch.Tensor]:
-        if not isinstance(item, SampleKey):
-            item = SampleKey(int(item))
-        j = self.items[item.index][1]
-        sample = frame_tensors(self.frame(item.index), self.image_width)
+    def sample_tensors(self, index: int, frame) -> dict[str, torch.Tensor]:
+        sample = super().sample_tensors(index, frame)
         size_hw = tuple(sample["rgb"].shape[-2:])
-        for name, values in zip(("teacher_depth", "teacher_sigma"), self.labels[j]):
+        for name, values in zip(("teacher_depth", "teacher_sigma"), self.labels[self.items[index][1]]):
             sample[name] = resize_nearest(depth_to_tensor(values), size_hw)[0]
-        size = item.size or self.size or padded_size(*size_hw, self.multiple)
-        rng = np.random.default_rng([*item.key, item.index]) if self.augment else None
-        return crop_sample(sample, size, rng)
+        return sample
 
 
 def describe_plan(sequence: Sequence, config: AdaptConfig) -> str:

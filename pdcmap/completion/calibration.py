@@ -626,3 +626,23 @@ def collect_samples(method: Any, sequences: list, stride: int = 1, max_frames: i
                 samples.add(f.depth, depth, sigma, f.depth_gt, group=g)
             bar.update(len(chunk))
     return samples
+
+
+def calibrate_method(method: Any, sequences: list, bins: Mapping[str, tuple[float, ...]] | None = None,
+                     space: str = "log", min_count: int = 2000, balance: bool = False, stride: int = 1,
+                     max_frames: int | None = None, batch_size: int = 4, keep_measured: float = 0.05,
+                     info: Mapping[str, Any] | None = None, progress: bool = True) -> "Calibration":
+    """Fit a :class:`Calibration` of ``method`` (its own sigma) on ``sequences`` with
+    ground truth: :func:`collect_samples`, :func:`fit_calibration`, and the hole-pixel
+    coverage of the fit frames before and after, stored in its ``info``
+    (``hole_coverage_before`` / ``hole_coverage_after``) with ``n_frames`` and
+    ``n_pixels``.
+    """
+    samples = collect_samples(method, sequences, stride=stride, max_frames=max_frames, batch_size=batch_size,
+                              samples=CalibrationSamples(keep_measured=keep_measured), progress=progress)
+    before = hole_coverage(samples)
+    info = {**(info or {}), "n_frames": samples.n_frames, "n_pixels": len(samples)}
+    calibration = fit_calibration(samples, bins=bins, space=space, min_count=min_count, info=info, balance=balance)
+    calibration.info["hole_coverage_before"] = before
+    calibration.info["hole_coverage_after"] = hole_coverage(samples, calibration)
+    return calibration

@@ -173,6 +173,11 @@ class CompletionDataset(torch.utils.data.Dataset):
         """Short description (sequences and frames) for logs."""
         return f"{len(self.items)} frames from {len(self.sequences)} sequences"
 
+    def sample_tensors(self, index: int, frame: Frame) -> dict[str, torch.Tensor]:
+        """Item ``index``'s tensors before cropping (:func:`frame_tensors` of its frame);
+        subclasses add channels here, and they are cropped and flipped with the rest."""
+        return frame_tensors(frame, self.image_width)
+
     def __getitem__(self, item: int | SampleKey) -> dict[str, torch.Tensor]:
         if not isinstance(item, SampleKey):
             item = SampleKey(int(item))
@@ -182,7 +187,7 @@ class CompletionDataset(torch.utils.data.Dataset):
             raise DataError(seq.location,
                             f"frame {self.items[item.index][1]} has no ground-truth depth (depth_gt); "
                             "training needs sequences with ground truth")
-        sample = frame_tensors(frame, self.image_width)
+        sample = self.sample_tensors(item.index, frame)
         size = item.size or self.size
         if size is None:
             size = padded_size(*sample["rgb"].shape[-2:], self.multiple)
