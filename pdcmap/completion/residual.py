@@ -30,7 +30,7 @@ from scipy import ndimage
 
 from pdcmap.completion.baselines import check_depth_input
 from pdcmap.completion.checkpoint import base_metadata, check_format, plain, read_torch_file, save_checkpoint
-from pdcmap.completion.geometric import FREE, GeometryCompletion, GeometryResult
+from pdcmap.completion.geometric import FREE, GeometryCompletion, GeometryConfig, GeometryResult
 from pdcmap.completion.inputs import RESIDUAL_CHANNELS, scaled_size
 from pdcmap.completion.names import RESIDUAL  # noqa: F401  (re-exported: the method's name)
 from pdcmap.completion.networks import ResidualNet
@@ -282,9 +282,14 @@ class ResidualCompletion:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None) -> "ResidualCompletion":
-        """The method with the model of ``path`` (the shipped one when None)."""
-        net, config, _ = load_residual_model(path)
-        return cls(net, config, source=path if path is not None else DEFAULT_RESIDUAL_CHECKPOINT)
+        """The method with the model of ``path`` (the shipped one when None), correcting
+        the geometry its training prepared samples with (``train_config.geometry`` in the
+        model's metadata; the geometry's defaults for a model without one)."""
+        net, config, metadata = load_residual_model(path)
+        where = path if path is not None else DEFAULT_RESIDUAL_CHECKPOINT
+        stored = (metadata.get("train_config") or {}).get("geometry")
+        geometry = GeometryCompletion(from_dict(GeometryConfig, stored, where=str(where))) if stored else None
+        return cls(net, config, geometry, source=where)
 
     def complete(self, rgb: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics | tuple | None = None,
                  T_WC: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

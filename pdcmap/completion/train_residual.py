@@ -32,6 +32,7 @@ Batches depend only on the seed and the step, so a resumed run draws the same ba
 from __future__ import annotations
 
 import io
+import json
 import math
 import os
 import signal
@@ -49,7 +50,7 @@ from tqdm import tqdm
 
 from pdcmap.completion.checkpoint import read_torch_file, save_checkpoint
 from pdcmap.completion.dataset import find_sequences
-from pdcmap.completion.geometric import GeometryCompletion
+from pdcmap.completion.geometric import GeometryCompletion, GeometryConfig
 from pdcmap.completion.residual import (
     _MIN_DEPTH,
     ResidualModelConfig,
@@ -58,12 +59,12 @@ from pdcmap.completion.residual import (
     save_residual_model,
 )
 from pdcmap.completion.train import TrainingInterrupted
-from pdcmap.config import load_yaml, to_dict
+from pdcmap.config import from_dict, load_yaml, to_dict
 from pdcmap.data.frame import HOLE_RANGE
 from pdcmap.data.hide import range_cut_mask, transplant_mask
 from pdcmap.data.open import open_sequence
 from pdcmap.errors import CheckpointError, ConfigError, DataError
-from pdcmap.io_utils import atomic_open
+from pdcmap.io_utils import atomic_open, atomic_write_text
 
 VARIANTS = ("own", "range", "transplant")
 #: Region codes of a sample's pixels.
@@ -98,6 +99,10 @@ class ResidualTrainConfig:
         Steps between saves of ``last.pt``.
     progress : bool
     model : ResidualModelConfig
+    geometry : GeometryConfig
+        The geometry method whose completions the network corrects (default: its
+        defaults). It is stored with the model, so that the method runs the same
+        geometry (``prior_weight: 0`` trains the ablation without plane priors).
     """
 
     train: list[str] = field(default_factory=lambda: ["data/synth/train"])
@@ -115,6 +120,7 @@ class ResidualTrainConfig:
     save_every: int = 100
     progress: bool = True
     model: ResidualModelConfig = field(default_factory=ResidualModelConfig)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
 
     def __post_init__(self) -> None:
         for name in ("frames_per_sequence", "steps", "batch_size", "workers", "save_every"):
@@ -183,7 +189,7 @@ def hide_variant(depth: np.ndarray, hole_cause: np.ndarray | None, variant: str,
 
 def _sample_job(args: tuple) -> str:
     """Prepare one sample (in a worker process); returns its path."""
-    seq_path, index, variant, out, seed = args
+    seq_path, index, variant, out, seed, geometry = args
     out = Path(out)
     if out.exists():
         return str(out)
@@ -199,7 +205,8 @@ def _sample_job(args: tuple) -> str:
             j = (index + len(seq) // 2) % len(seq)
         donor = np.asarray(seq[j].depth, np.float32)
     depth, region = hide_variant(np.asarray(frame.depth, np.float32), frame.hole_cause, variant, rng, donor)
-    result = GeometryCompletion().complete_detailed(frame.rgb, depth, frame.intrinsics, frame.T_WC)
+    result = GeometryCompletion(from_dict(GeometryConfig, geometry)).complete_detailed(
+        frame.rgb, depth, frame.intrinsics, frame.T_WC)
     buffer = io.BytesIO()
     np.savez(buffer, rgb=frame.rgb, depth=depth, gt=np.asarray(frame.depth_gt, np.float32), geo=result.depth,
              geo_sigma=np.minimum(result.sigma, 1e4).astype(np.float32), prov=result.provenance, region=region)
@@ -210,23 +217,35 @@ def _sample_job(args: tuple) -> str:
 
 def prepare_samples(sequences: list[Path], out_dir: str | Path, frames_per_sequence: int,
                     variants: list[str], seed: int = 0, workers: int = 1, progress: bool = True,
-                    desc: str = "samples") -> list[Path]:
+                    desc: str = "samples", geometry: GeometryConfig | None = None) -> list[Path]:
     """Cache one sample per chosen frame of each sequence (module docstring); resumable.
+
+    ``geometry`` is the geometry method's configuration (default: its defaults). The
+    folder records it in ``geometry.json``, and samples prepared with another one are
+    refused rather than mixed in.
 
     Returns
     -------
     list of Path
         The sample files, in a fixed order.
+
+    Raises
+    ------
+    ConfigError
+        If ``out_dir`` holds samples of another geometry configuration.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    # Through JSON, so that it compares equal to the record (tuples become lists).
+    geometry_dict = json.loads(json.dumps(to_dict(geometry if geometry is not None else GeometryConfig())))
+    _check_sample_geometry(out_dir, geometry_dict)
     jobs = []
     for si, seq_path in enumerate(sequences):
         n = len(open_sequence(seq_path))
         for k, index in enumerate(np.unique(np.linspace(0, n - 1, frames_per_sequence).round().astype(int))):
             variant = variants[(k + si) % len(variants)]
             name = f"{Path(seq_path).name}_{int(index):05d}_{variant}.npz"
-            jobs.append((str(seq_path), int(index), variant, str(out_dir / name), seed + si))
+            jobs.append((str(seq_path), int(index), variant, str(out_dir / name), seed + si, geometry_dict))
     todo = [j for j in jobs if not Path(j[3]).exists()]
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="sample", disable=not progress)
     if todo:
@@ -246,6 +265,28 @@ def prepare_samples(sequences: list[Path], out_dir: str | Path, frames_per_seque
                 bar.update()
     bar.close()
     return [Path(j[3]) for j in jobs]
+
+
+def _check_sample_geometry(out_dir: Path, geometry: dict) -> None:
+    """Record ``geometry`` in ``out_dir/geometry.json``, or refuse a folder made with
+    another one. A folder of samples from before the record holds default-geometry samples."""
+    record = out_dir / "geometry.json"
+    if record.exists():
+        try:
+            held = json.loads(record.read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"{record}: cannot read it ({exc}); delete the samples folder to prepare them "
+                              "again") from None
+    elif any(out_dir.glob("*.npz")):
+        held = json.loads(json.dumps(to_dict(GeometryConfig())))
+    else:
+        held = None
+    if held is not None and held != geometry:
+        changed = sorted(k for k in set(held) | set(geometry) if held.get(k) != geometry.get(k))
+        raise ConfigError(f"{out_dir} holds samples prepared with another geometry configuration (differs in "
+                          f"{', '.join(changed)}); use another out_dir")
+    if not record.exists():
+        atomic_write_text(record, json.dumps(geometry, indent=1, sort_keys=True))
 
 
 def load_sample(path: str | Path) -> dict[str, np.ndarray]:
@@ -390,10 +431,11 @@ def train_residual(config: ResidualTrainConfig, resume: bool = False) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     train_files = prepare_samples(find_sequences(config.train), out_dir / "samples" / "train",
                                   config.frames_per_sequence, config.variants, config.seed, config.workers,
-                                  config.progress, "train samples")
+                                  config.progress, "train samples", config.geometry)
     val_files = prepare_samples(find_sequences(config.val), out_dir / "samples" / "val",
                                 config.frames_per_sequence, config.variants, config.seed + 10_000,
-                                config.workers, config.progress, "val samples") if config.val else []
+                                config.workers, config.progress, "val samples",
+                                config.geometry) if config.val else []
     threads = torch.get_num_threads()
     if config.threads:
         torch.set_num_threads(config.threads)

@@ -167,8 +167,15 @@ def test_config_checks_and_yaml(tmp_path):
     (tmp_path / "c.yaml").write_text("steps: 7\nmodel: {width: 6, likelihood: gaussian}\n")
     c = load_residual_train_config(tmp_path / "c.yaml")
     assert c.steps == 7 and c.model == ResidualModelConfig(width=6, likelihood="gaussian")
-    shipped = load_residual_train_config(Path(__file__).resolve().parents[2] / "pdcmap" / "configs" / "residual.yaml")
+    shipped_path = Path(__file__).resolve().parents[2] / "pdcmap" / "configs" / "residual.yaml"
+    shipped = load_residual_train_config(shipped_path)
     assert shipped.model == load_residual_model()[1]  # the shipped model's architecture
+    # the plane-prior ablation differs from the shipped recipe in its geometry and folder only
+    ablation = load_residual_train_config(shipped_path.parent / "residual_no_plane_priors.yaml")
+    assert ablation.geometry.prior_weight == 0 and shipped.geometry.prior_weight > 0
+    assert ablation.out_dir != shipped.out_dir
+    assert ResidualTrainConfig(**{**ablation.__dict__, "geometry": shipped.geometry,
+                                  "out_dir": shipped.out_dir}) == shipped
     (tmp_path / "bad.yaml").write_text("stepz: 7\n")
     with pytest.raises(ConfigError, match="bad.yaml"):
         load_residual_train_config(tmp_path / "bad.yaml")
@@ -267,3 +274,35 @@ def test_rim_depth_is_the_deepest_measurement_around_each_hole():
     far = np.percentile(depth[depth > 0], 99)
     np.testing.assert_allclose(x[17][1:3, 1:3], np.log(3.0 / far), rtol=1e-5)
     assert (x[17][depth > 0] == 0).all()
+
+
+def test_geometry_settings_travel_with_the_model(tmp_path, holey_layout):
+    """A model trained on the geometry without plane priors runs that geometry, and its
+    samples are not mixed with samples of the default geometry."""
+    from pdcmap.completion.geometric import GeometryConfig
+    from pdcmap.completion.train_residual import prepare_samples
+    from pdcmap.data.open import open_sequence
+
+    cfg = ResidualTrainConfig(train=[str(holey_layout)], val=[], out_dir=str(tmp_path / "run"),
+                              frames_per_sequence=2, variants=["own"], steps=2, batch_size=2, crop=(32, 48),
+                              workers=1, save_every=2, progress=False,
+                              model=ResidualModelConfig(width=4, levels=2, image_width=64),
+                              geometry=GeometryConfig(prior_weight=0.0))
+    model = train_residual(cfg)
+    method = ResidualCompletion.from_checkpoint(model)
+    assert method.geometry.config.prior_weight == 0.0
+    assert method.geometry.config.up == GeometryConfig().up  # the rest stays at its defaults
+    # the samples are those of the geometry without priors
+    frame = open_sequence(holey_layout)[0]
+    sample = np.load(next((tmp_path / "run" / "samples" / "train").glob("*00000_own.npz")))
+    expected = GeometryCompletion(GeometryConfig(prior_weight=0.0)).complete_detailed(
+        frame.rgb, np.asarray(frame.depth, np.float32), frame.intrinsics, frame.T_WC)
+    np.testing.assert_allclose(sample["geo"], expected.depth)
+    # the same folder refuses samples of another geometry instead of mixing them in
+    with pytest.raises(ConfigError, match="another geometry configuration.*prior_weight"):
+        prepare_samples([holey_layout], tmp_path / "run" / "samples" / "train", 2, ["own"], workers=1,
+                        progress=False)
+    # a model without the record (as the shipped one may be) runs the default geometry
+    plain = ResidualModelConfig(width=4, levels=2)
+    path = save_residual_model(tmp_path / "plain.pt", plain.build(), plain)
+    assert ResidualCompletion.from_checkpoint(path).geometry.config == GeometryConfig()

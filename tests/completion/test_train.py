@@ -191,7 +191,7 @@ def test_non_finite_steps_are_skipped_then_fatal(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("path", sorted(p for p in (Path(__file__).resolve().parents[2] / "pdcmap" / "configs").glob("*.yaml")
-                                        if p.name != "residual.yaml"),  # pdcmap train-residual's (test_residual.py)
+                                        if not p.name.startswith("residual")),  # train-residual's (test_residual.py)
                          ids=lambda p: p.name)
 def test_bundled_training_configs_load(path):
     """Every configuration the project ships parses, and one that starts from a checkpoint
