@@ -236,8 +236,7 @@ def prepare_samples(sequences: list[Path], out_dir: str | Path, frames_per_seque
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    # Through JSON, so that it compares equal to the record (tuples become lists).
-    geometry_dict = json.loads(json.dumps(to_dict(geometry if geometry is not None else GeometryConfig())))
+    geometry_dict = _geometry_record(geometry if geometry is not None else GeometryConfig())
     _check_sample_geometry(out_dir, geometry_dict)
     jobs = []
     for si, seq_path in enumerate(sequences):
@@ -267,6 +266,11 @@ def prepare_samples(sequences: list[Path], out_dir: str | Path, frames_per_seque
     return [Path(j[3]) for j in jobs]
 
 
+def _geometry_record(geometry: GeometryConfig) -> dict:
+    """``geometry`` as plain JSON values (tuples as lists), as ``geometry.json`` holds it."""
+    return json.loads(json.dumps(to_dict(geometry)))
+
+
 def _check_sample_geometry(out_dir: Path, geometry: dict) -> None:
     """Record ``geometry`` in ``out_dir/geometry.json``, or refuse a folder made with
     another one. A folder of samples from before the record holds default-geometry samples."""
@@ -278,7 +282,7 @@ def _check_sample_geometry(out_dir: Path, geometry: dict) -> None:
             raise ConfigError(f"{record}: cannot read it ({exc}); delete the samples folder to prepare them "
                               "again") from None
     elif any(out_dir.glob("*.npz")):
-        held = json.loads(json.dumps(to_dict(GeometryConfig())))
+        held = _geometry_record(GeometryConfig())
     else:
         held = None
     if held is not None and held != geometry:
