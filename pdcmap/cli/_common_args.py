@@ -113,8 +113,7 @@ def frames_view(sequence, frames: tuple[int, int | None] | None):
     itself for None)."""
     if frames is None:
         return sequence
-    start, stop = frames
-    return sequence.first(stop) if start == 0 and stop is not None else sequence.between(start, stop)
+    return sequence.between(*frames)
 
 
 def split_size(text: str) -> tuple[int, int]:
