@@ -16,8 +16,15 @@ holes have no truth and are not scored). Usage::
     python benchmarks/calibration_coverage.py ../shared/data/real/rgbd_dataset_freiburg3_teddy \\
         --range-cut 2 --stride 25 --json out/cov_teddy_2m.json
 
+``--hide MODE`` (``range:M``, ``transplant``, any :mod:`pdcmap.data.hide` mode) scores a
+real sequence on the pixels that mode hides instead (transplanted holes are "other holes").
+
 The calibration is the shipped one (``pdcmap/models/default.calibration.json``) unless
-``--calibration FILE`` is given; the network is the checkpoint's, run uncalibrated.
+``--calibration FILE`` is given; the network is the checkpoint's, run uncalibrated. With
+``--bound FILE`` (a ``pdcmap train-bound`` head; ``default``: the shipped model's) the
+lower bounds are the head's instead of the calibration's (sigma columns unchanged)::
+
+    python benchmarks/calibration_coverage.py SEQ... --bound default --stride 10
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ from pdcmap.completion.calibration import (check_checkpoint, hole_features, load
                                            valid_depth)
 from pdcmap.completion.pipeline import DEFAULT_CALIBRATION, DEFAULT_MODEL, CompletionPipeline  # noqa: E402
 from pdcmap.data.frame import HOLE_RANGE  # noqa: E402
+from pdcmap.data.hide import HiddenSequence, parse_hide_mode  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 from pdcmap.io_utils import atomic_write_text  # noqa: E402
 
@@ -75,8 +83,14 @@ class Tally:
         return out
 
 
-def frame_truth(frame, range_cut: float | None):
-    """``(network input depth, true depth, {region: mask})`` of one frame."""
+def frame_truth(frame, range_cut: float | None, hidden_kind: str | None = None):
+    """``(network input depth, true depth, {region: mask})`` of one frame (``hidden_kind``:
+    the hide mode's kind when the frame comes from a ``HiddenSequence``)."""
+    if hidden_kind is not None:
+        hidden = np.asarray(frame.extras["hidden"], bool)
+        region = "range_holes" if hidden_kind == "range" else "other_holes"
+        return np.asarray(frame.depth, np.float32), np.asarray(frame.depth_gt, np.float64), \
+            {"holes": hidden, region: hidden}
     if range_cut is None:
         if frame.depth_gt is None:
             raise SystemExit(f"{frame!r} has no ground-truth depth; give --range-cut for a real sequence")
@@ -100,6 +114,11 @@ def main(argv=None) -> int:
     p.add_argument("--calibration", default=None, help="calibration file (default: the shipped one)")
     p.add_argument("--range-cut", type=float, default=None, metavar="M",
                    help="real frames: hide raw depth beyond M metres, score those pixels")
+    p.add_argument("--hide", default=None, metavar="MODE",
+                   help="real frames: hide the measured depth this mode hides (range:M, transplant, ...), "
+                        "score those pixels")
+    p.add_argument("--bound", default=None, metavar="FILE",
+                   help="lower bounds from this lower-bound head ('default': the shipped one)")
     p.add_argument("--stride", type=int, default=1)
     p.add_argument("--max-frames", type=int, default=None, help="per sequence")
     p.add_argument("--json", default=None, help="write the results here")
@@ -109,29 +128,38 @@ def main(argv=None) -> int:
     cal_path = Path(args.calibration) if args.calibration else DEFAULT_CALIBRATION
     cal = load_calibration(cal_path)
     check_checkpoint(cal, checkpoint, where=cal_path)
-    pipe = CompletionPipeline.from_checkpoint(checkpoint, calibrated=False)
+    pipe = CompletionPipeline.from_checkpoint(checkpoint, calibrated=False, lower_bound=args.bound)
+    mode = parse_hide_mode(args.hide) if args.hide else None
     tallies = {r: Tally() for r in REGIONS}
     n_frames = 0
     for path in args.sequences:
         seq = open_sequence(path)
+        if mode is not None:
+            seq = HiddenSequence(seq, mode, seed=0)
         idx = list(range(0, len(seq), args.stride))[:args.max_frames]
         for i in tqdm(idx, desc=Path(path).name, unit="frame"):
             frame = seq[i]
-            raw, true, regions = frame_truth(frame, args.range_cut)
-            depth, sigma = pipe.complete(frame.rgb, raw)
+            raw, true, regions = frame_truth(frame, args.range_cut, None if mode is None else mode.kind)
+            if args.bound:
+                depth, sigma, lower = pipe.complete_with_bounds(frame.rgb, raw, QS)
+            else:
+                depth, sigma = pipe.complete(frame.rgb, raw)
             features = hole_features(raw, depth, sigma)
             sigma_cal = cal.calibrated_sigma(raw, depth, sigma, features)
-            lower = {q: cal.lower_bound(raw, depth, sigma, q, features) for q in QS}
+            if not args.bound:
+                lower = {q: cal.lower_bound(raw, depth, sigma, q, features) for q in QS}
             ok = valid_depth(depth) & valid_depth(sigma)
             for region, mask in regions.items():
                 m = mask & ok
                 tallies[region].add(depth[m], sigma[m], sigma_cal[m], true[m], {q: lb[m] for q, lb in lower.items()})
             n_frames += 1
     results = {"sequences": [str(s) for s in args.sequences], "n_frames": n_frames, "stride": args.stride,
-               "range_cut_m": args.range_cut, "checkpoint": str(checkpoint), "calibration": str(cal_path),
+               "range_cut_m": args.range_cut, "hide": args.hide, "bound": args.bound,
+               "checkpoint": str(checkpoint), "calibration": str(cal_path),
                "calibration_fingerprint": cal.fingerprint(),
                "regions": {r: t.result() for r, t in tallies.items() if t.n}}
-    print(f"{n_frames} frames; calibration {cal_path} ({cal.fingerprint()})")
+    print(f"{n_frames} frames; calibration {cal_path} ({cal.fingerprint()})"
+          + (f"; lower bounds from the head {args.bound}" if args.bound else ""))
     print("| region | pixels | within 1 / 2 sigma before | after | true depth above lower bound q = 0.05 / 0.1 / 0.2 "
           "| median lower bound / depth at q = 0.1 |")
     for region, r in results["regions"].items():

@@ -38,6 +38,7 @@ COMMANDS = [
     "make-dataset",
     "train",
     "train-residual",
+    "train-bound",
     "adapt",
     "export-onnx",
     "calibrate",

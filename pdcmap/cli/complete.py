@@ -38,7 +38,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "the shipped model's (pdcmap/models/default.calibration.json, opt-in: see the model card)")
     p.add_argument("--lower-bound", type=real(above=0.0, at_most=0.5), default=None, metavar="Q",
                    help="also write lower_bound/: the depth below which the true depth lies with probability "
-                        "Q (e.g. 0.1); needs a calibration (a calibrated checkpoint or --calibration)")
+                        "Q (e.g. 0.1); from --bound if given, else from a calibration (a calibrated checkpoint "
+                        "or --calibration)")
+    p.add_argument("--bound", default=None, metavar="FILE",
+                   help="the learned lower-bound head that --lower-bound uses (`pdcmap train-bound`); "
+                        "'default': the shipped model's (pdcmap/models/default.bound.pt, opt-in: see the model "
+                        "card); network method only")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier completion in DIR")
     p.add_argument("--no-copy", action="store_true",
                    help="do not copy the source frames into DIR (it then refers to SEQ by path)")
@@ -51,9 +56,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pdcmap.completion.calibration import check_checkpoint, load_calibration
+    from pdcmap.completion.bound import DEFAULT_BOUND, load_bound
+    from pdcmap.completion.calibration import check_checkpoint, file_sha256, load_calibration
     from pdcmap.completion.completed_io import complete_sequence
-    from pdcmap.completion.pipeline import DEFAULT_CALIBRATION, DEFAULT_MODEL
+    from pdcmap.completion.pipeline import DEFAULT_CALIBRATION, DEFAULT_MODEL, CompletionPipeline
     from pdcmap.completion.sources import completion_method
     from pdcmap.data.open import open_sequence
 
@@ -65,16 +71,27 @@ def run(args: argparse.Namespace) -> int:
         given = load_calibration(file)
     source = completion_method(args.method.strip().lower(), args.checkpoint, calibrated=not args.uncalibrated,
                                calibration=given)
+    checkpoint = Path(args.checkpoint) if args.checkpoint else DEFAULT_MODEL
     if given is not None:  # after loading the model, which names a missing checkpoint clearly
-        check_checkpoint(given, Path(args.checkpoint) if args.checkpoint else DEFAULT_MODEL, where=file)
+        check_checkpoint(given, checkpoint, where=file)
+    if args.bound is not None:
+        if args.lower_bound is None:
+            raise ConfigError("--bound gives the lower bound of --lower-bound Q; give both")
+        if not isinstance(source.completer, CompletionPipeline):
+            raise ConfigError(f"--bound needs the network method, not {source.method!r}")
+        source.completer.bound_head = load_bound(args.bound, source.completer.module.completion, checkpoint)[0]
     calibration = getattr(source.completer, "calibration", None)
-    if args.lower_bound is not None and calibration is None:
-        raise ConfigError("--lower-bound needs a calibration: a calibrated checkpoint or --calibration FILE "
-                          "(`pdcmap calibrate`)" + (", not --uncalibrated" if args.uncalibrated else ""))
+    if args.lower_bound is not None and calibration is None and args.bound is None:
+        raise ConfigError("--lower-bound needs a lower-bound head (--bound FILE, `pdcmap train-bound`) or a "
+                          "calibration: a calibrated checkpoint or --calibration FILE (`pdcmap calibrate`)"
+                          + (", not --uncalibrated" if args.uncalibrated else ""))
     sequence = open_sequence(args.sequence, kind=args.kind)
     info = {"method": source.method, "checkpoint": source.checkpoint}
     if calibration is not None:
         info["calibration"] = calibration.fingerprint()
+    if args.bound is not None:
+        info["lower_bound_head"] = file_sha256(DEFAULT_BOUND if args.bound.strip().lower() == "default"
+                                               else args.bound)
     summary = complete_sequence(
         sequence, source.completer, args.out, info=info,
         batch_size=args.batch_size, overwrite=args.overwrite, copy_source=not args.no_copy,
@@ -89,8 +106,11 @@ def run(args: argparse.Namespace) -> int:
         why = ", ".join(f"{reason}: {n}" for reason, n in sorted(summary.redone.items()))
         earlier.append(f"{sum(summary.redone.values())} redone ({why})")
     resumed = f" ({'; '.join(earlier)})" if earlier else ""
-    sigma = (f", calibrated sigma{f' and lower bound at q = {args.lower_bound:g}' if args.lower_bound else ''}"
-             if calibration is not None else "")
+    bound = f" and lower bound at q = {args.lower_bound:g}" if args.lower_bound else ""
+    if calibration is not None:
+        sigma = f", calibrated sigma{bound}"
+    else:
+        sigma = f", learned lower bound at q = {args.lower_bound:g}" if args.bound else ""
     print(f"completed {summary.n_frames} frames with {source.method}{sigma}{resumed} into {summary.out_dir}"
           f" in {summary.seconds:.1f} s{per_frame}")
     return 0

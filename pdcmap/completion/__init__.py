@@ -15,6 +15,8 @@ files), :mod:`~pdcmap.completion.onnx_backend` (the pipeline run by ONNX Runtime
 from: a model, a baseline or a folder), :mod:`~pdcmap.completion.completed_io` (the
 folders ``pdcmap complete`` writes), :mod:`~pdcmap.completion.metrics`,
 :mod:`~pdcmap.completion.evaluate` (``pdcmap eval-completion``),
+:mod:`~pdcmap.completion.calibration` and :mod:`~pdcmap.completion.bound` (a calibrated
+sigma and lower bounds, post hoc or learnt by a quantile head),
 :mod:`~pdcmap.completion.ablation` and :mod:`~pdcmap.completion.panel` (figures).
 """
 

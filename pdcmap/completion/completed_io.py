@@ -273,8 +273,8 @@ class CompletionWriter:
         level.
     """
 
-    _MATCH_KEYS = ("method", "checkpoint", "calibration", "lower_bound_q", "source", "depth_scale", "width",
-                   "height", "n_frames", "stamps_sha1")
+    _MATCH_KEYS = ("method", "checkpoint", "calibration", "lower_bound_head", "lower_bound_q", "source",
+                   "depth_scale", "width", "height", "n_frames", "stamps_sha1")
 
     def __init__(self, out_dir: str | Path, stamps: list[str], intrinsics: Intrinsics,
                  depth_scale: float = TUM_DEPTH_SCALE, info: dict[str, Any] | None = None,
@@ -574,9 +574,11 @@ def complete_sequence(
     """
     if batch_size < 1:
         raise ValueError(f"batch size must be at least 1, got {batch_size}")
-    if lower_bound_q is not None and getattr(method, "calibration", None) is None:
+    if (lower_bound_q is not None and getattr(method, "calibration", None) is None
+            and getattr(method, "bound_head", None) is None):
         raise ValueError("a lower bound needs the network with a calibration (a checkpoint written by "
-                         "`pdcmap calibrate`); this method has none")
+                         "`pdcmap calibrate`) or a lower-bound head (`pdcmap train-bound`); this method "
+                         "has neither")
     out_dir = Path(out_dir)
     source = _source_path(sequence)
     if source is not None and out_dir.resolve() == (source if source.is_dir() else source.parent):

@@ -222,13 +222,23 @@ class CompletionNet(nn.Module):
         """The output convolution whose last channel is the sigma pre-activation."""
         return self.decoder.out if self.shared else self.sigma_decoder.out
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        cfg = self.config
+    def encode(self, x: torch.Tensor) -> tuple[tuple[torch.Tensor, ...], torch.Tensor, torch.Tensor]:
+        """The shared encoder's ``features`` (bottleneck, 1/4 and 1/2 skips), the decoders'
+        ``guide`` (validity, push-pull fill level) and the base depth ``filled`` (the
+        push-pull fill, in units of ``depth_norm_m``); what every decoder head reads."""
         depth_in = x[:, CH_DEPTH:CH_DEPTH + 1]
         valid = x[:, CH_MASK:CH_MASK + 1]
         filled, level = push_pull_fill(depth_in, valid)
         features = self.encoder(torch.cat([x, filled, level], dim=1))
-        guide = torch.cat([valid, level], dim=1)
+        return features, torch.cat([valid, level], dim=1), filled
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.decode(*self.encode(x))
+
+    def decode(self, features: tuple[torch.Tensor, ...], guide: torch.Tensor, filled: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Depth and sigma (metres) from :meth:`encode`'s outputs."""
+        cfg = self.config
         if self.shared:
             out = self.decoder(*features, guide).float()
             residual, u = out[:, :1], out[:, 1:]

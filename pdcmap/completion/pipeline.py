@@ -18,6 +18,7 @@ default, so no depth is interpolated across an occlusion edge).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Sequence as TypingSequence
 
@@ -25,6 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from pdcmap.completion.bound import LowerBoundHead, load_bound, lower_bounds, network_outputs
 from pdcmap.completion.calibration import Calibration, hole_features
 from pdcmap.completion.checkpoint import check_architecture, load_checkpoint, load_network
 from pdcmap.completion.config import ModelConfig
@@ -114,13 +116,17 @@ class CompletionPipeline:
     metadata : dict
         The checkpoint's metadata (training summary, metrics).
     calibration : Calibration, optional
-        Applied to every sigma returned, and what :meth:`lower_bound` uses (None: the
-        network's own sigma, and no lower bound).
+        Applied to every sigma returned, and what :meth:`lower_bound` uses when there is
+        no ``bound_head`` (None: the network's own sigma, and no lower bound).
+    bound_head : LowerBoundHead, optional
+        A learned lower bound (:mod:`pdcmap.completion.bound`) on this model's encoder:
+        what :meth:`lower_bound` uses, at the head's levels (the torch module only).
     """
 
     def __init__(self, module: PipelineModule, config: ModelConfig, device: str | torch.device = "cpu",
                  batch_size: int = 4, upsample: str = "nearest", channels_last: bool | None = None,
-                 bf16: bool = False, metadata: dict | None = None, calibration: Calibration | None = None):
+                 bf16: bool = False, metadata: dict | None = None, calibration: Calibration | None = None,
+                 bound_head: LowerBoundHead | None = None):
         if upsample not in ("nearest", "bilinear"):
             raise ValueError(f"upsample must be 'nearest' or 'bilinear', got {upsample!r}")
         self.device = torch.device(device)
@@ -136,6 +142,9 @@ class CompletionPipeline:
         self.bf16 = bf16
         self.metadata = metadata or {}
         self.calibration = calibration
+        if bound_head is not None and not isinstance(module, PipelineModule):
+            raise ValueError("a lower-bound head needs the torch pipeline (not an exported model)")
+        self.bound_head = None if bound_head is None else bound_head.eval().to(self.device)
 
     @classmethod
     def from_networks(cls, normals: NormalNet, boundaries: BoundaryNet, completion: CompletionNet,
@@ -162,7 +171,9 @@ class CompletionPipeline:
         (default) or ``"onnxruntime"`` (the networks exported to ONNX and run by ONNX
         Runtime on the CPU), and ``calibrated`` (default True: apply the calibration
         the checkpoint carries, if any; False: the network's own sigma); a
-        ``calibration`` given replaces the checkpoint's.
+        ``calibration`` given replaces the checkpoint's; ``lower_bound``: a learned
+        lower-bound head file for this checkpoint (``"default"``: the shipped model's,
+        :data:`~pdcmap.completion.bound.DEFAULT_BOUND`; :func:`~pdcmap.completion.bound.load_bound`).
 
         Raises
         ------
@@ -171,6 +182,7 @@ class CompletionPipeline:
             corrupt calibration.
         """
         calibrated = bool(kwargs.pop("calibrated", True))
+        bound_file = kwargs.pop("lower_bound", None)
         if path is None:
             path = DEFAULT_MODEL
             if not path.is_file():
@@ -188,6 +200,11 @@ class CompletionPipeline:
         load_network(boundaries, ckpt, "boundaries")
         load_network(completion, ckpt, "completion")
         module = remove_spectral_norm(PipelineModule(normals, boundaries, completion).eval())
+        head = None
+        if bound_file is not None:
+            if backend != "torch":
+                raise ValueError("a lower-bound head runs with the torch backend only")
+            head = load_bound(bound_file, module.completion, checkpoint=path)[0]
         if backend == "onnxruntime":
             module = OnnxRuntimeModule(module)
         metadata = ckpt.get("metadata", {})
@@ -196,7 +213,8 @@ class CompletionPipeline:
             calibration = kwargs.pop("calibration")
         elif calibrated and isinstance(metadata, dict) and metadata.get("calibration") is not None:
             calibration = Calibration.from_dict(metadata["calibration"], path)
-        return cls(module, config, device=device, metadata=metadata, calibration=calibration, **kwargs)
+        return cls(module, config, device=device, metadata=metadata, calibration=calibration, bound_head=head,
+                   **kwargs)
 
     def model_size(self, height: int, width: int) -> tuple[tuple[int, int], tuple[int, int]]:
         """``((h, w), (H, W))``: the scaled frame size and the padded network size."""
@@ -270,17 +288,20 @@ class CompletionPipeline:
 
     def _require_calibration(self) -> Calibration:
         if self.calibration is None:
-            raise ValueError("this model carries no calibration, so it gives no lower bound; fit one with "
-                             "`pdcmap calibrate --checkpoint PT --data DIR... --out PT2`")
+            raise ValueError("this model carries no calibration or lower-bound head, so it gives no lower bound; "
+                             "fit one with `pdcmap calibrate --checkpoint PT --data DIR... --out PT2` or train a "
+                             "head with `pdcmap train-bound`")
         return self.calibration
 
     def lower_bound(self, rgb: np.ndarray, depth: np.ndarray, q: float = 0.1) -> np.ndarray:
         """Depth below which the true depth lies with probability ``q``, (H, W) float32 metres.
 
+        From the lower-bound head if the pipeline has one, else from the calibration.
+
         Raises
         ------
         ValueError
-            Without a calibration, or ``q`` outside the calibrated levels.
+            Without either, or ``q`` outside the head's or the calibration's levels.
         """
         return self.complete_with_bounds(rgb, depth, (q,))[2][float(q)]
 
@@ -293,22 +314,37 @@ class CompletionPipeline:
                                    qs: TypingSequence[float] = (0.1,), batch_size: int | None = None
                                    ) -> list[tuple[np.ndarray, np.ndarray, dict[float, np.ndarray]]]:
         """Several frames: ``[(depth, sigma, {q: lower bound}), ...]``; ``qs`` empty
-        gives no bounds (and needs no calibration)."""
+        gives no bounds (and needs no calibration or head). Bounds come from the
+        lower-bound head if there is one, else from the calibration."""
         qs = [float(q) for q in qs]
-        cal = self._require_calibration() if qs else self.calibration
+        use_head = bool(qs) and self.bound_head is not None
+        if use_head:
+            levels = self.bound_head.levels
+            index = {q: next((k for k, lv in enumerate(levels) if math.isclose(q, lv)), None) for q in qs}
+            missing = [q for q, k in index.items() if k is None]
+            if missing:
+                raise ValueError(f"the lower-bound head has levels {list(levels)}, not {missing}")
+        cal = self._require_calibration() if qs and not use_head else self.calibration
         out = []
-        for raw, (d, s) in zip(depths, self._network_batch(rgbs, depths, batch_size)):
+        for raw, outputs in zip(depths, self._network_batch(rgbs, depths, batch_size, with_head=use_head)):
+            d, s = outputs[0], outputs[1]
+            bounds: dict[float, np.ndarray] = {}
+            if use_head:
+                lows = lower_bounds(d, outputs[2])
+                bounds = {q: lows[index[q]] for q in qs}
             if cal is None:
-                out.append((d, s, {}))
+                out.append((d, s, bounds))
                 continue
             features = hole_features(raw, d, s)
-            bounds = {q: cal.lower_bound(raw, d, s, q, features) for q in qs}
+            if not use_head:
+                bounds = {q: cal.lower_bound(raw, d, s, q, features) for q in qs}
             out.append((d, cal.calibrated_sigma(raw, d, s, features), bounds))
         return out
 
     def _network_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
-                       batch_size: int | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The networks' own ``[(depth, sigma), ...]`` at the input resolution."""
+                       batch_size: int | None = None, with_head: bool = False) -> list[tuple[np.ndarray, ...]]:
+        """The networks' own ``[(depth, sigma), ...]`` at the input resolution; with
+        ``with_head`` also the lower-bound head's ``b`` ``(levels, H, W)``."""
         if len(rgbs) != len(depths):
             raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
         for i, (rgb, depth) in enumerate(zip(rgbs, depths)):
@@ -326,14 +362,30 @@ class CompletionPipeline:
                 depth = depth_to_tensor(np.stack([np.asarray(depths[i], np.float32) for i in chunk]))
                 rgb = pad_to(resize_rgb(rgb, scaled), padded)
                 depth = pad_to(resize_nearest(depth, scaled), padded)
-                d, s = self.run_tensors(rgb, depth)
+                if with_head:
+                    d, s, b = self._run_with_head(rgb, depth)
+                    b = resize_back(b[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+                else:
+                    d, s = self.run_tensors(rgb, depth)
                 d = resize_back(d[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
                 s = resize_back(s[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
                 for j, i in enumerate(chunk):
-                    out[i] = (d[j, 0].numpy().astype(np.float32), s[j, 0].numpy().astype(np.float32))
+                    item = (d[j, 0].numpy().astype(np.float32), s[j, 0].numpy().astype(np.float32))
+                    out[i] = item + (b[j].numpy().astype(np.float32),) if with_head else item
         return out  # type: ignore[return-value]
+
+    @torch.inference_mode()
+    def _run_with_head(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Depth, sigma and the head's ``b`` on model-resolution tensors (one network pass)."""
+        rgb, depth = rgb.to(self.device), depth.to(self.device)
+        if self.channels_last:
+            rgb = rgb.contiguous(memory_format=torch.channels_last)
+            depth = depth.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            return network_outputs(self.module, self.bound_head, rgb, depth)
 
     def __repr__(self) -> str:
         c = self.config
         return (f"CompletionPipeline(variant={c.variant!r}, width={c.width}, image_width={c.image_width}, "
-                f"device={self.device}, calibrated={self.calibration is not None})")
+                f"device={self.device}, calibrated={self.calibration is not None}, "
+                f"lower_bound_head={self.bound_head is not None})")

@@ -311,9 +311,20 @@ class HiddenSequence(DerivedSequence):
     seed : int
         Masks are a function of ``seed``, the mode and the frame index (:func:`frame_rng`).
     config : HideConfig, optional
+    target : {"raw", "truth"}
+        What ``depth_gt`` is: the full raw depth (``"raw"``, the real-data protocol), or
+        the base's own ground truth (``"truth"``, a synthetic sequence: training data whose
+        hidden pixels are scored against the true surface, with its normals and
+        boundaries kept; a frame without ground truth is a :class:`DataError`).
     """
 
-    def __init__(self, base: Sequence, mode: HideMode, seed: int = 0, config: HideConfig | None = None):
+    TARGETS = ("raw", "truth")
+
+    def __init__(self, base: Sequence, mode: HideMode, seed: int = 0, config: HideConfig | None = None,
+                 target: str = "raw"):
+        if target not in self.TARGETS:
+            raise ConfigError(f"target must be one of {self.TARGETS}, got {target!r}")
+        self.target = target
         self.base = base
         self.mode = mode
         self.seed = int(seed)
@@ -326,11 +337,11 @@ class HiddenSequence(DerivedSequence):
 
     @property
     def has_ground_truth(self) -> bool:
-        return True  # the full raw depth
+        return True if self.target == "raw" else self.base.has_ground_truth  # the full raw depth, or the base's
 
     @property
     def scene_mesh_path(self) -> Path | None:  # type: ignore[override]
-        return None  # the base's ground truth is ignored
+        return None if self.target == "raw" else self.base.scene_mesh_path
 
     def __len__(self) -> int:
         return len(self.base)
@@ -378,5 +389,11 @@ class HiddenSequence(DerivedSequence):
         raw = np.where(measured(frame.depth), frame.depth, np.float32(0.0)).astype(np.float32)
         hidden = self.hidden_mask(index, frame)
         depth = np.where(hidden, np.float32(0.0), raw).astype(np.float32)
+        extras = {**frame.extras, "hidden": hidden}
+        if self.target == "truth":
+            if frame.depth_gt is None:
+                raise DataError(self.base.location, f"frame {index} has no ground-truth depth (depth_gt) to keep "
+                                                    "as the target of its hidden pixels")
+            return replace(frame, depth=depth, hole_cause=None, extras=extras)
         return replace(frame, depth=depth, depth_gt=raw, normals_gt=None, boundary_gt=None, material=None,
-                       hole_cause=None, extras={**frame.extras, "hidden": hidden})
+                       hole_cause=None, extras=extras)

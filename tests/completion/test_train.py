@@ -191,7 +191,8 @@ def test_non_finite_steps_are_skipped_then_fatal(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("path", sorted(p for p in (Path(__file__).resolve().parents[2] / "pdcmap" / "configs").glob("*.yaml")
-                                        if not p.name.startswith("residual")),  # train-residual's (test_residual.py)
+                                        # train-residual's and train-bound's: test_residual.py, test_bound.py
+                                        if not p.name.startswith(("residual", "bound"))),
                          ids=lambda p: p.name)
 def test_bundled_training_configs_load(path):
     """Every configuration the project ships parses, and one that starts from a checkpoint

@@ -182,3 +182,20 @@ def test_hide_modes_parse_and_refuse_nonsense():
         HideMode("blobs", 2.0)
     with pytest.raises(ConfigError):
         HideConfig(blob_rate=0.0)
+
+
+def test_truth_target_keeps_the_synthetic_ground_truth(sequence):
+    """``target="truth"`` hides the same pixels but scores them against the frame's own
+    ground truth (training data), and refuses frames without one."""
+    raw = HiddenSequence(sequence, HideMode("range", 3.0), seed=0)
+    truth = HiddenSequence(sequence, HideMode("range", 3.0), seed=0, target="truth")
+    a, b = raw[2], truth[2]
+    np.testing.assert_array_equal(a.depth, b.depth)
+    np.testing.assert_array_equal(b.depth_gt, sequence[2].depth_gt)  # 7 m everywhere, not the raw depth
+    assert not np.array_equal(a.depth_gt, b.depth_gt)
+    assert b.extras["hidden"].any() and b.hole_cause is None
+    no_gt = InMemorySequence([f.__class__(**{**f.__dict__, "depth_gt": None}) for f in _frames(3)], name="raw")
+    with pytest.raises(DataError, match="no ground-truth depth"):
+        HiddenSequence(no_gt, HideMode("range", 3.0), target="truth")[0]
+    with pytest.raises(ConfigError, match="target"):
+        HiddenSequence(sequence, HideMode("range", 3.0), target="gt")

@@ -1,0 +1,193 @@
+"""Training of the learned lower bound (:mod:`pdcmap.completion.bound`): ``pdcmap train-bound``.
+
+A :class:`~pdcmap.completion.bound.LowerBoundHead` learns on a frozen completion model,
+from synthetic sequences seen three ways (their own holes, a range cut at the sequence's
+own depth quantiles, holes transplanted from another frame), every hidden pixel scored
+against the synthetic ground truth. Batches are a function of the seed and the step, so a
+resumed run continues the same sequence of batches.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tqdm import tqdm
+
+from pdcmap.completion.adapt import range_cuts
+from pdcmap.completion.bound import LEVELS, LowerBoundHead, check_levels, network_outputs, pinball_loss, save_bound
+from pdcmap.completion.checkpoint import read_torch_file, save_checkpoint
+from pdcmap.completion.dataset import CompletionDataset, find_sequences, open_folder
+from pdcmap.completion.pipeline import DEFAULT_MODEL, CompletionPipeline
+from pdcmap.config import load_yaml, to_dict
+from pdcmap.data.hide import HiddenSequence, HideMode
+from pdcmap.errors import CheckpointError, ConfigError
+
+_MIN_DEPTH = 1e-2  # m; floor of every depth before a log
+
+
+@dataclass
+class BoundTrainConfig:
+    """Training of a :class:`LowerBoundHead` (``pdcmap train-bound``; YAML-loadable).
+
+    Attributes
+    ----------
+    checkpoint : str
+        The completion model ("" = the shipped default); it stays frozen.
+    train : list of str
+        Synthetic sequences (folders, or folders of sequences) with ground truth.
+    out : str
+        The head file to write; ``out + ".last.pt"`` holds the state to resume from.
+    levels : list of float
+        Quantile levels (each in (0, 0.5]).
+    steps, batch_size, lr, crop
+        Adam steps, batch, learning rate, training crop (height, width) at model scale.
+    max_samples : int
+        Frames drawn (evenly) from all views (own holes, range cuts, transplanted holes).
+    range_quantiles : list of float
+        Range cuts at these quantiles of each sequence's measured depth, one per
+        sequence in turn (as ``pdcmap adapt`` hides real depth).
+    seed, threads, workers, progress, save_every
+    """
+
+    checkpoint: str = ""
+    train: list[str] = field(default_factory=lambda: ["data/synth/train"])
+    out: str = "runs/bound/bound.pt"
+    levels: list[float] = field(default_factory=lambda: list(LEVELS))
+    steps: int = 800
+    batch_size: int = 8
+    lr: float = 1e-3
+    crop: list[int] = field(default_factory=lambda: [128, 160])
+    max_samples: int = 3200
+    range_quantiles: list[float] = field(default_factory=lambda: [0.3, 0.55, 0.8])
+    seed: int = 0
+    threads: int = 2
+    workers: int = 1
+    progress: bool = True
+    save_every: int = 100
+
+    def __post_init__(self) -> None:
+        check_levels(self.levels)
+        for name in ("steps", "batch_size", "max_samples", "threads", "save_every"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ConfigError(f"lr must be positive, got {self.lr}")
+        if len(self.crop) != 2 or min(self.crop) < 16:
+            raise ConfigError(f"crop must be [height, width], each >= 16, got {self.crop}")
+        if any(not 0 < q < 1 for q in self.range_quantiles):
+            raise ConfigError(f"range_quantiles must lie in (0, 1), got {self.range_quantiles}")
+
+
+def load_bound_train_config(path: str | Path) -> BoundTrainConfig:
+    """Load a :class:`BoundTrainConfig` from YAML (errors name the file)."""
+    return load_yaml(BoundTrainConfig, path)
+
+
+class StepBatches(torch.utils.data.Sampler):
+    """Batch ``s`` (from ``start``) is drawn by ``default_rng([seed, s])``: the same batches
+    in the same order whether a run is resumed or not."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, start: int, steps: int):
+        self.n, self.batch_size, self.seed, self.start, self.steps = n, batch_size, seed, start, steps
+
+    def __len__(self) -> int:
+        return max(0, self.steps - self.start)
+
+    def __iter__(self):
+        for step in range(self.start, self.steps):
+            rng = np.random.default_rng([self.seed, step])
+            yield rng.choice(self.n, size=min(self.batch_size, self.n), replace=False).tolist()
+
+
+def training_views(config: BoundTrainConfig) -> list:
+    """The sequences of :attr:`BoundTrainConfig.train`, each also with a range cut and with
+    transplanted holes (hidden pixels scored against the synthetic truth)."""
+    seqs = [open_folder(p) for p in find_sequences(config.train)]
+    views: list = list(seqs)
+    for k, seq in enumerate(seqs):
+        q = config.range_quantiles[k % len(config.range_quantiles)]
+        views.append(HiddenSequence(seq, HideMode("range", range_cuts(seq, [q])[0]), config.seed + 100 + k,
+                                    target="truth"))
+        views.append(HiddenSequence(seq, HideMode("transplant"), config.seed + 200 + k, target="truth"))
+    return views
+
+
+def train_lower_bound(config: BoundTrainConfig | None = None, resume: bool = False) -> Path:
+    """Train a :class:`LowerBoundHead` on the frozen model of ``config.checkpoint``.
+
+    Returns
+    -------
+    Path
+        ``config.out``; its metadata holds the settings and, over the last 100 steps,
+        the share of training hole pixels at or above each bound.
+
+    Raises
+    ------
+    ConfigError, DataError, CheckpointError
+        Bad settings, sequences without ground truth, a bad checkpoint or resume state.
+    """
+    config = config or BoundTrainConfig()
+    checkpoint = Path(config.checkpoint) if config.checkpoint else DEFAULT_MODEL
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(config.threads)
+    pipe = CompletionPipeline.from_checkpoint(checkpoint, calibrated=False, channels_last=False)
+    module = pipe.module.eval()
+    for p in module.parameters():
+        p.requires_grad_(False)
+    head = LowerBoundHead(module.completion, config.levels)
+    optimiser = torch.optim.Adam(head.parameters(), lr=config.lr)
+    out = Path(config.out)
+    last = out.with_name(out.name + ".last.pt")
+    start, history = 0, []
+    if resume and last.is_file():
+        state = read_torch_file(last, "lower-bound training state")
+        if not isinstance(state, dict) or state.get("settings") != to_dict(config):
+            raise CheckpointError(last, "holds a run with other settings; start afresh without --resume or "
+                                        "use the same configuration")
+        head.load_state_dict(state["weights"])
+        optimiser.load_state_dict(state["optimiser"])
+        start, history = int(state["step"]), list(state["history"])
+    data = CompletionDataset(training_views(config), pipe.config.image_width, tuple(config.crop), augment=True,
+                             max_frames=config.max_samples)
+    loader = torch.utils.data.DataLoader(
+        data, batch_sampler=StepBatches(len(data), config.batch_size, config.seed, start, config.steps),
+        num_workers=config.workers)
+    levels = torch.tensor(head.levels).view(1, -1, 1, 1)
+    bar = tqdm(total=config.steps, initial=start, desc="lower-bound head", disable=not config.progress,
+               unit="step")
+    t0, step = time.time(), start
+    for batch in loader:
+        rgb, depth, truth = batch["rgb"], batch["depth"], batch["depth_gt"]
+        holes = (depth <= 0) & (truth > 0)
+        step += 1
+        if holes.any():
+            z, _, b = network_outputs(module, head, rgb, depth)  # the frozen networks build no graph
+            r_true = torch.log(truth.clamp_min(_MIN_DEPTH))
+            log_lower = torch.log(z.clamp_min(_MIN_DEPTH)) - b
+            mask = holes.expand_as(b)
+            loss = pinball_loss(r_true, log_lower, levels)[mask].mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            with torch.no_grad():
+                above = [(r_true >= log_lower[:, k:k + 1])[holes].float().mean().item() for k in range(len(head.levels))]
+            history.append([float(loss.detach()), *above])
+            bar.set_postfix(loss=f"{np.mean([h[0] for h in history[-25:]]):.4f}")
+        bar.update(1)
+        if step % config.save_every == 0 or step == config.steps:
+            save_checkpoint(last, {"settings": to_dict(config), "step": step, "history": history,
+                                   "weights": head.state_dict(), "optimiser": optimiser.state_dict()})
+    bar.close()
+    recent = np.asarray(history[-100:], np.float64) if history else np.zeros((0, 1 + len(head.levels)))
+    metadata = {"trained": {"settings": to_dict(config), "checkpoint": str(checkpoint), "steps": step,
+                            "seconds": round(time.time() - t0, 1),
+                            "loss_last_100": float(recent[:, 0].mean()) if len(recent) else None,
+                            "share_above_bound_last_100": {str(q): float(recent[:, 1 + k].mean())
+                                                           for k, q in enumerate(head.levels)} if len(recent) else {}}}
+    return save_bound(out, head, checkpoint, metadata)
+
