@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
 from tqdm import tqdm
 
 from pdcmap.completion.adapt import range_cuts
@@ -104,6 +103,16 @@ class StepBatches(torch.utils.data.Sampler):
             yield rng.choice(self.n, size=min(self.batch_size, self.n), replace=False).tolist()
 
 
+#: Settings that do not change what is learnt: a resumed run may differ in them.
+_RUNTIME_SETTINGS = ("progress", "threads", "workers", "save_every")
+
+
+def _run_settings(settings: dict | None) -> dict | None:
+    """``settings`` without :data:`_RUNTIME_SETTINGS` (what a resumed run must match)."""
+    return None if not isinstance(settings, dict) else {k: v for k, v in settings.items()
+                                                        if k not in _RUNTIME_SETTINGS}
+
+
 def training_views(config: BoundTrainConfig) -> list:
     """The sequences of :attr:`BoundTrainConfig.train`, each also with a range cut and with
     transplanted holes (hidden pixels scored against the synthetic truth)."""
@@ -146,7 +155,7 @@ def train_lower_bound(config: BoundTrainConfig | None = None, resume: bool = Fal
     start, history = 0, []
     if resume and last.is_file():
         state = read_torch_file(last, "lower-bound training state")
-        if not isinstance(state, dict) or state.get("settings") != to_dict(config):
+        if not isinstance(state, dict) or _run_settings(state.get("settings")) != _run_settings(to_dict(config)):
             raise CheckpointError(last, "holds a run with other settings; start afresh without --resume or "
                                         "use the same configuration")
         head.load_state_dict(state["weights"])

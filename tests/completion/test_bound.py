@@ -144,7 +144,7 @@ def test_training_moves_the_bound_towards_its_level_and_resumes_exactly(model_pa
     assert not out.exists()
     with pytest.raises(CheckpointError, match="other settings"):
         tb.train_lower_bound(_config(model_path, layout, out, **{**LEARNS, "steps": 21}), resume=True)
-    resumed = tb.train_lower_bound(_config(model_path, layout, out, **LEARNS), resume=True)
+    resumed = tb.train_lower_bound(_config(model_path, layout, out, **{**LEARNS, "progress": True}), resume=True)
     head_c, _ = bd.load_bound(resumed, pipe.module.completion, model_path)
     for (k, va), vc in zip(head_a.state_dict().items(), head_c.state_dict().values()):
         assert torch.equal(va, vc), k
