@@ -56,7 +56,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pdcmap.completion.bound import DEFAULT_BOUND, load_bound
+    from pdcmap.completion.bound import bound_file
     from pdcmap.completion.calibration import check_checkpoint, file_sha256, load_calibration
     from pdcmap.completion.completed_io import complete_sequence
     from pdcmap.completion.pipeline import DEFAULT_CALIBRATION, DEFAULT_MODEL, CompletionPipeline
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--bound gives the lower bound of --lower-bound Q; give both")
         if not isinstance(source.completer, CompletionPipeline):
             raise ConfigError(f"--bound needs the network method, not {source.method!r}")
-        source.completer.bound_head = load_bound(args.bound, source.completer.module.completion, checkpoint)[0]
+        source.completer.attach_bound(args.bound, checkpoint)
     calibration = getattr(source.completer, "calibration", None)
     if args.lower_bound is not None and calibration is None and args.bound is None:
         raise ConfigError("--lower-bound needs a lower-bound head (--bound FILE, `pdcmap train-bound`) or a "
@@ -90,8 +90,7 @@ def run(args: argparse.Namespace) -> int:
     if calibration is not None:
         info["calibration"] = calibration.fingerprint()
     if args.bound is not None:
-        info["lower_bound_head"] = file_sha256(DEFAULT_BOUND if args.bound.strip().lower() == "default"
-                                               else args.bound)
+        info["lower_bound_head"] = file_sha256(bound_file(args.bound))
     summary = complete_sequence(
         sequence, source.completer, args.out, info=info,
         batch_size=args.batch_size, overwrite=args.overwrite, copy_source=not args.no_copy,

@@ -45,7 +45,6 @@ import torch.nn.functional as F
 
 from pdcmap.completion.calibration import file_sha256
 from pdcmap.completion.checkpoint import base_metadata, check_format, plain, read_torch_file, save_checkpoint
-from pdcmap.completion.inputs import completion_input
 from pdcmap.completion.networks import CompletionNet
 from pdcmap.errors import CheckpointError, ConfigError
 
@@ -109,9 +108,7 @@ def network_outputs(module: nn.Module, head: LowerBoundHead, rgb: torch.Tensor, 
     ``module`` is a :class:`~pdcmap.completion.pipeline.PipelineModule`; its networks run
     once, the head reads the completion encoder's features.
     """
-    normals, boundary = module.auxiliary(rgb, depth)
-    x = completion_input(rgb, depth, normals.float(), boundary, module.depth_norm_m)
-    features, guide, filled = module.completion.encode(x)
+    features, guide, filled = module.completion.encode(module.completion_inputs(rgb, depth))
     depth, sigma = module.completion.decode(features, guide, filled)
     return depth.float().clamp_min(0.0), sigma.float(), head(features, guide)
 
@@ -122,6 +119,11 @@ def lower_bounds(depth: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- files
+
+
+def bound_file(path: str | Path) -> Path:
+    """The head file a name stands for: ``"default"`` is :data:`DEFAULT_BOUND`."""
+    return DEFAULT_BOUND if str(path).strip().lower() == "default" else Path(path)
 
 
 def save_bound(path: str | Path, head: LowerBoundHead, checkpoint: str | Path,
@@ -153,7 +155,7 @@ def load_bound(path: str | Path, completion: CompletionNet, checkpoint: str | Pa
         Missing, truncated or foreign file, weights of another architecture, or a head
         trained for another checkpoint.
     """
-    path = DEFAULT_BOUND if str(path).strip().lower() == "default" else Path(path)
+    path = bound_file(path)
     content = read_torch_file(path, "lower-bound head")
     check_format(content, path, FORMAT, VERSION, "lower-bound head", "pdcmap train-bound")
     if checkpoint is not None:

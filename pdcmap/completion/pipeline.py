@@ -74,10 +74,14 @@ class PipelineModule(nn.Module):
         normals = self.normals(aux_input(rgb, depth, self.depth_norm_m))
         return normals, boundary_probabilities(self.boundaries(rgb))
 
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def completion_inputs(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """The completion network's input ``(B, 10, H, W)``, with the predicted normals and
+        boundaries."""
         normals, boundary = self.auxiliary(rgb, depth)
-        x = completion_input(rgb, depth, normals.float(), boundary, self.depth_norm_m)
-        depth_c, sigma = self.completion(x)
+        return completion_input(rgb, depth, normals.float(), boundary, self.depth_norm_m)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        depth_c, sigma = self.completion(self.completion_inputs(rgb, depth))
         return depth_c.float().clamp_min(0.0), sigma.float()
 
 
@@ -142,9 +146,32 @@ class CompletionPipeline:
         self.bf16 = bf16
         self.metadata = metadata or {}
         self.calibration = calibration
-        if bound_head is not None and not isinstance(module, PipelineModule):
-            raise ValueError("a lower-bound head needs the torch pipeline (not an exported model)")
-        self.bound_head = None if bound_head is None else bound_head.eval().to(self.device)
+        self.bound_head = None
+        if bound_head is not None:
+            self._set_bound_head(bound_head)
+
+    def _set_bound_head(self, head: LowerBoundHead) -> None:
+        self._require_torch_module()
+        self.bound_head = head.eval().to(self.device)
+
+    def _require_torch_module(self) -> None:
+        if not isinstance(self.module, PipelineModule):
+            raise ValueError("a lower-bound head runs with the torch pipeline only (not an exported model)")
+
+    def attach_bound(self, path: str | Path, checkpoint: str | Path | None = None) -> None:
+        """Load the lower-bound head ``path`` (``"default"``: the shipped one) for this
+        pipeline's networks and use it for :meth:`lower_bound` from now on; ``checkpoint``
+        is the file the networks came from, whose SHA-256 the head must record.
+
+        Raises
+        ------
+        CheckpointError
+            From :func:`~pdcmap.completion.bound.load_bound`.
+        ValueError
+            An exported (ONNX) pipeline.
+        """
+        self._require_torch_module()  # before loading: an exported model has no networks to fit
+        self._set_bound_head(load_bound(path, self.module.completion, checkpoint)[0])
 
     @classmethod
     def from_networks(cls, normals: NormalNet, boundaries: BoundaryNet, completion: CompletionNet,
@@ -200,11 +227,8 @@ class CompletionPipeline:
         load_network(boundaries, ckpt, "boundaries")
         load_network(completion, ckpt, "completion")
         module = remove_spectral_norm(PipelineModule(normals, boundaries, completion).eval())
-        head = None
-        if bound_file is not None:
-            if backend != "torch":
-                raise ValueError("a lower-bound head runs with the torch backend only")
-            head = load_bound(bound_file, module.completion, checkpoint=path)[0]
+        if bound_file is not None and backend != "torch":
+            raise ValueError("a lower-bound head runs with the torch backend only")
         if backend == "onnxruntime":
             module = OnnxRuntimeModule(module)
         metadata = ckpt.get("metadata", {})
@@ -213,8 +237,10 @@ class CompletionPipeline:
             calibration = kwargs.pop("calibration")
         elif calibrated and isinstance(metadata, dict) and metadata.get("calibration") is not None:
             calibration = Calibration.from_dict(metadata["calibration"], path)
-        return cls(module, config, device=device, metadata=metadata, calibration=calibration, bound_head=head,
-                   **kwargs)
+        pipe = cls(module, config, device=device, metadata=metadata, calibration=calibration, **kwargs)
+        if bound_file is not None:
+            pipe.attach_bound(bound_file, path)
+        return pipe
 
     def model_size(self, height: int, width: int) -> tuple[tuple[int, int], tuple[int, int]]:
         """``((h, w), (H, W))``: the scaled frame size and the padded network size."""
@@ -224,12 +250,17 @@ class CompletionPipeline:
     @torch.inference_mode()
     def run_tensors(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Networks on model-resolution tensors (see :class:`PipelineModule`)."""
+        rgb, depth = self._on_device(rgb, depth)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            return self.module(rgb, depth)
+
+    def _on_device(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Inputs on the pipeline's device, in its memory format."""
         rgb, depth = rgb.to(self.device), depth.to(self.device)
         if self.channels_last:
             rgb = rgb.contiguous(memory_format=torch.channels_last)
             depth = depth.contiguous(memory_format=torch.channels_last)
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            return self.module(rgb, depth)
+        return rgb, depth
 
     def complete(self, rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Complete one frame.
@@ -377,10 +408,7 @@ class CompletionPipeline:
     @torch.inference_mode()
     def _run_with_head(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Depth, sigma and the head's ``b`` on model-resolution tensors (one network pass)."""
-        rgb, depth = rgb.to(self.device), depth.to(self.device)
-        if self.channels_last:
-            rgb = rgb.contiguous(memory_format=torch.channels_last)
-            depth = depth.contiguous(memory_format=torch.channels_last)
+        rgb, depth = self._on_device(rgb, depth)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             return network_outputs(self.module, self.bound_head, rgb, depth)
 
