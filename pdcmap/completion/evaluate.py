@@ -56,7 +56,8 @@ REGION_TITLES = {
     "all": "All pixels with valid ground truth",
     "holes": "Hole pixels (raw depth invalid, ground truth valid)",
     "valid": "Measured pixels (raw depth and ground truth valid)",
-    "range_holes": "Range holes (no depth because beyond the sensor's range)",
+    "range_holes": "Range holes (no depth because outside the sensor's range: beyond its maximum or "
+                   "nearer than its minimum)",
     "other_holes": "Other holes (material, grazing, shadow, edge)",
 }
 TABLE_REGIONS: tuple[str, ...] = ("all", "holes", "range_holes", "other_holes")
