@@ -14,6 +14,7 @@ the folders the command created if it fails and leaves them empty.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 from contextlib import ExitStack, contextmanager
@@ -234,6 +235,20 @@ def guarded_outputs(args: argparse.Namespace) -> Iterator[None]:
 def add_progress_option(parser: argparse.ArgumentParser) -> None:
     """``--no-progress``: hide the progress bar(s)."""
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def with_options(config, args: argparse.Namespace, **fields: str):
+    """``config`` (a dataclass with a ``progress`` field) with the options the user gave.
+
+    Each keyword maps a field of ``config`` to the name of an ``args`` attribute; the
+    field takes the option's value unless it was not given (None or empty), and
+    ``--no-progress`` sets ``progress`` False.
+    """
+    changes = {name: getattr(args, option) for name, option in fields.items()
+               if getattr(args, option) is not None and getattr(args, option) != ""}
+    if getattr(args, "no_progress", False):
+        changes["progress"] = False
+    return dataclasses.replace(config, **changes)
 
 
 def add_checkpoint_option(parser: argparse.ArgumentParser) -> None:

@@ -16,10 +16,9 @@ A killed or interrupted run continues with --resume.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 from pdcmap.cli._common_args import (FOLDER, add_progress_option, declare_outputs, frame_range, frames_view,
-                                     positive_int, positive_real, seed_int)
+                                     positive_int, positive_real, seed_int, with_options)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -48,13 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.data.open import open_sequence
 
     cfg = load_adapt_config(args.config) if args.config else AdaptConfig()
-    changes = {"out_dir": args.out}
-    for name in ("checkpoint", "epochs", "lr", "seed"):
-        if getattr(args, name) is not None:
-            changes[name] = getattr(args, name)
-    if args.no_progress:
-        changes["progress"] = False
-    cfg = dataclasses.replace(cfg, **changes)
+    cfg = with_options(cfg, args, out_dir="out", checkpoint="checkpoint", epochs="epochs", lr="lr", seed="seed")
     sequence = frames_view(open_sequence(args.sequence), args.frames)
     print(f"pdcmap adapt: {describe_plan(sequence, cfg)}")
     try:

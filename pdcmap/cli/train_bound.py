@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 
-from pdcmap.cli._common_args import FILE, add_progress_option, declare_outputs, guard_output
+from pdcmap.cli._common_args import FILE, add_progress_option, declare_outputs, guard_output, with_options
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -35,12 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.train_bound import BoundTrainConfig, load_bound_train_config, train_lower_bound
 
     cfg = load_bound_train_config(args.config) if args.config else BoundTrainConfig()
-    if args.checkpoint:
-        cfg = dataclasses.replace(cfg, checkpoint=args.checkpoint)
-    if args.out:
-        cfg = dataclasses.replace(cfg, out=args.out)
-    if args.no_progress:
-        cfg = dataclasses.replace(cfg, progress=False)
+    cfg = with_options(cfg, args, checkpoint="checkpoint", out="out")
     # --out is checked by main(); the configuration's out is checked here
     guard = contextlib.nullcontext() if args.out else guard_output(cfg.out, "the configuration's out", FILE)
     with guard:

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
-from pdcmap.cli._common_args import FOLDER, add_progress_option, guard_output
+from pdcmap.cli._common_args import FOLDER, add_progress_option, guard_output, with_options
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -29,11 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.train import TrainingInterrupted
     from pdcmap.completion.train_residual import load_residual_train_config, train_residual
 
-    cfg = load_residual_train_config(args.config)
-    if args.out_dir:
-        cfg = dataclasses.replace(cfg, out_dir=args.out_dir)
-    if args.no_progress:
-        cfg = dataclasses.replace(cfg, progress=False)
+    cfg = with_options(load_residual_train_config(args.config), args, out_dir="out_dir")
     try:
         with guard_output(cfg.out_dir, "out_dir (--out-dir)", FOLDER):
             model = train_residual(cfg, resume=args.resume)
