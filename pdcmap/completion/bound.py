@@ -33,7 +33,6 @@ continues the same sequence of batches.
 
 from __future__ import annotations
 
-import copy
 import math
 from pathlib import Path
 from typing import Sequence as TypingSequence
@@ -43,8 +42,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from pdcmap.completion.calibration import file_sha256
-from pdcmap.completion.checkpoint import base_metadata, check_format, plain, read_torch_file, save_checkpoint
+from pdcmap.completion.heads import load_weights, read_head, save_head, sigma_decoder_copy
 from pdcmap.completion.networks import CompletionNet
 from pdcmap.errors import CheckpointError, ConfigError
 
@@ -78,16 +76,9 @@ class LowerBoundHead(nn.Module):
 
     def __init__(self, completion: CompletionNet, levels: TypingSequence[float] = LEVELS, b_init: float = 0.4):
         super().__init__()
-        if completion.shared:
-            raise ConfigError("a lower-bound head needs a two-decoder model (the shared-decoder variant has no "
-                              "sigma decoder to start from)")
         self.levels = check_levels(levels)
-        self.decoder = copy.deepcopy(completion.sigma_decoder)
-        old = self.decoder.out
-        self.decoder.out = nn.Conv2d(old.in_channels, len(self.levels), 3, padding=1)
-        nn.init.zeros_(self.decoder.out.weight)
+        self.decoder = sigma_decoder_copy(completion, len(self.levels), "lower-bound head")
         nn.init.constant_(self.decoder.out.bias, math.log(math.expm1(b_init)))
-        self.requires_grad_(True)  # the copy of a frozen network's decoder would be frozen too
 
     def forward(self, features: tuple[torch.Tensor, ...], guide: torch.Tensor) -> torch.Tensor:
         return F.softplus(self.decoder(*features, guide).float())
@@ -99,18 +90,6 @@ def check_levels(levels: TypingSequence[float]) -> tuple[float, ...]:
     if not out or any(not 0.0 < q <= 0.5 for q in out):
         raise ConfigError(f"lower-bound levels must be in (0, 0.5], got {list(levels)}")
     return out
-
-
-def network_outputs(module: nn.Module, head: LowerBoundHead, rgb: torch.Tensor, depth: torch.Tensor
-                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Depth, sigma and the head's ``b`` ``(B, levels, H, W)`` at model resolution.
-
-    ``module`` is a :class:`~pdcmap.completion.pipeline.PipelineModule`; its networks run
-    once, the head reads the completion encoder's features.
-    """
-    features, guide, filled = module.completion.encode(module.completion_inputs(rgb, depth))
-    depth, sigma = module.completion.decode(features, guide, filled)
-    return depth.float().clamp_min(0.0), sigma.float(), head(features, guide)
 
 
 def lower_bounds(depth: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -129,11 +108,7 @@ def bound_file(path: str | Path) -> Path:
 def save_bound(path: str | Path, head: LowerBoundHead, checkpoint: str | Path,
                metadata: dict | None = None) -> Path:
     """Write a head (weights, levels, the SHA-256 of its checkpoint) atomically."""
-    content = {"format": FORMAT, "version": VERSION, "levels": list(head.levels),
-               "checkpoint_sha256": file_sha256(checkpoint),
-               "weights": {k: v.detach().to("cpu", copy=True) for k, v in head.state_dict().items()},
-               "metadata": plain({**base_metadata(), **(metadata or {})})}
-    return save_checkpoint(Path(path), content)
+    return save_head(path, FORMAT, VERSION, head, checkpoint, {"levels": list(head.levels)}, metadata)
 
 
 def load_bound(path: str | Path, completion: CompletionNet, checkpoint: str | Path | None = None
@@ -156,18 +131,9 @@ def load_bound(path: str | Path, completion: CompletionNet, checkpoint: str | Pa
         trained for another checkpoint.
     """
     path = bound_file(path)
-    content = read_torch_file(path, "lower-bound head")
-    check_format(content, path, FORMAT, VERSION, "lower-bound head", "pdcmap train-bound")
-    if checkpoint is not None:
-        sha = file_sha256(checkpoint)
-        if content.get("checkpoint_sha256") != sha:
-            raise CheckpointError(path, f"was trained for another checkpoint (SHA-256 "
-                                        f"{str(content.get('checkpoint_sha256'))[:12]}..., not {checkpoint}'s "
-                                        f"{sha[:12]}...); train one with `pdcmap train-bound --checkpoint "
-                                        f"{checkpoint}`")
+    content = read_head(path, FORMAT, VERSION, "lower-bound head", "pdcmap train-bound", checkpoint)
     try:
         head = LowerBoundHead(completion, content.get("levels") or ())
-        head.load_state_dict(content.get("weights") or {})
-    except (RuntimeError, ConfigError) as exc:
+    except ConfigError as exc:
         raise CheckpointError(path, f"does not fit the model ({str(exc).splitlines()[0]})") from None
-    return head.eval(), dict(content.get("metadata") or {})
+    return load_weights(head, content, path), dict(content.get("metadata") or {})

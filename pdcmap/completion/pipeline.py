@@ -26,10 +26,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from pdcmap.completion.bound import LowerBoundHead, load_bound, lower_bounds, network_outputs
+from pdcmap.completion.bound import LowerBoundHead, load_bound, lower_bounds
 from pdcmap.completion.calibration import Calibration, hole_features
 from pdcmap.completion.checkpoint import check_architecture, load_checkpoint, load_network
 from pdcmap.completion.config import ModelConfig
+from pdcmap.completion.heads import network_outputs
 from pdcmap.completion.inputs import (
     aux_input,
     boundary_probabilities,
@@ -357,7 +358,8 @@ class CompletionPipeline:
                 raise ValueError(f"the lower-bound head has levels {list(levels)}, not {missing}")
         cal = self._require_calibration() if qs and not use_head else self.calibration
         out = []
-        for raw, outputs in zip(depths, self._network_batch(rgbs, depths, batch_size, with_head=use_head)):
+        head = self.bound_head if use_head else None
+        for raw, outputs in zip(depths, self._network_batch(rgbs, depths, batch_size, head)):
             d, s = outputs[0], outputs[1]
             bounds: dict[float, np.ndarray] = {}
             if use_head:
@@ -373,9 +375,11 @@ class CompletionPipeline:
         return out
 
     def _network_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
-                       batch_size: int | None = None, with_head: bool = False) -> list[tuple[np.ndarray, ...]]:
-        """The networks' own ``[(depth, sigma), ...]`` at the input resolution; with
-        ``with_head`` also the lower-bound head's ``b`` ``(levels, H, W)``."""
+                       batch_size: int | None = None, head: torch.nn.Module | None = None
+                       ) -> list[tuple[np.ndarray, ...]]:
+        """The networks' own ``[(depth, sigma), ...]`` at the input resolution; with a
+        ``head`` on the completion encoder (a lower-bound head) also its output
+        ``(channels, H, W)``."""
         if len(rgbs) != len(depths):
             raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
         for i, (rgb, depth) in enumerate(zip(rgbs, depths)):
@@ -393,8 +397,8 @@ class CompletionPipeline:
                 depth = depth_to_tensor(np.stack([np.asarray(depths[i], np.float32) for i in chunk]))
                 rgb = pad_to(resize_rgb(rgb, scaled), padded)
                 depth = pad_to(resize_nearest(depth, scaled), padded)
-                if with_head:
-                    d, s, b = self._run_with_head(rgb, depth)
+                if head is not None:
+                    d, s, b = self._run_with_head(rgb, depth, head)
                     b = resize_back(b[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
                 else:
                     d, s = self.run_tensors(rgb, depth)
@@ -402,15 +406,16 @@ class CompletionPipeline:
                 s = resize_back(s[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
                 for j, i in enumerate(chunk):
                     item = (d[j, 0].numpy().astype(np.float32), s[j, 0].numpy().astype(np.float32))
-                    out[i] = item + (b[j].numpy().astype(np.float32),) if with_head else item
+                    out[i] = item + (b[j].numpy().astype(np.float32),) if head is not None else item
         return out  # type: ignore[return-value]
 
     @torch.inference_mode()
-    def _run_with_head(self, rgb: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Depth, sigma and the head's ``b`` on model-resolution tensors (one network pass)."""
+    def _run_with_head(self, rgb: torch.Tensor, depth: torch.Tensor, head: torch.nn.Module
+                       ) -> tuple[torch.Tensor, ...]:
+        """Depth, sigma and ``head``'s output on model-resolution tensors (one network pass)."""
         rgb, depth = self._on_device(rgb, depth)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            return network_outputs(self.module, self.bound_head, rgb, depth)
+            return network_outputs(self.module, head, rgb, depth)
 
     def __repr__(self) -> str:
         c = self.config
