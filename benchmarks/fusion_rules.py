@@ -8,7 +8,8 @@ DESIGN §3.7's thresholds (:func:`~pdcmap.evaluation.compare.compare_free_space`
 reports per rule the median integration time per frame (``OccupancyMap.integrate``
 alone, not the known-surface ray cast) and the map's live memory, so that ``paper``
 (no cap) and ``bounded, margin 0`` (the same inputs, the cap on) compare the cost of the
-per-voxel count. A rule is ``NAME`` or ``bounded:K:MARGIN``. Usage::
+per-voxel count. A rule is ``NAME`` or ``bounded:K:MARGIN``, with the range floor
+(``FusionConfig.range_floor``, the default) unless it ends in ``:nofloor``. Usage::
 
     python benchmarks/fusion_rules.py SEQ COMP --voxel-size 0.03 --json out.json
 
@@ -33,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 from pdcmap.completion.sources import CompletedFolder  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 from pdcmap.evaluation.compare import compare_free_space  # noqa: E402
-from pdcmap.evaluation.frame_fusion import GROUND_TRUTH, fused_inputs, integrate_fused  # noqa: E402
+from pdcmap.evaluation.frame_fusion import GROUND_TRUTH, fused_inputs, integrate_fused, range_floor_source  # noqa: E402
 from pdcmap.evaluation.fusion import FusionConfig, map_config_for_fusion  # noqa: E402
 from pdcmap.evaluation.map_setup import build_map_config  # noqa: E402
 from pdcmap.io_utils import atomic_write_text  # noqa: E402
@@ -43,16 +44,20 @@ DEFAULT_RULES = "paper,margin,bounded:4:0,bounded:6:0,bounded:8:0,bounded:6:0.5"
 
 
 def parse_rule(text: str) -> FusionConfig:
-    """``paper``, ``margin`` (1 sigma) or ``bounded:K:MARGIN`` as a FusionConfig."""
+    """``paper``, ``margin`` (1 sigma) or ``bounded:K:MARGIN[:nofloor]`` as a FusionConfig."""
     parts = text.strip().split(":")
+    floor = parts[-1] != "nofloor"
+    if not floor:
+        parts = parts[:-1]
     try:
         if parts[0] == "bounded" and len(parts) == 3:
-            return FusionConfig(rule="bounded", free_only_cap=int(parts[1]), free_only_margin_sigmas=float(parts[2]))
+            return FusionConfig(rule="bounded", free_only_cap=int(parts[1]), free_only_margin_sigmas=float(parts[2]),
+                                range_floor=floor)
         if len(parts) == 1:
             return FusionConfig(rule=parts[0])
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"bad rule {text!r}: {exc}") from None
-    raise argparse.ArgumentTypeError(f"bad rule {text!r}: expected paper, margin or bounded:K:MARGIN")
+    raise argparse.ArgumentTypeError(f"bad rule {text!r}: expected paper, margin or bounded:K:MARGIN[:nofloor]")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,12 +85,15 @@ def main(argv: list[str] | None = None) -> int:
     maps = {key: OccupancyMap(map_config_for_fusion(base, fusion, strategy))
             for key, (strategy, fusion) in tracks.items()}
     seconds = {key: [] for key in rules}
+    # One classifier (the default one, as parse_rule's rules have) serves every rule with the floor.
+    floored = [fusion for fusion in rules.values() if fusion.range_floor_enabled]
+    beyond_range = range_floor_source(floored[0], ["RC"]) if floored else None
     t0 = time.perf_counter()
     for i in tqdm(range(len(seq)), desc="frames"):
         f = seq[i]
         for key, (strategy, fusion) in tracks.items():
             m = maps[key]
-            fused = fused_inputs(strategy, f, i, base.sensor, completion, fusion, seq)
+            fused = fused_inputs(strategy, f, i, base.sensor, completion, fusion, seq, beyond_range)
             m.timings = {}
             integrate_fused(m, fused, f.T_WC, f.intrinsics, fusion)
             if key in seconds:

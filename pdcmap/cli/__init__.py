@@ -39,6 +39,7 @@ COMMANDS = [
     "train",
     "train-residual",
     "train-bound",
+    "train-range",
     "adapt",
     "export-onnx",
     "calibrate",

@@ -69,6 +69,15 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--no-stop-at-surfaces", dest="stop_at_surfaces", action="store_false",
                    help="let free-space-only rays carve through surfaces the map already holds "
                         "(the paper's behaviour; by default they stop in front of them)")
+    g.add_argument("--no-range-floor", dest="range_floor", action="store_false",
+                   help="do not carve hole pixels that the beyond-range classifier calls far to the "
+                        "sensor's range (by default they are, where the map has seen their first "
+                        "--near-range metres empty; bounded rule only)")
+    g.add_argument("--near-range", type=positive_real, default=0.8, metavar="M",
+                   help="the sensor's minimum range (m) that the range floor checks (default 0.8)")
+    g.add_argument("--range-classifier", default="default", metavar="PT",
+                   help="the beyond-range classifier of the range floor (`pdcmap train-range`; default: "
+                        "the shipped model's), on the shipped model")
 
 
 def add_mapping_options(parser: argparse.ArgumentParser, default_preset: str = "interiornet") -> None:
@@ -178,7 +187,10 @@ def fusion_config_from_args(args: argparse.Namespace) -> FusionConfig:
                         rule=getattr(args, "fusion_rule", "bounded"),
                         free_only_cap=getattr(args, "free_only_cap", 6),
                         free_only_margin_sigmas=args.free_only_margin,
-                        stop_at_known_surfaces=getattr(args, "stop_at_surfaces", True))
+                        stop_at_known_surfaces=getattr(args, "stop_at_surfaces", True),
+                        range_floor=getattr(args, "range_floor", True),
+                        near_range_m=getattr(args, "near_range", 0.8),
+                        range_classifier=getattr(args, "range_classifier", "default"))
 
 
 def completion_from_args(args: argparse.Namespace, strategies: list[str]) -> CompletionSource | None:

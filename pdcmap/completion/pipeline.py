@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from pdcmap.completion.beyond_range import BeyondRangeHead, load_beyond_range
 from pdcmap.completion.bound import LowerBoundHead, load_bound, lower_bounds
 from pdcmap.completion.calibration import Calibration, hole_features
 from pdcmap.completion.checkpoint import check_architecture, load_checkpoint, load_network
@@ -126,12 +127,15 @@ class CompletionPipeline:
     bound_head : LowerBoundHead, optional
         A learned lower bound (:mod:`pdcmap.completion.bound`) on this model's encoder:
         what :meth:`lower_bound` uses, at the head's levels (the torch module only).
+    range_head : BeyondRangeHead, optional
+        A beyond-range classifier (:mod:`pdcmap.completion.beyond_range`) on this
+        model's encoder: what :meth:`beyond_range_probability` uses (the torch module only).
     """
 
     def __init__(self, module: PipelineModule, config: ModelConfig, device: str | torch.device = "cpu",
                  batch_size: int = 4, upsample: str = "nearest", channels_last: bool | None = None,
                  bf16: bool = False, metadata: dict | None = None, calibration: Calibration | None = None,
-                 bound_head: LowerBoundHead | None = None):
+                 bound_head: LowerBoundHead | None = None, range_head: BeyondRangeHead | None = None):
         if upsample not in ("nearest", "bilinear"):
             raise ValueError(f"upsample must be 'nearest' or 'bilinear', got {upsample!r}")
         self.device = torch.device(device)
@@ -150,14 +154,21 @@ class CompletionPipeline:
         self.bound_head = None
         if bound_head is not None:
             self._set_bound_head(bound_head)
+        self.range_head = None
+        if range_head is not None:
+            self._set_range_head(range_head)
 
     def _set_bound_head(self, head: LowerBoundHead) -> None:
-        self._require_torch_module()
+        self._require_torch_module("a lower-bound head")
         self.bound_head = head.eval().to(self.device)
 
-    def _require_torch_module(self) -> None:
+    def _set_range_head(self, head: BeyondRangeHead) -> None:
+        self._require_torch_module("a beyond-range classifier")
+        self.range_head = head.eval().to(self.device)
+
+    def _require_torch_module(self, what: str = "a lower-bound head") -> None:
         if not isinstance(self.module, PipelineModule):
-            raise ValueError("a lower-bound head runs with the torch pipeline only (not an exported model)")
+            raise ValueError(f"{what} runs with the torch pipeline only (not an exported model)")
 
     def attach_bound(self, path: str | Path, checkpoint: str | Path | None = None) -> None:
         """Load the lower-bound head ``path`` (``"default"``: the shipped one) for this
@@ -173,6 +184,21 @@ class CompletionPipeline:
         """
         self._require_torch_module()  # before loading: an exported model has no networks to fit
         self._set_bound_head(load_bound(path, self.module.completion, checkpoint)[0])
+
+    def attach_beyond_range(self, path: str | Path, checkpoint: str | Path | None = None) -> None:
+        """Load the beyond-range classifier ``path`` (``"default"``: the shipped one) for
+        this pipeline's networks and use it for :meth:`beyond_range_probability`;
+        ``checkpoint``: the model's file, whose SHA-256 the classifier must record.
+
+        Raises
+        ------
+        CheckpointError
+            From :func:`~pdcmap.completion.beyond_range.load_beyond_range`.
+        ValueError
+            For an exported (ONNX) model.
+        """
+        self._require_torch_module("a beyond-range classifier")
+        self._set_range_head(load_beyond_range(path, self.module.completion, checkpoint)[0])
 
     @classmethod
     def from_networks(cls, normals: NormalNet, boundaries: BoundaryNet, completion: CompletionNet,
@@ -201,7 +227,9 @@ class CompletionPipeline:
         the checkpoint carries, if any; False: the network's own sigma); a
         ``calibration`` given replaces the checkpoint's; ``lower_bound``: a learned
         lower-bound head file for this checkpoint (``"default"``: the shipped model's,
-        :data:`~pdcmap.completion.bound.DEFAULT_BOUND`; :func:`~pdcmap.completion.bound.load_bound`).
+        :data:`~pdcmap.completion.bound.DEFAULT_BOUND`; :func:`~pdcmap.completion.bound.load_bound`);
+        ``beyond_range``: a beyond-range classifier file for this checkpoint (``"default"``:
+        the shipped model's, :data:`~pdcmap.completion.beyond_range.DEFAULT_BEYOND_RANGE`).
 
         Raises
         ------
@@ -211,6 +239,7 @@ class CompletionPipeline:
         """
         calibrated = bool(kwargs.pop("calibrated", True))
         bound_file = kwargs.pop("lower_bound", None)
+        range_file = kwargs.pop("beyond_range", None)
         if path is None:
             path = DEFAULT_MODEL
             if not path.is_file():
@@ -230,6 +259,8 @@ class CompletionPipeline:
         module = remove_spectral_norm(PipelineModule(normals, boundaries, completion).eval())
         if bound_file is not None and backend != "torch":
             raise ValueError("a lower-bound head runs with the torch backend only")
+        if range_file is not None and backend != "torch":
+            raise ValueError("a beyond-range classifier runs with the torch backend only")
         if backend == "onnxruntime":
             module = OnnxRuntimeModule(module)
         metadata = ckpt.get("metadata", {})
@@ -241,6 +272,8 @@ class CompletionPipeline:
         pipe = cls(module, config, device=device, metadata=metadata, calibration=calibration, **kwargs)
         if bound_file is not None:
             pipe.attach_bound(bound_file, path)
+        if range_file is not None:
+            pipe.attach_beyond_range(range_file, path)
         return pipe
 
     def model_size(self, height: int, width: int) -> tuple[tuple[int, int], tuple[int, int]]:
@@ -374,6 +407,25 @@ class CompletionPipeline:
             out.append((d, cal.calibrated_sigma(raw, d, s, features), bounds))
         return out
 
+    def beyond_range_probability(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """The probability (H, W) float32 that each pixel's surface lies beyond the
+        sensor's range (meaningful on hole pixels; :mod:`pdcmap.completion.beyond_range`).
+
+        Raises
+        ------
+        ValueError
+            Without a beyond-range classifier (:meth:`attach_beyond_range`).
+        """
+        return self.beyond_range_batch([rgb], [depth])[0]
+
+    def beyond_range_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
+                           batch_size: int | None = None) -> list[np.ndarray]:
+        """:meth:`beyond_range_probability` of several frames."""
+        if self.range_head is None:
+            raise ValueError("this pipeline has no beyond-range classifier; load one with "
+                             "attach_beyond_range (`pdcmap train-range` trains one)")
+        return [outputs[2][0] for outputs in self._network_batch(rgbs, depths, batch_size, self.range_head)]
+
     def _network_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
                        batch_size: int | None = None, head: torch.nn.Module | None = None
                        ) -> list[tuple[np.ndarray, ...]]:
@@ -421,4 +473,4 @@ class CompletionPipeline:
         c = self.config
         return (f"CompletionPipeline(variant={c.variant!r}, width={c.width}, image_width={c.image_width}, "
                 f"device={self.device}, calibrated={self.calibration is not None}, "
-                f"lower_bound_head={self.bound_head is not None})")
+                f"lower_bound_head={self.bound_head is not None}, beyond_range={self.range_head is not None})")

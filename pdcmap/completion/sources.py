@@ -7,6 +7,8 @@ run on each frame as it comes (:class:`MethodCompletion`, with
 :class:`PipelineCompletion` and :class:`BaselineCompletion` to build one), and a folder
 written earlier by ``pdcmap complete`` (:class:`CompletedFolder`).
 :class:`CachedCompletion` lets several maps of one frame share one completion.
+:class:`BeyondRangeSource` gives the beyond-range classifier's probability of a frame's
+pixels, for the fusion's range floor (:func:`beyond_range_source` loads one).
 
 :func:`completion_source` is the one place where the command line's choices
 (``--completion DIR``, ``--method NAME``, ``--checkpoint PATH``) become a source: the
@@ -27,7 +29,7 @@ from pdcmap.completion.completed_io import read_completion
 from pdcmap.completion.methods import Completer, check_completion_shape, complete_frame, load_method
 from pdcmap.completion.names import HYBRID, NETWORK, RESIDUAL
 from pdcmap.data.frame import Frame, Sequence
-from pdcmap.errors import ConfigError
+from pdcmap.errors import CheckpointError, ConfigError
 
 #: The error for a command given more than one of its completion sources.
 ONE_SOURCE_ONLY = "give only one of --completion, --checkpoint and --method"
@@ -192,6 +194,60 @@ class CachedCompletion(CompletionSource):
             self._key = index
         assert self._value is not None
         return self._value
+
+
+class BeyondRangeSource:
+    """The beyond-range probability of each frame of a sequence
+    (:mod:`pdcmap.completion.beyond_range`), for the fusion's range floor; the last frame
+    is cached (the same frame object), so that several maps of one frame share one pass
+    of the network.
+
+    Parameters
+    ----------
+    pipeline : CompletionPipeline
+        With a beyond-range classifier attached (``beyond_range_probability``).
+    description : str
+        Identifies the classifier in checkpoints.
+    """
+
+    def __init__(self, pipeline, description: str = "beyond-range"):
+        self.pipeline = pipeline
+        self.description = description
+        self._frame: Frame | None = None
+        self._value: np.ndarray | None = None
+
+    def probability(self, index: int, frame: Frame) -> np.ndarray:
+        """``(H, W) float32``: the probability that each pixel's surface lies beyond the
+        sensor's range (meaningful on hole pixels)."""
+        if self._frame is not frame:
+            self._value = np.asarray(self.pipeline.beyond_range_probability(frame.rgb, frame.depth), np.float32)
+            self._frame = frame
+        assert self._value is not None
+        return self._value
+
+
+def beyond_range_source(classifier: str | Path = "default", checkpoint: str | Path | None = None
+                        ) -> BeyondRangeSource:
+    """The beyond-range classifier ``classifier`` (``"default"``: the shipped one) on the
+    model ``checkpoint`` (None or "": the shipped model), as a :class:`BeyondRangeSource`.
+
+    Raises
+    ------
+    CheckpointError
+        A missing, truncated or foreign file, or a classifier of another model.
+    """
+    from pdcmap.completion.beyond_range import beyond_range_file
+    from pdcmap.completion.pipeline import CompletionPipeline
+
+    path = beyond_range_file(classifier)
+    if not path.is_file():
+        raise CheckpointError(path, "beyond-range classifier file not found; train one with `pdcmap train-range "
+                                    "--config pdcmap/configs/beyond_range.yaml`, or map without the range floor "
+                                    "(--no-range-floor; FusionConfig(range_floor=False))")
+    checkpoint = checkpoint or None
+    pipeline = CompletionPipeline.from_checkpoint(checkpoint, calibrated=False, beyond_range=classifier)
+    where = str(Path(classifier).resolve()) if str(classifier).strip().lower() != "default" else "default"
+    return BeyondRangeSource(pipeline, description=f"beyond-range:{where}")
 
 
 def completion_method(method: str = NETWORK, checkpoint: str | Path | None = None,

@@ -17,13 +17,18 @@ from __future__ import annotations
 import numpy as np
 from skimage.measure import block_reduce
 
-from pdcmap.completion.sources import CompletionSource
+from pdcmap.completion.sources import BeyondRangeSource, CompletionSource, beyond_range_source
 from pdcmap.data.frame import Frame, Intrinsics, Sequence, validate_pose
 from pdcmap.errors import ConfigError, DataError
-from pdcmap.evaluation.fusion import (MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusedFrame, FusionConfig, fuse,
-                                      fuse_raw, stop_at_surfaces, valid_depth_mask)
+from pdcmap.evaluation.fusion import (FREE_ONLY_STRATEGIES, MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusedFrame,
+                                      FusionConfig, apply_range_floor, fuse, fuse_raw, stop_at_surfaces,
+                                      valid_depth_mask)
 from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
 from pdcmap.mapping.camera import intrinsics_tuple
+
+#: A voxel counts as seen empty by the sensor when its log-odds lie this much below the
+#: most that bounded completion evidence alone can give it (free_only_cap x log_odds_min).
+SENSOR_FREE_MARGIN = 1e-3
 
 #: Track name of the reference map built from ground-truth depth.
 GROUND_TRUTH = "GT"
@@ -110,9 +115,24 @@ def check_frame_pose(sequence: Sequence, index: int, frame: Frame) -> np.ndarray
         raise DataError(where, f"{exc}; the sequence needs a valid camera pose for every frame") from None
 
 
+def range_floor_source(fusion: FusionConfig, tracks) -> BeyondRangeSource | None:
+    """The beyond-range classifier that the range floor of ``fusion`` needs for maps of
+    ``tracks`` (loaded from ``fusion.range_classifier``), or None when the floor is off or
+    no track is ``C`` or ``RC``.
+
+    Raises
+    ------
+    CheckpointError
+        A missing, truncated or foreign classifier file.
+    """
+    if not fusion.range_floor_enabled or not any(t in FREE_ONLY_STRATEGIES for t in tracks):
+        return None
+    return beyond_range_source(fusion.range_classifier, fusion.range_classifier_checkpoint)
+
+
 def fused_inputs(track: str, frame: Frame, index: int, sensor: SensorConfig | None,
                  completion: CompletionSource | None, fusion: FusionConfig,
-                 sequence: Sequence | None = None) -> FusedFrame:
+                 sequence: Sequence | None = None, beyond_range: BeyondRangeSource | None = None) -> FusedFrame:
     """The ``integrate`` inputs of one frame for one track (a strategy or ``"GT"``).
 
     A frame without any valid raw depth is integrated as ``R`` by every strategy (not
@@ -132,6 +152,9 @@ def fused_inputs(track: str, frame: Frame, index: int, sensor: SensorConfig | No
     fusion : FusionConfig
     sequence : Sequence, optional
         Named in errors.
+    beyond_range : BeyondRangeSource, optional
+        The beyond-range classifier, for the range floor of ``C`` and ``RC``
+        (:func:`~pdcmap.evaluation.fusion.mark_range_floor`); None: no floor.
     """
     if track == GROUND_TRUTH:
         if frame.depth_gt is None:
@@ -146,13 +169,55 @@ def fused_inputs(track: str, frame: Frame, index: int, sensor: SensorConfig | No
             raise ConfigError(f"strategy {track} needs a completion (a model, a baseline or a "
                               "`pdcmap complete` folder)")
         depth_c, sigma_c = completion.complete(index, frame)
-        return fuse(track, frame.depth, depth_c, sigma_c, sensor=sensor, config=fusion)
+        p = None
+        if beyond_range is not None and fusion.range_floor_enabled and track in FREE_ONLY_STRATEGIES:
+            p = beyond_range.probability(index, frame)
+        return fuse(track, frame.depth, depth_c, sigma_c, sensor=sensor, config=fusion, beyond_range=p)
     return fuse(track, frame.depth, sensor=sensor, config=fusion)
+
+
+def near_range_seen_free(occupancy_map: OccupancyMap, T_WC: np.ndarray, intrinsics: Intrinsics,
+                         mask: np.ndarray, near_range_m: float) -> np.ndarray:
+    """Pixels of ``mask`` whose ray the sensor has already seen empty over the sensor's
+    minimum range.
+
+    A surface nearer than the minimum range reads as a hole and looks, to the
+    beyond-range classifier, like the room behind it (a door frame at 0.4 m beside a
+    corridor). If it is there, no earlier measurement can have passed through it, so a
+    ray whose every voxel from the map's near plane to ``near_range_m`` (camera depth)
+    is already empty *by the sensor's evidence* has no such surface. The map cannot say
+    whose evidence a voxel holds, but the bounded rule caps what completion alone can
+    give at ``free_only_cap`` x ``log_odds_min`` (:mod:`pdcmap.mapping.integrator`), so
+    log-odds below that (by :data:`SENSOR_FREE_MARGIN`) can only come from the sensor.
+
+    Returns
+    -------
+    ndarray, (H, W) bool
+        False outside ``mask``. All False for a map without the free-only cap.
+    """
+    mask = np.asarray(mask, bool)
+    out = np.zeros(mask.shape, bool)
+    sensor = occupancy_map.config.sensor
+    if sensor.free_only_cap <= 0 or not mask.any():
+        return out
+    threshold = (1.0 + SENSOR_FREE_MARGIN) * sensor.free_only_cap * sensor.log_odds_min
+    rows, cols = np.nonzero(mask)
+    fx, fy, cx, cy = intrinsics_tuple(intrinsics)
+    rays = np.stack([(cols - cx) / fx, (rows - cy) / fy, np.ones(rows.size)], axis=1) @ T_WC[:3, :3].T
+    near = float(occupancy_map.config.near_plane)
+    start = T_WC[:3, 3] + near * rays
+    end = T_WC[:3, 3] + max(float(near_range_m), near) * rays
+    out[rows, cols] = occupancy_map.segments_free(start, end, threshold)
+    return out
 
 
 def integrate_fused(occupancy_map: OccupancyMap, fused: FusedFrame, T_WC: np.ndarray,
                     intrinsics: Intrinsics, fusion: FusionConfig) -> dict:
     """Integrate one fused frame, first stopping free-space-only rays at known surfaces.
+
+    Pixels marked for the range floor (:func:`~pdcmap.evaluation.fusion.mark_range_floor`)
+    are carved to it first where the sensor has seen their near range empty
+    (:func:`near_range_seen_free`); the stop at known surfaces then applies to them too.
 
     With ``fusion.stop_at_known_surfaces`` the free-space-only pixels are cast into the
     map being built (one ray per ``known_surface_stride``^2 pixels) and pulled in front
@@ -171,6 +236,9 @@ def integrate_fused(occupancy_map: OccupancyMap, fused: FusedFrame, T_WC: np.nda
     if has_free_only and cap != fusion.map_free_only_cap:
         raise ConfigError(f"fusion rule {fusion.rule!r} needs a map with free_only_cap {fusion.map_free_only_cap}, "
                           f"this map has {cap} (build its config with map_config_for_fusion)")
+    if fused.range_floor is not None:
+        seen = near_range_seen_free(occupancy_map, T_WC, intrinsics, fused.range_floor, fusion.near_range_m)
+        fused = apply_range_floor(fused, seen, occupancy_map.config.sensor)
     if fusion.stop_at_known_surfaces and has_free_only:
         s = int(fusion.known_surface_stride)
         h, w = fused.depth.shape

@@ -68,6 +68,19 @@ guesses a wall metres too far (a wall closer than the sensor's minimum range rea
 a hole, and the network fills it with the room behind) carves free space through the
 wall into the next room.
 
+A physical floor, also on by default with ``bounded`` (``range_floor``): a hole pixel
+whose surface lies beyond the sensor's range is empty at least up to that range, while
+the 1 sigma margin stops well short of the network's far walls. So a free-space-only hole
+pixel that the beyond-range classifier (:mod:`pdcmap.completion.beyond_range`) calls far
+(p > 0.99) carves at least to 0.95 x the frame's furthest measurement
+(:func:`mark_range_floor`), but only where the sensor has already seen the ray's first
+``near_range_m`` (the sensor's minimum range) empty
+(:func:`~pdcmap.evaluation.frame_fusion.near_range_seen_free`): a surface nearer than the
+minimum range reads as a hole and looks like the room behind it, and the classifier
+cannot tell it; no earlier measurement can have passed through such a surface. The
+bounded rule is what makes the sensor's evidence visible: completion evidence alone
+never takes a voxel below ``free_only_cap`` x ``log_odds_min``.
+
 A frame without any valid raw depth (a covered lens, a sensor dropout: all zero or NaN)
 is integrated as ``R`` by every strategy, that is not at all: with no measurement, a
 completion (or the max-depth fill) would create free space and surfaces from nothing,
@@ -152,6 +165,24 @@ class FusionConfig:
     known_surface_stride : int
         Cast one ray per ``stride x stride`` pixels (the nearest ray serves its
         neighbours), to keep the cost per frame small.
+    range_floor : bool
+        The physical floor (``"bounded"`` only; see :func:`mark_range_floor`): a
+        free-space-only hole pixel that the beyond-range classifier calls far carves at
+        least to ``range_floor_fraction`` x the frame's furthest measurement, where the
+        map has already seen its first ``near_range_m`` empty. Not in the paper.
+    range_floor_probability : float
+        The classifier's probability above which a pixel counts as beyond range.
+    range_floor_fraction : float
+        The floor, as a fraction of the frame's furthest valid measurement (the
+        sensor's range, or a range cut's), left short of it for the sensor model's ramp.
+    near_range_m : float
+        The sensor's minimum range (m): surfaces nearer than this read as holes, so a
+        ray is carved to the floor only where its first ``near_range_m`` are known empty
+        (0.8 m: the synthetic sensor's; a Kinect's is about 0.5 m).
+    range_classifier : str
+        The beyond-range classifier file (``"default"``: the shipped model's).
+    range_classifier_checkpoint : str
+        The model it was trained on ("" = the shipped model).
     """
 
     free_only_factor: float = 2.0
@@ -163,6 +194,12 @@ class FusionConfig:
     stop_at_known_surfaces: bool = True
     known_surface_log_odds: float = 0.0
     known_surface_stride: int = 2
+    range_floor: bool = True
+    range_floor_probability: float = 0.99
+    range_floor_fraction: float = 0.95
+    near_range_m: float = 0.8
+    range_classifier: str = "default"
+    range_classifier_checkpoint: str = ""
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.max_depth_fill_m) or self.max_depth_fill_m <= 0:
@@ -183,6 +220,12 @@ class FusionConfig:
             raise ConfigError(f"known_surface_log_odds must be finite, got {self.known_surface_log_odds}")
         if int(self.known_surface_stride) != self.known_surface_stride or self.known_surface_stride < 1:
             raise ConfigError(f"known_surface_stride must be an integer >= 1, got {self.known_surface_stride}")
+        if not 0 < self.range_floor_probability < 1:
+            raise ConfigError(f"range_floor_probability must lie in (0, 1), got {self.range_floor_probability}")
+        if not 0 < self.range_floor_fraction <= 1:
+            raise ConfigError(f"range_floor_fraction must lie in (0, 1], got {self.range_floor_fraction}")
+        if not (np.isfinite(self.near_range_m) and self.near_range_m > 0):
+            raise ConfigError(f"near_range_m must be positive, got {self.near_range_m}")
 
     @property
     def free_only_enabled(self) -> bool:
@@ -193,6 +236,12 @@ class FusionConfig:
     def margin_sigmas(self) -> float:
         """The free-only margin the rule applies (sigmas; 0 for ``"paper"``)."""
         return 0.0 if self.rule == "paper" else float(self.free_only_margin_sigmas)
+
+    @property
+    def range_floor_enabled(self) -> bool:
+        """Whether the range floor applies: asked for, and the ``"bounded"`` rule, whose
+        bound on completion evidence is what tells the sensor's free space apart."""
+        return bool(self.range_floor) and self.rule == "bounded"
 
     @property
     def map_free_only_cap(self) -> int:
@@ -227,11 +276,19 @@ class FusedFrame:
         map's own sensor model", which is what ``R`` and ``RC-quadratic`` use.
     free_only : ndarray, (H, W) bool, or None
         Pixels to integrate as free space only; None = none.
+    range_floor : ndarray, (H, W) bool, or None
+        Free-space-only pixels that may be carved to ``range_floor_m``
+        (:func:`mark_range_floor`) where the map knows their near range is empty
+        (:func:`apply_range_floor`); None = none.
+    range_floor_m : float
+        The floor (m, camera depth).
     """
 
     depth: np.ndarray
     sigma: np.ndarray | None
     free_only: np.ndarray | None
+    range_floor: np.ndarray | None = None
+    range_floor_m: float = 0.0
 
     def integrate_kwargs(self) -> dict[str, Any]:
         """Keyword arguments ``depth``, ``sigma``, ``free_only`` for ``integrate``."""
@@ -344,7 +401,7 @@ def _pull_free_only(fused: FusedFrame, mask: np.ndarray, depth_new: np.ndarray, 
     sigma = fused.sigma.copy() if fused.sigma is not None else model_sigma(fused.depth, sensor)
     depth[mask] = depth_new
     sigma[mask] = model_sigma(depth_new, sensor)  # 0 where the pixel is dropped
-    return FusedFrame(depth=depth, sigma=sigma, free_only=fused.free_only & (depth > 0))
+    return replace(fused, depth=depth, sigma=sigma, free_only=fused.free_only & (depth > 0))
 
 
 def _apply_free_only_margin(fused: FusedFrame, sensor: SensorConfig, config: FusionConfig) -> FusedFrame:
@@ -354,6 +411,78 @@ def _apply_free_only_margin(fused: FusedFrame, sensor: SensorConfig, config: Fus
         return fused
     m = fused.free_only
     return _pull_free_only(fused, m, fused.depth[m] - np.float32(k) * fused.sigma[m], sensor)
+
+
+def mark_range_floor(fused: FusedFrame, raw_depth: np.ndarray, beyond_range: np.ndarray | None,
+                     config: FusionConfig) -> FusedFrame:
+    """Mark the free-space-only hole pixels that may be carved to the range floor.
+
+    A hole pixel whose surface lies beyond the sensor's range is empty at least up to
+    that range, whatever its completed depth; the 1 sigma margin in front of a far
+    completion stops well short of it (README: "Where the free space RC leaves lies").
+    So a free-space-only hole pixel that the beyond-range classifier
+    (:mod:`pdcmap.completion.beyond_range`) calls far, with probability above
+    ``config.range_floor_probability``, is marked to carve at least to the floor:
+    ``config.range_floor_fraction`` x the frame's furthest valid measurement (the
+    range of the sensor, or of a range cut; a frame that sees nothing far has a lower
+    floor, which is only safer). Whether it is carved is decided against the map
+    (:func:`apply_range_floor`): the classifier cannot tell a surface nearer than the
+    sensor's minimum range, which reads as a hole too.
+
+    Parameters
+    ----------
+    fused : FusedFrame
+        A strategy's output (``C`` or ``RC``).
+    raw_depth : ndarray, (H, W)
+        The frame's raw depth (m).
+    beyond_range : ndarray, (H, W) float, or None
+        The classifier's probability; None marks nothing.
+    config : FusionConfig
+
+    Returns
+    -------
+    FusedFrame
+        ``fused`` with ``range_floor`` and ``range_floor_m`` set (unchanged when the floor
+        is off, there is no probability or no pixel qualifies).
+    """
+    if not config.range_floor_enabled or beyond_range is None or fused.free_only is None:
+        return fused
+    raw = _clean_depth(_check_image("raw depth", raw_depth, None))
+    p = _check_image("beyond-range probability", beyond_range, raw.shape)
+    valid = raw > 0
+    mask = fused.free_only & ~valid & (p > np.float32(config.range_floor_probability))
+    if not valid.any() or not mask.any():
+        return fused
+    return replace(fused, range_floor=mask, range_floor_m=float(config.range_floor_fraction * raw.max()))
+
+
+def apply_range_floor(fused: FusedFrame, near_range_free: np.ndarray, sensor: SensorConfig) -> FusedFrame:
+    """Carve the marked pixels (:func:`mark_range_floor`) whose near range the map knows
+    to be empty at least to ``fused.range_floor_m``.
+
+    Parameters
+    ----------
+    fused : FusedFrame
+    near_range_free : ndarray, (H, W) bool
+        Pixels whose ray the map already holds empty over the sensor's minimum range
+        (:func:`pdcmap.evaluation.frame_fusion.near_range_seen_free`).
+    sensor : pdcmap.mapping.SensorConfig
+
+    Returns
+    -------
+    FusedFrame
+        Those pixels integrated as free space up to ``max(depth, range_floor_m)`` with
+        the sensor model's sigma there (as the margin integrates them); nothing marked
+        any more.
+    """
+    if fused.range_floor is None:
+        return fused
+    floor = np.float32(fused.range_floor_m)
+    m = fused.range_floor & np.asarray(near_range_free, bool) & (fused.depth < floor)
+    out = replace(fused, range_floor=None)
+    if not m.any():
+        return out
+    return _pull_free_only(out, m, np.full(int(m.sum()), floor, np.float32), sensor)
 
 
 def stop_at_surfaces(fused: FusedFrame, surface_depth: np.ndarray, sensor: SensorConfig,
@@ -472,7 +601,7 @@ _FUSERS = {
 
 def fuse(strategy: str, raw_depth: np.ndarray, completed_depth: np.ndarray | None = None,
          network_sigma: np.ndarray | None = None, sensor: SensorConfig | None = None,
-         config: FusionConfig | None = None) -> FusedFrame:
+         config: FusionConfig | None = None, beyond_range: np.ndarray | None = None) -> FusedFrame:
     """Apply fusion strategy ``strategy`` to one frame.
 
     Parameters
@@ -487,13 +616,16 @@ def fuse(strategy: str, raw_depth: np.ndarray, completed_depth: np.ndarray | Non
     sensor : pdcmap.mapping.SensorConfig
         The map's sensor model (for sigma(z) in the fill and free-only rules).
     config : FusionConfig, optional
+    beyond_range : ndarray, (H, W), optional
+        The beyond-range classifier's probability: ``C`` and ``RC`` mark the pixels of
+        the range floor (:func:`mark_range_floor`).
 
     Returns
     -------
     FusedFrame
-        ``depth``, ``sigma`` and ``free_only`` for ``OccupancyMap.integrate``. A frame
-        without any valid raw depth gives ``R``'s (no update) whatever the strategy:
-        nothing measured, nothing invented.
+        ``depth``, ``sigma`` and ``free_only`` for ``OccupancyMap.integrate`` (and the
+        range floor's marks). A frame without any valid raw depth gives ``R``'s (no
+        update) whatever the strategy: nothing measured, nothing invented.
     """
     fuser = _FUSERS[check_strategy(strategy)]
     config = config or FusionConfig()
@@ -501,4 +633,7 @@ def fuse(strategy: str, raw_depth: np.ndarray, completed_depth: np.ndarray | Non
         return fuse_raw(raw_depth, sensor=sensor, config=config)
     if strategy in ("R", "RC-maxdepth"):
         return fuser(raw_depth, sensor=sensor, config=config)
-    return fuser(raw_depth, completed_depth, network_sigma, sensor, config)
+    fused = fuser(raw_depth, completed_depth, network_sigma, sensor, config)
+    if strategy in FREE_ONLY_STRATEGIES:
+        fused = mark_range_floor(fused, raw_depth, beyond_range, config)
+    return fused

@@ -48,13 +48,13 @@ import numba
 import numpy as np
 from tqdm import tqdm
 
-from pdcmap.completion.sources import CachedCompletion, CompletionSource
+from pdcmap.completion.sources import BeyondRangeSource, CachedCompletion, CompletionSource
 from pdcmap.data.frame import Frame, Sequence, frame_digest
 from pdcmap.data.imageio import DataWarning
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.compare import FREE_PROB_EVALUATED, prob_to_log_odds
 from pdcmap.evaluation.frame_fusion import (GROUND_TRUTH, check_frame_pose, describe_cube, fused_inputs,
-                                            integrate_fused, outside_map, raw_depth_problem)
+                                            integrate_fused, outside_map, range_floor_source, raw_depth_problem)
 from pdcmap.evaluation.fusion import (MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusionConfig, check_strategy,
                                       map_config_for_fusion)
 from pdcmap.evaluation.outputs import write_records_csv
@@ -173,6 +173,10 @@ class SequenceMapper:
         count for the calling thread (``NUMBA_NUM_THREADS``, the CPU count, unless
         ``numba.set_num_threads`` lowered it), at most the number of tracks. 1 =
         one map at a time, its kernels on every thread.
+    beyond_range : BeyondRangeSource, optional
+        The classifier of the fusion's range floor (``FusionConfig.range_floor``);
+        default: ``fusion.range_classifier`` loaded when a track is ``C`` or ``RC`` and
+        the floor is on.
     """
 
     def __init__(self, sequence: Sequence, tracks: Iterable[str], map_config: MapConfig, out_dir: str | Path,
@@ -181,7 +185,7 @@ class SequenceMapper:
                  progress: bool = True, on_step: StepHook | None = None,
                  map_factory: Callable[[], OccupancyMap] | None = None,
                  map_loader: Callable[[Path], OccupancyMap] | None = None, fingerprint: dict | None = None,
-                 threads: int | None = None):
+                 threads: int | None = None, beyond_range: BeyondRangeSource | None = None):
         self.sequence = sequence
         self.tracks = list(tracks)
         if not self.tracks:
@@ -203,6 +207,7 @@ class SequenceMapper:
             raise ConfigError(f"strategies {', '.join(needs)} need a completion: give a model "
                               "checkpoint, a baseline method or a `pdcmap complete` folder")
         self.completion = CachedCompletion(completion) if completion is not None else None
+        self.beyond_range = beyond_range if beyond_range is not None else range_floor_source(self.fusion, self.tracks)
         self.save_every = int(save_every)
         self.volume_every = int(volume_every)
         prob_to_log_odds(free_prob)  # raises ConfigError outside (0, 1)
@@ -410,7 +415,8 @@ class SequenceMapper:
                     sparse.note(i, frame, reason)
                 record_volume = self.volume_every > 0 and ((i + 1) % self.volume_every == 0 or i == n - 1)
                 # The completion source is not shared between threads: fuse first.
-                fused = {name: fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq)
+                fused = {name: fused_inputs(name, frame, i, self.sensor, self.completion, self.fusion, seq,
+                                            self.beyond_range)
                          for name in self.tracks}
                 jobs = [(maps[name], fused[name], T, intr, self.fusion) for name in self.tracks]
                 times = pool.map(jobs) if pool is not None else [_timed_integrate(*job) for job in jobs]

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from pdcmap.completion.sources import CachedCompletion, CompletionSource
 from pdcmap.data.frame import Sequence
 from pdcmap.errors import ConfigError
-from pdcmap.evaluation.frame_fusion import check_frame_pose, fused_inputs, integrate_fused
+from pdcmap.evaluation.frame_fusion import check_frame_pose, fused_inputs, integrate_fused, range_floor_source
 from pdcmap.evaluation.fusion import FusionConfig, check_strategy, map_config_for_fusion
 from pdcmap.mapping import MapConfig, OccupancyMap
 from pdcmap.mapping.cross_section import cross_section
@@ -121,6 +121,7 @@ def view_sequence(sequence: Sequence, map_config: MapConfig, strategy: str = "RC
     cache = CachedCompletion(completion) if completion is not None else None
     if cache is not None:
         cache.check(sequence)
+    beyond_range = range_floor_source(fusion, [strategy])
     n = len(sequence) if max_frames is None else min(len(sequence), int(max_frames))
     axis_index = {"x": 0, "y": 1, "z": 2}[section_axis]
     if section_value is None:
@@ -149,7 +150,7 @@ def view_sequence(sequence: Sequence, map_config: MapConfig, strategy: str = "RC
         for i in range(n):
             frame = sequence[i]
             T = check_frame_pose(sequence, i, frame)
-            fused = fused_inputs(strategy, frame, i, map_config.sensor, cache, fusion, sequence)
+            fused = fused_inputs(strategy, frame, i, map_config.sensor, cache, fusion, sequence, beyond_range)
             integrate_fused(occupancy_map, fused, T, frame.intrinsics, fusion)
             _set_frame(rec, i)
             rec.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))

@@ -191,8 +191,9 @@ def test_non_finite_steps_are_skipped_then_fatal(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("path", sorted(p for p in (Path(__file__).resolve().parents[2] / "pdcmap" / "configs").glob("*.yaml")
-                                        # train-residual's and train-bound's: test_residual.py, test_bound.py
-                                        if not p.name.startswith(("residual", "bound"))),
+                                        # train-residual's, train-bound's and train-range's: test_residual.py,
+                                        # test_bound.py, test_beyond_range.py
+                                        if not p.name.startswith(("residual", "bound", "beyond_range"))),
                          ids=lambda p: p.name)
 def test_bundled_training_configs_load(path):
     """Every configuration the project ships parses, and one that starts from a checkpoint
