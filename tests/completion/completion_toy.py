@@ -67,6 +67,64 @@ def tiny_model_config(**overrides):
     return ModelConfig(**values)
 
 
+def tiny_model_file(path, seed: int):
+    """A tiny model checkpoint with random weights (seeded), written to ``path``."""
+    from pdcmap.completion.checkpoint import make_checkpoint, save_checkpoint
+    from pdcmap.completion.networks import build_networks
+
+    cfg = tiny_model_config()
+    nets = build_networks(cfg)
+    for i, net in enumerate(nets.values()):
+        randomise(net, seed=seed + i)
+    return save_checkpoint(path, make_checkpoint("model", cfg, nets))
+
+
+def toy_layout(path, n: int = 6, seed: int = 3):
+    """:func:`toy_sequence` written as a pdcmap folder at ``path`` (what training reads)."""
+    from pdcmap.data.layout import write_layout
+
+    seq = toy_sequence(n, seed=seed)
+    write_layout(path, seq, seq.intrinsics, depth_scale=5000.0)
+    return path
+
+
+#: Settings under which a toy head measurably learns (20 steps, about 2 s).
+HEAD_LEARNS = dict(steps=20, lr=0.01, batch_size=4, crop=[48, 64], save_every=5)
+
+
+def head_training(model_path, layout, out, **overrides) -> dict:
+    """The settings of a tiny head training run (``pdcmap train-bound`` / ``train-range``
+    configurations) on the toy layout: 4 steps of 2 crops of 32x48 unless overridden."""
+    values = dict(checkpoint=str(model_path), train=[str(layout)], out=str(out), steps=4, batch_size=2,
+                  crop=[32, 48], max_samples=12, threads=1, workers=0, progress=False, save_every=2)
+    values.update(overrides)
+    return values
+
+
+def assert_same_weights(a, b):
+    """Two modules hold the same weights, bit for bit."""
+    import torch
+
+    for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(va, vb), k
+
+
+def interrupt_at_call(monkeypatch, owner, name: str, n: int = 13):
+    """Make ``owner.name`` raise KeyboardInterrupt on its ``n``-th call (a run killed
+    mid-training); returns a function that puts the real one back."""
+    real = getattr(owner, name)
+    calls = {"n": 0}
+
+    def dies(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == n:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(owner, name, dies)
+    return lambda: monkeypatch.setattr(owner, name, real)
+
+
 def randomise(module, seed: int = 0, scale: float = 0.3):
     """Give every parameter random values (the output convs start at zero otherwise)."""
     import torch

@@ -9,17 +9,16 @@ import numpy as np
 import pytest
 import torch
 
-from completion_toy import one_thread, randomise, tiny_model_config, toy_sequence  # noqa: F401
+from completion_toy import (HEAD_LEARNS, assert_same_weights, head_training, interrupt_at_call,  # noqa: F401
+                           one_thread, tiny_model_file, toy_layout, toy_sequence)
 from pdcmap.cli import main as cli_main
 from pdcmap.completion import beyond_range as br
 from pdcmap.completion import train_beyond_range as tr
-from pdcmap.completion.checkpoint import make_checkpoint, save_checkpoint
-from pdcmap.completion.networks import build_networks
+from pdcmap.completion.checkpoint import save_checkpoint
 from pdcmap.completion.pipeline import CompletionPipeline
 from pdcmap.completion.sources import beyond_range_source
 from pdcmap.data.frame import InMemorySequence
 from pdcmap.data.hide import HiddenSequence, HideMode
-from pdcmap.data.layout import write_layout
 from pdcmap.errors import CheckpointError
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -28,36 +27,21 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 RANGE = 3.0
 
 
-def _model(path, seed):
-    cfg = tiny_model_config()
-    nets = build_networks(cfg)
-    for i, net in enumerate(nets.values()):
-        randomise(net, seed=seed + i)
-    return save_checkpoint(path, make_checkpoint("model", cfg, nets))
-
-
 @pytest.fixture(scope="module")
 def model_path(tmp_path_factory):
-    return _model(tmp_path_factory.mktemp("m") / "m.pt", 40)
+    return tiny_model_file(tmp_path_factory.mktemp("m") / "m.pt", 40)
 
 
 @pytest.fixture(scope="module")
 def layout(tmp_path_factory):
-    seq = toy_sequence(6, seed=3)
-    path = tmp_path_factory.mktemp("toy") / "toy"
-    write_layout(path, seq, seq.intrinsics, depth_scale=5000.0)
-    return path
+    return toy_layout(tmp_path_factory.mktemp("toy") / "toy")
 
 
-LEARNS = dict(steps=20, lr=0.01, batch_size=4, crop=[48, 64], save_every=5)
+LEARNS = HEAD_LEARNS
 
 
 def _config(model_path, layout, out, **kw):
-    values = dict(checkpoint=str(model_path), train=[str(layout)], out=str(out), steps=4, batch_size=2,
-                  crop=[32, 48], max_samples=12, threads=1, workers=0, progress=False, save_every=2,
-                  sensor_range_m=RANGE)
-    values.update(kw)
-    return tr.BeyondRangeTrainConfig(**values)
+    return tr.BeyondRangeTrainConfig(**head_training(model_path, layout, out, **{"sensor_range_m": RANGE, **kw}))
 
 
 def test_labels_and_the_range_of_each_view():
@@ -96,42 +80,29 @@ def test_training_learns_the_label_and_resumes_exactly(model_path, layout, tmp_p
     again = tr.train_beyond_range(_config(model_path, layout, tmp_path / "b" / "r.pt", **LEARNS))
     pipe = CompletionPipeline.from_checkpoint(model_path, calibrated=False)
     head_a, meta = br.load_beyond_range(first, pipe.module.completion, model_path)
-    head_b, _ = br.load_beyond_range(again, pipe.module.completion, model_path)
-    for (k, va), vb in zip(head_a.state_dict().items(), head_b.state_dict().values()):
-        assert torch.equal(va, vb), k
+    assert_same_weights(head_a, br.load_beyond_range(again, pipe.module.completion, model_path)[0])
     history = torch.load(first.with_name(first.name + ".last.pt"), weights_only=True)["history"]
     assert len(history) == 20 and history[0][0] == pytest.approx(np.log(2), abs=1e-4)
     assert np.median([h[0] for h in history[-10:]]) < 0.8 * np.log(2)
     trained = meta["trained"]
     assert trained["steps"] == 20 and 0 < trained["beyond_share_last_100"] < 1 and trained["accuracy_last_100"] > 0.5
 
-    calls = {"n": 0}
-    real = tr.F.binary_cross_entropy_with_logits
-
-    def dies_at_step_13(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == 13:
-            raise KeyboardInterrupt
-        return real(*args, **kwargs)
-
     out = tmp_path / "c" / "r.pt"
-    monkeypatch.setattr(tr.F, "binary_cross_entropy_with_logits", dies_at_step_13)
+    restore = interrupt_at_call(monkeypatch, tr.F, "binary_cross_entropy_with_logits")
     with pytest.raises(KeyboardInterrupt):
         tr.train_beyond_range(_config(model_path, layout, out, **LEARNS))
-    monkeypatch.setattr(tr.F, "binary_cross_entropy_with_logits", real)
+    restore()
     assert not out.exists()
     with pytest.raises(CheckpointError, match="other settings"):
         tr.train_beyond_range(_config(model_path, layout, out, **{**LEARNS, "sensor_range_m": 2.0}), resume=True)
     resumed = tr.train_beyond_range(_config(model_path, layout, out, **LEARNS), resume=True)
-    head_c, _ = br.load_beyond_range(resumed, pipe.module.completion, model_path)
-    for (k, va), vc in zip(head_a.state_dict().items(), head_c.state_dict().values()):
-        assert torch.equal(va, vc), k
+    assert_same_weights(head_a, br.load_beyond_range(resumed, pipe.module.completion, model_path)[0])
 
 
 def test_classifier_files_are_checked(model_path, layout, tmp_path):
     trained = tr.train_beyond_range(_config(model_path, layout, tmp_path / "r.pt", steps=2))
     pipe = CompletionPipeline.from_checkpoint(model_path, calibrated=False)
-    other = _model(tmp_path / "other.pt", 77)
+    other = tiny_model_file(tmp_path / "other.pt", 77)
     with pytest.raises(CheckpointError, match="another checkpoint"):
         br.load_beyond_range(trained, pipe.module.completion, other)
     with pytest.raises(CheckpointError, match="another checkpoint"):

@@ -10,50 +10,34 @@ import numpy as np
 import pytest
 import torch
 
-from completion_toy import one_thread, randomise, tiny_model_config, toy_sequence  # noqa: F401
+from completion_toy import (HEAD_LEARNS, assert_same_weights, head_training, interrupt_at_call,  # noqa: F401
+                           one_thread, tiny_model_file, toy_layout, toy_sequence)
 from pdcmap.cli import main as cli_main
 from pdcmap.completion import bound as bd
 from pdcmap.completion import train_bound as tb
-from pdcmap.completion.checkpoint import make_checkpoint, save_checkpoint
+from pdcmap.completion.checkpoint import save_checkpoint
 from pdcmap.completion.completed_io import read_completion
-from pdcmap.completion.networks import build_networks
 from pdcmap.completion.pipeline import CompletionPipeline
-from pdcmap.data.layout import write_layout
 from pdcmap.errors import CheckpointError, ConfigError
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
-def _model(path, seed):
-    cfg = tiny_model_config()
-    nets = build_networks(cfg)
-    for i, net in enumerate(nets.values()):
-        randomise(net, seed=seed + i)
-    return save_checkpoint(path, make_checkpoint("model", cfg, nets))
-
-
 @pytest.fixture(scope="module")
 def model_path(tmp_path_factory):
-    return _model(tmp_path_factory.mktemp("m") / "m.pt", 30)
+    return tiny_model_file(tmp_path_factory.mktemp("m") / "m.pt", 30)
 
 
 @pytest.fixture(scope="module")
 def layout(tmp_path_factory):
-    seq = toy_sequence(6, seed=3)
-    path = tmp_path_factory.mktemp("toy") / "toy"
-    write_layout(path, seq, seq.intrinsics, depth_scale=5000.0)
-    return path
+    return toy_layout(tmp_path_factory.mktemp("toy") / "toy")
 
 
-#: Settings under which the toy head measurably learns (20 steps, about 2 s).
-LEARNS = dict(steps=20, lr=0.01, batch_size=4, crop=[48, 64], save_every=5)
+LEARNS = HEAD_LEARNS
 
 
 def _config(model_path, layout, out, **kw):
-    values = dict(checkpoint=str(model_path), train=[str(layout)], out=str(out), steps=4, batch_size=2,
-                  crop=[32, 48], max_samples=12, threads=1, workers=0, progress=False, save_every=2)
-    values.update(kw)
-    return tb.BoundTrainConfig(**values)
+    return tb.BoundTrainConfig(**head_training(model_path, layout, out, **kw))
 
 
 def _mean_pinball(pipe, head):
@@ -117,9 +101,7 @@ def test_training_moves_the_bound_towards_its_level_and_resumes_exactly(model_pa
     again = tb.train_lower_bound(_config(model_path, layout, tmp_path / "b" / "b.pt", **LEARNS))
     pipe = CompletionPipeline.from_checkpoint(model_path, calibrated=False)
     head_a, meta = bd.load_bound(first, pipe.module.completion, model_path)
-    head_b, _ = bd.load_bound(again, pipe.module.completion, model_path)
-    for (k, va), vb in zip(head_a.state_dict().items(), head_b.state_dict().values()):
-        assert torch.equal(va, vb), k
+    assert_same_weights(head_a, bd.load_bound(again, pipe.module.completion, model_path)[0])
     history = torch.load(first.with_name(first.name + ".last.pt"), weights_only=True)["history"]
     assert len(history) == 20
     fresh = bd.LowerBoundHead(pipe.module.completion)
@@ -127,33 +109,22 @@ def test_training_moves_the_bound_towards_its_level_and_resumes_exactly(model_pa
     assert meta["trained"]["steps"] == 20 and set(meta["trained"]["share_above_bound_last_100"]) == {
         "0.05", "0.1", "0.2"}
 
-    calls = {"n": 0}
-    real = tb.pinball_loss
-
-    def dies_at_step_13(*args):
-        calls["n"] += 1
-        if calls["n"] == 13:
-            raise KeyboardInterrupt
-        return real(*args)
-
     out = tmp_path / "c" / "b.pt"
-    monkeypatch.setattr(tb, "pinball_loss", dies_at_step_13)
+    restore = interrupt_at_call(monkeypatch, tb, "pinball_loss")
     with pytest.raises(KeyboardInterrupt):
         tb.train_lower_bound(_config(model_path, layout, out, **LEARNS))
-    monkeypatch.setattr(tb, "pinball_loss", real)
+    restore()
     assert not out.exists()
     with pytest.raises(CheckpointError, match="other settings"):
         tb.train_lower_bound(_config(model_path, layout, out, **{**LEARNS, "steps": 21}), resume=True)
     resumed = tb.train_lower_bound(_config(model_path, layout, out, **{**LEARNS, "progress": True}), resume=True)
-    head_c, _ = bd.load_bound(resumed, pipe.module.completion, model_path)
-    for (k, va), vc in zip(head_a.state_dict().items(), head_c.state_dict().values()):
-        assert torch.equal(va, vc), k
+    assert_same_weights(head_a, bd.load_bound(resumed, pipe.module.completion, model_path)[0])
 
 
 def test_head_files_are_checked(model_path, layout, tmp_path):
     trained = tb.train_lower_bound(_config(model_path, layout, tmp_path / "h.pt", steps=2))
     pipe = CompletionPipeline.from_checkpoint(model_path, calibrated=False)
-    other = _model(tmp_path / "other.pt", 77)
+    other = tiny_model_file(tmp_path / "other.pt", 77)
     with pytest.raises(CheckpointError, match="another checkpoint"):
         bd.load_bound(trained, pipe.module.completion, other)
     with pytest.raises(CheckpointError, match="another checkpoint"):
