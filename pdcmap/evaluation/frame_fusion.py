@@ -3,8 +3,10 @@
 :func:`fused_inputs` turns a frame (and its completion) into the ``integrate`` inputs of
 one *track* -- a fusion strategy of :mod:`pdcmap.evaluation.fusion`, or
 :data:`GROUND_TRUTH` for the reference map built from ground-truth depth;
-:func:`integrate_fused` integrates them, first stopping free-space-only rays at the
-surfaces the map already holds; :func:`check_frame_pose` validates the frame's pose and
+:func:`integrate_fused` integrates them, first carving the range floor where the sensor
+has seen the near range empty (:func:`near_range_seen_free`) and stopping free-space-only
+rays at the surfaces the map already holds; :func:`range_floor_source` loads the
+classifier the floor needs; :func:`check_frame_pose` validates the frame's pose and
 :func:`outside_map` tells whether the frame's measurements miss the map cube and
 :func:`raw_depth_problem` whether it has too little raw depth for its completion to be
 trusted.
