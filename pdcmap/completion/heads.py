@@ -56,6 +56,13 @@ def network_outputs(module: nn.Module, head: nn.Module, rgb: torch.Tensor, depth
     return depth.float().clamp_min(0.0), sigma.float(), head(features, guide)
 
 
+def head_output(module: nn.Module, head: nn.Module, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """``head``'s output ``(B, C, H, W)`` alone at model resolution: the auxiliary networks
+    and the completion encoder run, the depth and sigma decoders do not."""
+    features, guide, _ = module.completion.encode(module.completion_inputs(rgb, depth))
+    return head(features, guide)
+
+
 def save_head(path: str | Path, fmt: str, version: int, head: nn.Module, checkpoint: str | Path,
               fields: dict[str, Any] | None = None, metadata: dict | None = None) -> Path:
     """Write a head (weights, ``fields``, the SHA-256 of its checkpoint) atomically."""

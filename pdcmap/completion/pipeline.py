@@ -31,7 +31,7 @@ from pdcmap.completion.bound import LowerBoundHead, load_bound, lower_bounds
 from pdcmap.completion.calibration import Calibration, hole_features
 from pdcmap.completion.checkpoint import check_architecture, load_checkpoint, load_network
 from pdcmap.completion.config import ModelConfig
-from pdcmap.completion.heads import network_outputs
+from pdcmap.completion.heads import head_output, network_outputs
 from pdcmap.completion.inputs import (
     aux_input,
     boundary_probabilities,
@@ -424,20 +424,23 @@ class CompletionPipeline:
         if self.range_head is None:
             raise ValueError("this pipeline has no beyond-range classifier; load one with "
                              "attach_beyond_range (`pdcmap train-range` trains one)")
-        return [outputs[2][0] for outputs in self._network_batch(rgbs, depths, batch_size, self.range_head)]
+        # The classifier reads the encoder only: the depth and sigma decoders are not run.
+        return [outputs[0][0] for outputs in self._network_batch(rgbs, depths, batch_size, self.range_head,
+                                                                 head_only=True)]
 
     def _network_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
-                       batch_size: int | None = None, head: torch.nn.Module | None = None
-                       ) -> list[tuple[np.ndarray, ...]]:
+                       batch_size: int | None = None, head: torch.nn.Module | None = None,
+                       head_only: bool = False) -> list[tuple[np.ndarray, ...]]:
         """The networks' own ``[(depth, sigma), ...]`` at the input resolution; with a
         ``head`` on the completion encoder (a lower-bound head) also its output
-        ``(channels, H, W)``."""
+        ``(channels, H, W)``; with ``head_only`` that output alone, ``[(output,), ...]``
+        (the decoders are not run)."""
         if len(rgbs) != len(depths):
             raise ValueError(f"{len(rgbs)} colour images but {len(depths)} depth images")
         for i, (rgb, depth) in enumerate(zip(rgbs, depths)):
             _check_pair(rgb, depth, i if len(depths) > 1 else None)
         bs = batch_size or self.batch_size
-        out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(depths)
+        out: list[tuple[np.ndarray, ...] | None] = [None] * len(depths)
         by_shape: dict[tuple[int, int], list[int]] = {}
         for i, d in enumerate(depths):
             by_shape.setdefault(np.shape(d), []).append(i)
@@ -449,24 +452,27 @@ class CompletionPipeline:
                 depth = depth_to_tensor(np.stack([np.asarray(depths[i], np.float32) for i in chunk]))
                 rgb = pad_to(resize_rgb(rgb, scaled), padded)
                 depth = pad_to(resize_nearest(depth, scaled), padded)
-                if head is not None:
-                    d, s, b = self._run_with_head(rgb, depth, head)
-                    b = resize_back(b[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+                if head is None:
+                    outputs = self.run_tensors(rgb, depth)
                 else:
-                    d, s = self.run_tensors(rgb, depth)
-                d = resize_back(d[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
-                s = resize_back(s[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+                    outputs = self._run_with_head(rgb, depth, head, head_only)
+                outputs = [resize_back(t[..., :scaled[0], :scaled[1]].float().cpu(), (h, w), self.upsample)
+                           for t in outputs]
+                images = 0 if head_only else 2  # depth and sigma come as (B, 1, H, W), a head's as (B, C, H, W)
                 for j, i in enumerate(chunk):
-                    item = (d[j, 0].numpy().astype(np.float32), s[j, 0].numpy().astype(np.float32))
-                    out[i] = item + (b[j].numpy().astype(np.float32),) if head is not None else item
+                    out[i] = tuple(t[j, 0].numpy().astype(np.float32) if k < images else t[j].numpy().astype(np.float32)
+                                   for k, t in enumerate(outputs))
         return out  # type: ignore[return-value]
 
     @torch.inference_mode()
-    def _run_with_head(self, rgb: torch.Tensor, depth: torch.Tensor, head: torch.nn.Module
-                       ) -> tuple[torch.Tensor, ...]:
-        """Depth, sigma and ``head``'s output on model-resolution tensors (one network pass)."""
+    def _run_with_head(self, rgb: torch.Tensor, depth: torch.Tensor, head: torch.nn.Module,
+                       head_only: bool = False) -> tuple[torch.Tensor, ...]:
+        """Depth, sigma and ``head``'s output on model-resolution tensors (one network
+        pass), or with ``head_only`` the head's output alone (the decoders skipped)."""
         rgb, depth = self._on_device(rgb, depth)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            if head_only:
+                return (head_output(self.module, head, rgb, depth),)
             return network_outputs(self.module, head, rgb, depth)
 
     def __repr__(self) -> str:
