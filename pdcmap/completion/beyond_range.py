@@ -32,12 +32,11 @@ import torch
 import torch.nn as nn
 
 from pdcmap.completion.heads import load_weights, read_head, save_head, sigma_decoder_copy
+from pdcmap.completion.model_files import DEFAULT_BEYOND_RANGE, beyond_range_file  # noqa: F401 (re-exported)
 from pdcmap.completion.networks import CompletionNet
 
 FORMAT = "pdcmap-beyond-range"
 VERSION = 1
-#: The shipped model's classifier.
-DEFAULT_BEYOND_RANGE = Path(__file__).resolve().parent.parent / "models" / "default.range.pt"
 
 
 class BeyondRangeHead(nn.Module):
@@ -60,11 +59,6 @@ def beyond_range_labels(depth_gt: torch.Tensor, range_m: torch.Tensor | float) -
     """1 where the true depth (m) lies beyond ``range_m`` (m; broadcasts, e.g. one range
     per sample ``(B, 1, 1, 1)``), else 0 (float)."""
     return (depth_gt > range_m).float()
-
-
-def beyond_range_file(path: str | Path) -> Path:
-    """The classifier file a name stands for: ``"default"`` is :data:`DEFAULT_BEYOND_RANGE`."""
-    return DEFAULT_BEYOND_RANGE if str(path).strip().lower() == "default" else Path(path)
 
 
 def save_beyond_range(path: str | Path, head: BeyondRangeHead, checkpoint: str | Path,
