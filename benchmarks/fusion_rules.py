@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     seconds = {key: [] for key in rules}
     # One classifier (the default one, as parse_rule's rules have) serves every rule with the floor.
     floored = [fusion for fusion in rules.values() if fusion.range_floor_enabled]
-    beyond_range = range_floor_source(floored[0], ["RC"]) if floored else None
+    beyond_range = range_floor_source(floored[0], ["RC"], completion) if floored else None
     t0 = time.perf_counter()
     for i in tqdm(range(len(seq)), desc="frames"):
         f = seq[i]

@@ -105,12 +105,14 @@ def test_modules_import_one_another_without_circles():
 def test_mapping_and_evaluation_do_not_load_torch():
     """The mapping commands (evaluate, map, discover) read completions from folders or run
     classical methods: importing them must not load torch (0.2 GB of resident memory at
-    the evaluation's peak); only building a network does."""
+    the evaluation's peak), nor must checking a folder's beyond-range probabilities
+    against the classifier; only building a network does."""
     import subprocess
     import sys
 
     code = ("import sys; import pdcmap.evaluation.protocol, pdcmap.evaluation.runner, pdcmap.completion.sources; "
             "from pdcmap.completion.methods import load_method; load_method('geometry'); load_method('nearest'); "
+            "pdcmap.completion.sources.beyond_range_record('default'); "
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

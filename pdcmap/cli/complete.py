@@ -44,6 +44,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="the learned lower-bound head that --lower-bound uses (`pdcmap train-bound`); "
                         "'default': the shipped model's (pdcmap/models/default.bound.pt, opt-in: see the model "
                         "card); network method only")
+    p.add_argument("--range-classifier", default="default", metavar="PT",
+                   help="also write beyond_range/: the probability of the beyond-range classifier (`pdcmap "
+                        "train-range`; default: the shipped model's) that each pixel's surface lies beyond the "
+                        "sensor's range, which the mapping commands' range floor then reads instead of running "
+                        "the network again")
+    p.add_argument("--no-range-floor", dest="range_floor", action="store_false",
+                   help="do not write beyond_range/ (maps with the range floor then run the classifier)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier completion in DIR")
     p.add_argument("--no-copy", action="store_true",
                    help="do not copy the source frames into DIR (it then refers to SEQ by path)")
@@ -60,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from pdcmap.completion.calibration import check_checkpoint, file_sha256, load_calibration
     from pdcmap.completion.completed_io import complete_sequence
     from pdcmap.completion.pipeline import DEFAULT_CALIBRATION, DEFAULT_MODEL, CompletionPipeline
-    from pdcmap.completion.sources import completion_method
+    from pdcmap.completion.sources import completion_beyond_range, completion_method
     from pdcmap.data.open import open_sequence
 
     given = None
@@ -85,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--lower-bound needs a lower-bound head (--bound FILE, `pdcmap train-bound`) or a "
                           "calibration: a calibrated checkpoint or --calibration FILE (`pdcmap calibrate`)"
                           + (", not --uncalibrated" if args.uncalibrated else ""))
+    beyond_range = (completion_beyond_range(source.completer, args.range_classifier, args.checkpoint)
+                    if args.range_floor else None)
     sequence = open_sequence(args.sequence, kind=args.kind)
     info = {"method": source.method, "checkpoint": source.checkpoint}
     if calibration is not None:
@@ -94,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     summary = complete_sequence(
         sequence, source.completer, args.out, info=info,
         batch_size=args.batch_size, overwrite=args.overwrite, copy_source=not args.no_copy,
-        progress=not args.no_progress, lower_bound_q=args.lower_bound,
+        progress=not args.no_progress, lower_bound_q=args.lower_bound, beyond_range=beyond_range,
     )
     per_frame = (f", {1000 * summary.seconds_per_frame:.0f} ms per frame"
                  if summary.n_computed else "")
@@ -110,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
         sigma = f", calibrated sigma{bound}"
     else:
         sigma = f", learned lower bound at q = {args.lower_bound:g}" if args.bound else ""
+    if beyond_range is not None:
+        sigma += " and the beyond-range probability"
     print(f"completed {summary.n_frames} frames with {source.method}{sigma}{resumed} into {summary.out_dir}"
           f" in {summary.seconds:.1f} s{per_frame}")
     return 0

@@ -13,6 +13,12 @@ timestamp, written ``%.6f``):
   ``lower_bound/<ts>.png`` (uint16 at the same scale: the depth below which the true
   depth lies with probability ``Q``, 0 where the completed depth is 0) and
   ``lower_bound.txt``; ``completion.yaml`` then names ``lower_bound_q``;
+- with the beyond-range classifier (``pdcmap complete`` writes it unless
+  ``--no-range-floor``): ``beyond_range/<ts>.png`` (uint16 = probability * 65535 that
+  the pixel's surface lies beyond the sensor's range, :mod:`pdcmap.completion.beyond_range`)
+  and ``beyond_range.txt``; ``completion.yaml`` then names the classifier file and its
+  SHA-256 (``beyond_range``), so that the fusion's range floor reads the probability
+  here instead of running the network again at map time;
 - ``completion.yaml``: format, version, method, checkpoint, source, depth scale,
   camera, frame count and a fingerprint of the source's timestamps, and whether the
   run finished;
@@ -20,7 +26,8 @@ timestamp, written ``%.6f``):
   SHA-256 of the source frame's colour and depth (what the completion is computed
   from), of the rest of the source frame (pose, timestamp, ground truth: what the copy
   holds), and of the two PNG files as written (see :class:`SourceDigests`), plus that
-  of the lower-bound PNG where there is one;
+  of the lower-bound PNG and of the beyond-range PNG where there are (``-`` for no
+  lower bound before a beyond-range digest);
 - unless written with ``copy_source=False``: the source frames themselves in the pdcmap
   layout (``rgb.txt``, ``depth.txt``, ``groundtruth.txt``, ``intrinsics.txt``, ground
   truth if any, ``scene.ply`` / ``meta.yaml`` if the source has them), so that
@@ -36,7 +43,8 @@ image). A finished copy of the source is kept only if no source frame changed. T
 index files and ``complete: true`` are written last, so an interrupted folder is never
 mistaken for a finished one. :func:`read_completion`
 returns a :class:`CompletionSequence` whose frames carry ``extras['depth_completed']``
-and ``extras['sigma']`` (and ``extras['lower_bound']`` where written); a folder that is unfinished, has fewer frames than its source,
+and ``extras['sigma']`` (and ``extras['lower_bound']``, ``extras['beyond_range']``
+where written); a folder that is unfinished, has fewer frames than its source,
 images of another resolution, or does not match the sequence it is used with (other
 timestamps, or a frame whose colour or depth differ from the recorded ones) is a
 :class:`~pdcmap.errors.DataError` that says so.
@@ -74,14 +82,19 @@ META_FILE = "completion.yaml"
 DEPTH_DIR = "depth_completed"
 SIGMA_DIR = "sigma"
 LOWER_DIR = "lower_bound"
+BEYOND_DIR = "beyond_range"
 DEPTH_INDEX = "depth_completed.txt"
 SIGMA_INDEX = "sigma.txt"
 LOWER_INDEX = "lower_bound.txt"
+BEYOND_INDEX = "beyond_range.txt"
+#: uint16 code of probability 1 in the beyond-range PNGs.
+PROBABILITY_SCALE = 65535.0
 RECORDS_FILE = "frames.sha256"
 TUM_DEPTH_SCALE = 5000.0
 _RECORDS_HEADER = ("# pdcmap completion records: SHA-256 of each frame's source and of its written images\n"
                    "# timestamp inputs(rgb,depth) others(pose,timestamp,ground truth) depth_png sigma_png "
-                   "[lower_bound_png]\n")
+                   "[lower_bound_png|-] [beyond_range_png]\n")
+_NO_DIGEST = "-"
 # Files of the copied source layout (pdcmap.data.layout) a completion folder may hold.
 _LAYOUT_ENTRIES = ("rgb.txt", "depth.txt", "depth_gt.txt", "groundtruth.txt", "intrinsics.txt", "scene.ply",
                    "meta.yaml", "rgb", "depth", "depth_gt", "normals_gt", "boundary_gt", "material", "hole_cause")
@@ -114,6 +127,17 @@ def decode_sigma(raw: np.ndarray, scale: float) -> np.ndarray:
     sigma = raw.astype(np.float32) / np.float32(scale)
     sigma[raw == 0] = np.inf
     return sigma
+
+
+def encode_probability(p: np.ndarray) -> np.ndarray:
+    """Quantise a probability image to uint16 (0..65535; NaN as 0)."""
+    p = np.nan_to_num(np.asarray(p, dtype=np.float64), nan=0.0)
+    return np.rint(np.clip(p, 0.0, 1.0) * PROBABILITY_SCALE).astype(np.uint16)
+
+
+def decode_probability(raw: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`encode_probability`: float32 in [0, 1]."""
+    return (np.asarray(raw).astype(np.float64) / PROBABILITY_SCALE).astype(np.float32)
 
 
 def stamps_of(sequence: Sequence) -> list[str]:
@@ -173,6 +197,7 @@ NOT_WRITTEN = "not written yet"
 NO_RECORD = "no record of its source"
 SOURCE_CHANGED = "source changed"
 OUTPUT_DAMAGED = "output damaged"
+NO_PROBABILITY = "no beyond-range probability"
 
 
 @dataclass(frozen=True)
@@ -212,10 +237,15 @@ class _Record:
     depth_sha256: str
     sigma_sha256: str
     lower_sha256: str | None = None
+    beyond_sha256: str | None = None
 
     def line(self, stamp: str) -> str:
-        lower = f" {self.lower_sha256}" if self.lower_sha256 else ""
-        return f"{stamp} {self.source.inputs} {self.source.others} {self.depth_sha256} {self.sigma_sha256}{lower}\n"
+        extra = ""
+        if self.lower_sha256 or self.beyond_sha256:
+            extra = f" {self.lower_sha256 or _NO_DIGEST}"
+        if self.beyond_sha256:
+            extra += f" {self.beyond_sha256}"
+        return f"{stamp} {self.source.inputs} {self.source.others} {self.depth_sha256} {self.sigma_sha256}{extra}\n"
 
 
 def _file_sha256(path: Path) -> str | None:
@@ -227,7 +257,7 @@ def _file_sha256(path: Path) -> str | None:
 
 def _read_records(path: Path) -> dict[str, _Record]:
     """The records of ``frames.sha256`` by timestamp (a later line wins; a line that is
-    not five or six fields, as a kill mid-append leaves, is ignored: its frame is redone)."""
+    not five to seven fields, as a kill mid-append leaves, is ignored: its frame is redone)."""
     records: dict[str, _Record] = {}
     try:
         text = path.read_text(encoding="ascii", errors="replace")
@@ -237,10 +267,12 @@ def _read_records(path: Path) -> dict[str, _Record]:
         raise DataError(path, f"cannot read the completion records ({exc.strerror or exc})") from None
     for line in text.splitlines():
         fields = line.split()
-        if line.startswith("#") or len(fields) not in (5, 6) or not all(len(f) == 64 for f in fields[1:]):
+        if (line.startswith("#") or len(fields) not in (5, 6, 7) or not all(len(f) == 64 for f in fields[1:5])
+                or not all(len(f) == 64 or f == _NO_DIGEST for f in fields[5:])):
             continue
         stamp, inputs, others, depth, sigma = fields[:5]
-        records[stamp] = _Record(SourceDigests(inputs, others), depth, sigma, fields[5] if len(fields) == 6 else None)
+        lower, beyond = (None if f == _NO_DIGEST else f for f in (fields[5:] + [_NO_DIGEST] * 2)[:2])
+        records[stamp] = _Record(SourceDigests(inputs, others), depth, sigma, lower, beyond)
     return records
 
 
@@ -271,14 +303,19 @@ class CompletionWriter:
     lower_bound_q : float, optional
         Also write a lower-bound image per frame (:meth:`write`'s ``lower``) at this
         level.
+    beyond_range : dict, optional
+        Also write a beyond-range probability image per frame (:meth:`write`'s
+        ``beyond``) of this classifier (``{"classifier": name, "sha256": digest}``,
+        stored as ``completion.yaml``'s ``beyond_range``).
     """
 
-    _MATCH_KEYS = ("method", "checkpoint", "calibration", "lower_bound_head", "lower_bound_q", "source",
-                   "depth_scale", "width", "height", "n_frames", "stamps_sha1")
+    _MATCH_KEYS = ("method", "checkpoint", "calibration", "lower_bound_head", "lower_bound_q", "beyond_range",
+                   "source", "depth_scale", "width", "height", "n_frames", "stamps_sha1")
 
     def __init__(self, out_dir: str | Path, stamps: list[str], intrinsics: Intrinsics,
                  depth_scale: float = TUM_DEPTH_SCALE, info: dict[str, Any] | None = None,
-                 overwrite: bool = False, lower_bound_q: float | None = None):
+                 overwrite: bool = False, lower_bound_q: float | None = None,
+                 beyond_range: dict[str, str] | None = None):
         self.out_dir = Path(out_dir)
         self.stamps = list(stamps)
         if len(set(self.stamps)) != len(self.stamps):
@@ -308,6 +345,9 @@ class CompletionWriter:
         self.lower_bound_q = None if lower_bound_q is None else float(lower_bound_q)
         if self.lower_bound_q is not None:
             self.meta["lower_bound_q"] = self.lower_bound_q
+        self.beyond_range = dict(beyond_range) if beyond_range is not None else None
+        if self.beyond_range is not None:
+            self.meta["beyond_range"] = self.beyond_range
         #: The description found in ``out_dir`` when resuming (None for a fresh folder).
         self.previous: dict[str, Any] | None = None
         self._prepare(overwrite)
@@ -315,6 +355,8 @@ class CompletionWriter:
         (self.out_dir / SIGMA_DIR).mkdir(parents=True, exist_ok=True)
         if self.lower_bound_q is not None:
             (self.out_dir / LOWER_DIR).mkdir(parents=True, exist_ok=True)
+        if self.beyond_range is not None:
+            (self.out_dir / BEYOND_DIR).mkdir(parents=True, exist_ok=True)
         _write_meta(self.out_dir, self.meta)
         self._records_path = self.out_dir / RECORDS_FILE
         self._records = _read_records(self._records_path) if self.previous is not None else {}
@@ -338,20 +380,29 @@ class CompletionWriter:
             self._clear()
             return
         self.previous = old
-        different = [k for k in self._MATCH_KEYS if old.get(k) != self.meta.get(k)]
+        # A folder may gain the beyond-range probabilities (its frames are then computed
+        # again) or lose them; another classifier's are refused like any other change.
+        adds_or_drops = {"beyond_range"} if old.get("beyond_range") is None or self.meta.get("beyond_range") is None \
+            else set()
+        different = [k for k in self._MATCH_KEYS if old.get(k) != self.meta.get(k) and k not in adds_or_drops]
         if different:
             shown = ", ".join(f"{k}: {old.get(k)!r} -> {self.meta.get(k)!r}" for k in different[:3])
             raise DataError(out, f"holds a completion made differently ({shown}); use --overwrite "
                                  "(overwrite=True) to replace it, or choose another output folder")
+        if self.meta.get("beyond_range") is None and old.get("beyond_range") is not None:
+            if (out / BEYOND_DIR).is_dir() and not (out / BEYOND_DIR).is_symlink():
+                shutil.rmtree(out / BEYOND_DIR)
+            (out / BEYOND_INDEX).unlink(missing_ok=True)
 
     def _clear(self) -> None:
         # Only called on a folder holding our completion.yaml: everything of the
         # completion and of its source copy goes, other files stay.
         out = self.out_dir
-        for name in (DEPTH_DIR, SIGMA_DIR, LOWER_DIR, *_LAYOUT_ENTRIES):
+        for name in (DEPTH_DIR, SIGMA_DIR, LOWER_DIR, BEYOND_DIR, *_LAYOUT_ENTRIES):
             if (out / name).is_dir() and not (out / name).is_symlink():
                 shutil.rmtree(out / name)
-        for name in (DEPTH_INDEX, SIGMA_INDEX, LOWER_INDEX, RECORDS_FILE, META_FILE, *_LAYOUT_ENTRIES):
+        for name in (DEPTH_INDEX, SIGMA_INDEX, LOWER_INDEX, BEYOND_INDEX, RECORDS_FILE, META_FILE,
+                     *_LAYOUT_ENTRIES):
             if (out / name).is_file() or (out / name).is_symlink():
                 (out / name).unlink()
 
@@ -361,6 +412,9 @@ class CompletionWriter:
 
     def _lower_path(self, index: int) -> Path:
         return self.out_dir / LOWER_DIR / f"{self.stamps[index]}.png"
+
+    def _beyond_path(self, index: int) -> Path:
+        return self.out_dir / BEYOND_DIR / f"{self.stamps[index]}.png"
 
     def _start_records(self) -> None:
         # Appends go after a complete line: a line torn by a kill must not swallow the next.
@@ -380,7 +434,9 @@ class CompletionWriter:
         an earlier one; :meth:`redo_reason` checks that they are still right)."""
         depth_path, sigma_path = self._paths(index)
         lower_ok = self.lower_bound_q is None or self._lower_path(index).is_file()
-        return self.stamps[index] in self._records and depth_path.is_file() and sigma_path.is_file() and lower_ok
+        beyond_ok = self.beyond_range is None or self._beyond_path(index).is_file()
+        return (self.stamps[index] in self._records and depth_path.is_file() and sigma_path.is_file() and lower_ok
+                and beyond_ok)
 
     def n_done(self) -> int:
         """Number of frames written so far."""
@@ -409,8 +465,10 @@ class CompletionWriter:
         str or None
             :data:`NOT_WRITTEN`, :data:`NO_RECORD` (images of an interrupted write or of
             an older pdcmap), :data:`SOURCE_CHANGED` (the frame's colour or depth differ
-            from the recorded ones) or :data:`OUTPUT_DAMAGED` (an image is missing or
-            not the recorded bytes: truncated, damaged); None when everything matches.
+            from the recorded ones), :data:`OUTPUT_DAMAGED` (an image is missing or
+            not the recorded bytes: truncated, damaged) or :data:`NO_PROBABILITY` (the
+            writer adds beyond-range probabilities to a folder written without them);
+            None when everything matches.
         """
         depth_path, sigma_path = self._paths(index)
         record = self._records.get(self.stamps[index])
@@ -423,6 +481,11 @@ class CompletionWriter:
         if self.lower_bound_q is not None and (record.lower_sha256 is None
                                                or _file_sha256(self._lower_path(index)) != record.lower_sha256):
             return OUTPUT_DAMAGED
+        if self.beyond_range is not None:
+            if record.beyond_sha256 is None:
+                return NO_PROBABILITY  # a folder written without them
+            if _file_sha256(self._beyond_path(index)) != record.beyond_sha256:
+                return OUTPUT_DAMAGED
         return None
 
     def keep(self, index: int, source: SourceDigests) -> None:
@@ -430,12 +493,14 @@ class CompletionWriter:
         ``source`` as its source (its pose or ground truth may have changed)."""
         stamp = self.stamps[index]
         old = self._records[stamp]
-        self._records[stamp] = _Record(source, old.depth_sha256, old.sigma_sha256, old.lower_sha256)
+        self._records[stamp] = _Record(source, old.depth_sha256, old.sigma_sha256, old.lower_sha256,
+                                       old.beyond_sha256)
 
     def write(self, index: int, depth: np.ndarray, sigma: np.ndarray, source: SourceDigests,
-              lower: np.ndarray | None = None) -> None:
-        """Write frame ``index``'s completed depth and sigma (metres), and its lower
-        bound (metres; required when the writer has ``lower_bound_q``), each
+              lower: np.ndarray | None = None, beyond: np.ndarray | None = None) -> None:
+        """Write frame ``index``'s completed depth and sigma (metres), its lower
+        bound (metres; required when the writer has ``lower_bound_q``) and its
+        beyond-range probability (required when the writer has ``beyond_range``), each
         atomically, then record them with ``source``, the digests of the frame they
         come from."""
         depth = np.asarray(depth, dtype=np.float32)
@@ -446,6 +511,11 @@ class CompletionWriter:
             raise ValueError(f"frame {index}: a lower bound is " + ("missing" if lower is None else "not expected"))
         if lower is not None and np.shape(lower) != self.shape:
             raise ValueError(f"frame {index}: lower bound {np.shape(lower)}, the camera is {self.shape}")
+        if (beyond is None) != (self.beyond_range is None):
+            raise ValueError(f"frame {index}: a beyond-range probability is "
+                             + ("missing" if beyond is None else "not expected"))
+        if beyond is not None and np.shape(beyond) != self.shape:
+            raise ValueError(f"frame {index}: beyond-range probability {np.shape(beyond)}, the camera is {self.shape}")
         depth_path, sigma_path = self._paths(index)
         # The stored depth decides where sigma is meaningful (out-of-range depth -> 0).
         stored = np.where(np.isfinite(depth) & (depth > 0) & (depth * self.depth_scale < SATURATED_DEPTH - 0.5),
@@ -458,7 +528,12 @@ class CompletionWriter:
             lb = np.where(stored > 0, np.maximum(np.nan_to_num(np.asarray(lower, np.float32), nan=0.0), 0.0), 0.0)
             write_depth_png(lower_path, lb, self.depth_scale)
             lower_sha = _file_sha256(lower_path)
-        record = _Record(source, _file_sha256(depth_path), _file_sha256(sigma_path), lower_sha)
+        beyond_sha = None
+        if beyond is not None:
+            beyond_path = self._beyond_path(index)
+            write_png(beyond_path, encode_probability(beyond))
+            beyond_sha = _file_sha256(beyond_path)
+        record = _Record(source, _file_sha256(depth_path), _file_sha256(sigma_path), lower_sha, beyond_sha)
         stamp = self.stamps[index]
         self._records[stamp] = record
         with open(self._records_path, "a", encoding="ascii") as handle:
@@ -486,6 +561,9 @@ class CompletionWriter:
         if self.lower_bound_q is not None:
             _write_index(self.out_dir / LOWER_INDEX, f"lower bound at q = {self.lower_bound_q:g} (metres * depth_scale)",
                          LOWER_DIR, self.stamps, self.depth_scale)
+        if self.beyond_range is not None:
+            _write_index(self.out_dir / BEYOND_INDEX, "beyond-range probability (probability * 65535)",
+                         BEYOND_DIR, self.stamps, PROBABILITY_SCALE)
         self.meta["complete"] = True
         self.meta["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S")
         _write_meta(self.out_dir, self.meta)
@@ -537,6 +615,7 @@ def complete_sequence(
     copy_source: bool = True,
     progress: bool = True,
     lower_bound_q: float | None = None,
+    beyond_range=None,
 ) -> CompletionSummary:
     """Complete every frame of ``sequence`` with ``method`` and write a completion folder.
 
@@ -562,6 +641,11 @@ def complete_sequence(
     lower_bound_q : float, optional
         Also write the lower bound at this level; ``method`` must then have
         ``complete_batch_with_bounds`` (a calibrated ``CompletionPipeline``).
+    beyond_range : BeyondRangeSource, optional
+        Also write each frame's beyond-range probability
+        (:class:`~pdcmap.completion.sources.BeyondRangeSource`); when its pipeline is
+        ``method`` itself (the network with the classifier attached), depth, sigma and
+        the probability come from one pass of the network.
 
     Returns
     -------
@@ -593,7 +677,8 @@ def complete_sequence(
     copy_scale = float(source_scale or TUM_DEPTH_SCALE)
     info["source_depth_scale"] = copy_scale
     writer = CompletionWriter(out_dir, stamps, sequence.intrinsics, completion_depth_scale(source_scale),
-                              info=info, overwrite=overwrite, lower_bound_q=lower_bound_q)
+                              info=info, overwrite=overwrite, lower_bound_q=lower_bound_q,
+                              beyond_range=beyond_range.record if beyond_range is not None else None)
     layout = None
     previous = writer.previous or {}
     checked: dict[int, tuple[SourceDigests, str | None]] = {}
@@ -621,16 +706,25 @@ def complete_sequence(
             return
         t0 = time.perf_counter()
         rgbs, depths = [p[1].rgb for p in pending], [p[1].depth for p in pending]
-        if lower_bound_q is None:
+        beyond: list = [None] * len(pending)
+        shared = beyond_range is not None and beyond_range.pipeline is method and lower_bound_q is None
+        if shared:  # one network pass for depth, sigma and the classifier
+            outputs, beyond = [], []
+            for d, s, p in method.complete_batch_with_beyond_range(rgbs, depths):
+                outputs.append((d, s, None))
+                beyond.append(p)
+        elif lower_bound_q is None:
             outputs = [(d, s, None) for d, s in complete_many(
                 method, rgbs, depths, name, intrinsics=[p[1].intrinsics for p in pending],
                 poses=[p[1].T_WC for p in pending])]
         else:
             outputs = [(d, s, bounds[float(lower_bound_q)])
                        for d, s, bounds in method.complete_batch_with_bounds(rgbs, depths, (lower_bound_q,))]
+        if beyond_range is not None and not shared:
+            beyond = beyond_range.pipeline.beyond_range_batch(rgbs, depths)
         spent += time.perf_counter() - t0
-        for (i, _, digests), (depth, sigma, lower) in zip(pending, outputs):
-            writer.write(i, depth, sigma, digests, lower)
+        for (i, _, digests), (depth, sigma, lower), p in zip(pending, outputs, beyond):
+            writer.write(i, depth, sigma, digests, lower, p)
         computed += len(pending)
         bar.update(len(pending))
         pending.clear()
@@ -714,26 +808,20 @@ class CompletionSequence(Sequence):
         self.depth_scale = float(meta["depth_scale"])
         self._shape = (int(meta["height"]), int(meta["width"]))
         depth_entries = read_index(self.path / DEPTH_INDEX, check_files)
-        sigma_entries = read_index(self.path / SIGMA_INDEX, check_files)
         self.stamps = [e.stamp for e in depth_entries]
         if len(self.stamps) != n_expected or _fingerprint(self.stamps) != meta["stamps_sha1"]:
             raise DataError(self.path / DEPTH_INDEX, f"lists {len(self.stamps)} frames but the source sequence has "
                                                      f"{n_expected} (or other timestamps); the folder is incomplete "
                                                      "or was edited; run `pdcmap complete --overwrite`")
-        if [e.stamp for e in sigma_entries] != self.stamps:
-            raise DataError(self.path / SIGMA_INDEX, f"lists other frames than {DEPTH_INDEX} "
-                                                     f"({len(sigma_entries)} vs {len(depth_entries)} entries)")
         self._depth_paths = [e.path for e in depth_entries]
-        self._sigma_paths = [e.path for e in sigma_entries]
+        self._sigma_paths = self._channel_paths(SIGMA_INDEX, check_files)
         #: Level of the lower-bound images, or None when the folder has none.
         self.lower_bound_q = meta.get("lower_bound_q")
-        self._lower_paths = None
-        if self.lower_bound_q is not None:
-            lower_entries = read_index(self.path / LOWER_INDEX, check_files)
-            if [e.stamp for e in lower_entries] != self.stamps:
-                raise DataError(self.path / LOWER_INDEX, f"lists other frames than {DEPTH_INDEX} "
-                                                         f"({len(lower_entries)} vs {len(depth_entries)} entries)")
-            self._lower_paths = [e.path for e in lower_entries]
+        self._lower_paths = self._channel_paths(LOWER_INDEX, check_files) if self.lower_bound_q is not None else None
+        #: The beyond-range classifier of the probability images (``{"classifier", "sha256"}``),
+        #: or None when the folder has none.
+        self.beyond_range = meta.get("beyond_range")
+        self._beyond_paths = self._channel_paths(BEYOND_INDEX, check_files) if self.beyond_range is not None else None
         self._records = _read_records(self.path / RECORDS_FILE)
         self._records_scale = meta.get("source_depth_scale")
         try:
@@ -744,6 +832,14 @@ class CompletionSequence(Sequence):
         self._source = source
         if source is not None:
             self.check_matches(source)
+
+    def _channel_paths(self, index_file: str, check_files: bool) -> list[Path]:
+        """The images an index file lists, which must be those of the depth index's frames."""
+        entries = read_index(self.path / index_file, check_files)
+        if [e.stamp for e in entries] != self.stamps:
+            raise DataError(self.path / index_file, f"lists other frames than {DEPTH_INDEX} "
+                                                    f"({len(entries)} vs {len(self.stamps)} entries)")
+        return [e.path for e in entries]
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -863,6 +959,20 @@ class CompletionSequence(Sequence):
             return None
         return read_depth_png(self._lower_paths[index], self.depth_scale, shape=self._shape)
 
+    def load_beyond_range(self, index: int) -> np.ndarray | None:
+        """Beyond-range probability of frame ``index`` ((H, W) float32 in [0, 1]), or
+        None when the folder holds none.
+
+        Raises
+        ------
+        DataError
+            Missing, corrupt or wrongly sized image.
+        """
+        if self._beyond_paths is None:
+            return None
+        raw = read_uint16_png(self._beyond_paths[index], shape=self._shape, what="beyond-range probability image")
+        return decode_probability(raw)
+
     def load(self, index: int) -> Frame:
         frame = self.source[index]
         self.check_source(index, frame)  # a source named by path may have changed since
@@ -871,6 +981,8 @@ class CompletionSequence(Sequence):
         frame.extras["sigma"] = sigma
         if self._lower_paths is not None:
             frame.extras["lower_bound"] = self.load_lower_bound(index)
+        if self._beyond_paths is not None:
+            frame.extras["beyond_range"] = self.load_beyond_range(index)
         return frame
 
 

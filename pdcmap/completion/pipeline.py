@@ -428,6 +428,23 @@ class CompletionPipeline:
         return [outputs[0][0] for outputs in self._network_batch(rgbs, depths, batch_size, self.range_head,
                                                                  head_only=True)]
 
+    def complete_batch_with_beyond_range(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
+                                         batch_size: int | None = None
+                                         ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Several frames: ``[(depth, sigma, beyond-range probability), ...]`` from one
+        pass of the network each (what :meth:`complete_batch` and
+        :meth:`beyond_range_batch` give separately; sigma calibrated when the pipeline
+        has a calibration)."""
+        if self.range_head is None:
+            raise ValueError("this pipeline has no beyond-range classifier; load one with "
+                             "attach_beyond_range (`pdcmap train-range` trains one)")
+        out = []
+        for raw, (d, s, p) in zip(depths, self._network_batch(rgbs, depths, batch_size, self.range_head)):
+            if self.calibration is not None:
+                s = self.calibration.calibrated_sigma(raw, d, s, hole_features(raw, d, s))
+            out.append((d, s, p[0]))
+        return out
+
     def _network_batch(self, rgbs: TypingSequence[np.ndarray], depths: TypingSequence[np.ndarray],
                        batch_size: int | None = None, head: torch.nn.Module | None = None,
                        head_only: bool = False) -> list[tuple[np.ndarray, ...]]:

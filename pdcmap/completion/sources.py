@@ -8,7 +8,9 @@ run on each frame as it comes (:class:`MethodCompletion`, with
 written earlier by ``pdcmap complete`` (:class:`CompletedFolder`).
 :class:`CachedCompletion` lets several maps of one frame share one completion.
 :class:`BeyondRangeSource` gives the beyond-range classifier's probability of a frame's
-pixels, for the fusion's range floor (:func:`beyond_range_source` loads one).
+pixels, for the fusion's range floor (:func:`beyond_range_source` loads one);
+:class:`StoredBeyondRange` reads the probabilities a ``pdcmap complete`` folder holds, so
+that a map built from the folder runs no network at all.
 
 :func:`completion_source` is the one place where the command line's choices
 (``--completion DIR``, ``--method NAME``, ``--checkpoint PATH``) become a source: the
@@ -29,7 +31,7 @@ from pdcmap.completion.completed_io import read_completion
 from pdcmap.completion.methods import Completer, check_completion_shape, complete_frame, load_method
 from pdcmap.completion.names import HYBRID, NETWORK, RESIDUAL
 from pdcmap.data.frame import Frame, Sequence
-from pdcmap.errors import CheckpointError, ConfigError
+from pdcmap.errors import CheckpointError, ConfigError, DataError
 
 #: The error for a command given more than one of its completion sources.
 ONE_SOURCE_ONLY = "give only one of --completion, --checkpoint and --method"
@@ -73,6 +75,15 @@ class CompletedFolder(CompletionSource):
         self.path = Path(path)
         self._completed = read_completion(self.path)
         self.description = f"folder:{self.path.resolve()}"
+
+    def beyond_range_for(self, record: dict[str, str]) -> "StoredBeyondRange | None":
+        """The folder's beyond-range probabilities if the classifier of ``record``
+        (:func:`beyond_range_record`) wrote them, else None (none written, or by
+        another classifier: the caller runs its own)."""
+        mine = self._completed.beyond_range
+        if not isinstance(mine, dict) or mine.get("sha256") != record.get("sha256"):
+            return None
+        return StoredBeyondRange(self._completed, f"beyond-range:{record.get('classifier')}")
 
     def __len__(self) -> int:
         return len(self._completed)
@@ -144,6 +155,38 @@ class PipelineCompletion(MethodCompletion):
     def __init__(self, pipeline: Completer, description: str = "pipeline"):
         super().__init__(pipeline, description)
         self.pipeline = pipeline
+        self._shares_range = False
+        self._frame: Frame | None = None
+        self._probability: np.ndarray | None = None
+
+    def complete(self, index: int, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        if not self._shares_range:
+            return super().complete(index, frame)
+        # One pass for the completion and the classifier (beyond_range_for).
+        depth, sigma, p = self.pipeline.complete_batch_with_beyond_range([frame.rgb], [frame.depth])[0]
+        check_completion_shape(depth, sigma, frame.depth.shape, self.description, index)
+        self._frame, self._probability = frame, p
+        return depth, sigma
+
+    def beyond_range_for(self, record: dict[str, str]) -> "BeyondRangeSource | None":
+        """The classifier of ``record`` (:func:`beyond_range_record`) on this network's
+        own pipeline, so that each frame's completion and probability come from one pass;
+        None when the classifier belongs to another model (or the network is an exported
+        one): the caller runs it on its own."""
+        from pdcmap.completion.model_files import beyond_range_file
+
+        try:
+            self.pipeline.attach_beyond_range(beyond_range_file(record["classifier"]),
+                                              None if self.checkpoint in (None, "default") else self.checkpoint)
+        except (CheckpointError, ValueError, AttributeError):
+            return None
+        self._shares_range = True
+        return BeyondRangeSource(self.pipeline, f"beyond-range:{record['classifier']}", record, shared_with=self)
+
+    def shared_probability(self, frame: Frame) -> np.ndarray | None:
+        """The probability computed with the completion of ``frame``, if it was the last
+        frame completed."""
+        return self._probability if self._shares_range and self._frame is frame else None
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, calibrated: bool = True,
@@ -208,11 +251,20 @@ class BeyondRangeSource:
         With a beyond-range classifier attached (``beyond_range_probability``).
     description : str
         Identifies the classifier in checkpoints.
+    record : dict, optional
+        :func:`beyond_range_record` of the classifier.
+    shared_with : PipelineCompletion, optional
+        A completion on the same pipeline whose pass already gave the frame's
+        probability (:meth:`PipelineCompletion.beyond_range_for`).
     """
 
-    def __init__(self, pipeline, description: str = "beyond-range"):
+    def __init__(self, pipeline, description: str = "beyond-range", record: dict[str, str] | None = None,
+                 shared_with: "PipelineCompletion | None" = None):
         self.pipeline = pipeline
         self.description = description
+        #: What a completion folder stores of the classifier (:func:`beyond_range_record`).
+        self.record = record
+        self.shared_with = shared_with
         self._frame: Frame | None = None
         self._value: np.ndarray | None = None
 
@@ -220,14 +272,72 @@ class BeyondRangeSource:
         """``(H, W) float32``: the probability that each pixel's surface lies beyond the
         sensor's range (meaningful on hole pixels)."""
         if self._frame is not frame:
-            self._value = np.asarray(self.pipeline.beyond_range_probability(frame.rgb, frame.depth), np.float32)
+            shared = self.shared_with.shared_probability(frame) if self.shared_with is not None else None
+            if shared is None:
+                shared = self.pipeline.beyond_range_probability(frame.rgb, frame.depth)
+            self._value = np.asarray(shared, np.float32)
             self._frame = frame
         assert self._value is not None
         return self._value
 
 
-def beyond_range_source(classifier: str | Path = "default", checkpoint: str | Path | None = None
-                        ) -> BeyondRangeSource:
+class StoredBeyondRange:
+    """The beyond-range probabilities of a completion folder's frames (written by
+    ``pdcmap complete``; :meth:`CompletedFolder.beyond_range_for` gives one): what
+    :class:`BeyondRangeSource` computes, read from disk.
+
+    Parameters
+    ----------
+    completed : CompletionSequence
+        The folder, read back (:func:`~pdcmap.completion.completed_io.read_completion`).
+    description : str
+        Identifies the classifier in checkpoints (the same as its live source's).
+    """
+
+    def __init__(self, completed, description: str = "beyond-range"):
+        self.completed = completed
+        self.description = description
+
+    def probability(self, index: int, frame: Frame) -> np.ndarray:
+        """``(H, W) float32`` probability of frame ``index`` (see :class:`BeyondRangeSource`).
+
+        Raises
+        ------
+        DataError
+            A missing, damaged or wrongly sized image.
+        """
+        p = self.completed.load_beyond_range(index)
+        if p is None or p.shape != np.shape(frame.depth):
+            raise DataError(self.completed.path, f"frame {index}: the stored beyond-range probability is "
+                                                 f"{None if p is None else p.shape}, the frame "
+                                                 f"{np.shape(frame.depth)}")
+        return p
+
+
+def beyond_range_record(classifier: str | Path = "default") -> dict[str, str]:
+    """``{"classifier": name, "sha256": digest}`` of a classifier file (``"default"``:
+    the shipped one): what a completion folder records of the classifier that wrote its
+    probabilities, and what a map compares before reading them.
+
+    Raises
+    ------
+    CheckpointError
+        The file is missing.
+    """
+    from pdcmap.completion.calibration import file_sha256
+    from pdcmap.completion.model_files import beyond_range_file
+
+    path = beyond_range_file(classifier)
+    if not path.is_file():
+        raise CheckpointError(path, "beyond-range classifier file not found; train one with `pdcmap train-range "
+                                    "--config pdcmap/configs/beyond_range.yaml`, or map without the range floor "
+                                    "(--no-range-floor; FusionConfig(range_floor=False))")
+    where = str(Path(classifier).resolve()) if str(classifier).strip().lower() != "default" else "default"
+    return {"classifier": where, "sha256": file_sha256(path)}
+
+
+def beyond_range_source(classifier: str | Path = "default", checkpoint: str | Path | None = None,
+                        pipeline=None) -> BeyondRangeSource:
     """The beyond-range classifier ``classifier`` (``"default"``: the shipped one) on the
     model ``checkpoint`` (None or "": the shipped model), as a :class:`BeyondRangeSource`.
 
@@ -235,19 +345,47 @@ def beyond_range_source(classifier: str | Path = "default", checkpoint: str | Pa
     ------
     CheckpointError
         A missing, truncated or foreign file, or a classifier of another model.
+
+    With ``pipeline`` (a :class:`~pdcmap.completion.pipeline.CompletionPipeline` of
+    ``checkpoint``), the classifier is attached to it instead of to a pipeline of its
+    own, so that one pass gives the completion and the probability
+    (``complete_batch_with_beyond_range``).
     """
-    from pdcmap.completion.beyond_range import beyond_range_file
     from pdcmap.completion.pipeline import CompletionPipeline
 
-    path = beyond_range_file(classifier)
-    if not path.is_file():
-        raise CheckpointError(path, "beyond-range classifier file not found; train one with `pdcmap train-range "
-                                    "--config pdcmap/configs/beyond_range.yaml`, or map without the range floor "
-                                    "(--no-range-floor; FusionConfig(range_floor=False))")
+    record = beyond_range_record(classifier)
     checkpoint = checkpoint or None
-    pipeline = CompletionPipeline.from_checkpoint(checkpoint, calibrated=False, beyond_range=classifier)
-    where = str(Path(classifier).resolve()) if str(classifier).strip().lower() != "default" else "default"
-    return BeyondRangeSource(pipeline, description=f"beyond-range:{where}")
+    if pipeline is None:
+        pipeline = CompletionPipeline.from_checkpoint(checkpoint, calibrated=False, beyond_range=classifier)
+    else:
+        from pdcmap.completion.model_files import beyond_range_file
+
+        pipeline.attach_beyond_range(beyond_range_file(classifier), checkpoint)
+    return BeyondRangeSource(pipeline, description=f"beyond-range:{record['classifier']}", record=record)
+
+
+def completion_beyond_range(completer: Completer, classifier: str | Path = "default",
+                            checkpoint: str | Path | None = None) -> BeyondRangeSource:
+    """The beyond-range classifier whose probabilities ``pdcmap complete`` writes beside
+    the completions of ``completer``.
+
+    On the completion network's own pipeline (one pass gives both) when the classifier
+    belongs to its model ``checkpoint`` (None: the shipped model); else on a pipeline of
+    its own, the shipped model's, as the fusion runs it (``FusionConfig.range_classifier``).
+
+    Raises
+    ------
+    CheckpointError
+        A missing, truncated or foreign classifier file.
+    """
+    from pdcmap.completion.pipeline import CompletionPipeline
+
+    if isinstance(completer, CompletionPipeline) and completer.range_head is None:
+        try:
+            return beyond_range_source(classifier, checkpoint, pipeline=completer)
+        except (CheckpointError, ValueError):
+            pass  # a classifier of another model, or an exported network: it runs on its own
+    return beyond_range_source(classifier)
 
 
 def completion_method(method: str = NETWORK, checkpoint: str | Path | None = None,

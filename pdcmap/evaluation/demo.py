@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 from pdcmap.completion.completed_io import complete_sequence
 from pdcmap.completion.methods import load_method
-from pdcmap.completion.sources import CompletedFolder
+from pdcmap.completion.sources import CompletedFolder, completion_beyond_range
 from pdcmap.data.layout import read_layout
 from pdcmap.data.synth import SynthConfig, write_synthetic_sequence
 from pdcmap.evaluation.fusion import STRATEGIES
@@ -62,9 +62,12 @@ def run_demo(out_dir: Path, family: str = "hall", seed: int = 7, n_frames: int =
           f"{'the shipped default model' if checkpoint is None else checkpoint} ...", flush=True)
     comp_dir = out_dir / "completion"
     method = load_method("network", checkpoint)
+    # The range floor's classifier runs in the same pass and its probability is stored, so
+    # that the maps read it from the folder.
     complete_sequence(sequence, method, comp_dir,
                       info={"method": "network", "checkpoint": str(checkpoint) if checkpoint else "default"},
-                      batch_size=8, copy_source=False, progress=progress)
+                      batch_size=8, copy_source=False, progress=progress,
+                      beyond_range=completion_beyond_range(method, "default", checkpoint))
     timings["completion_s"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 from skimage.measure import block_reduce
 
-from pdcmap.completion.sources import BeyondRangeSource, CompletionSource, beyond_range_source
+from pdcmap.completion.sources import (BeyondRangeSource, CompletionSource, StoredBeyondRange, beyond_range_record,
+                                      beyond_range_source)
 from pdcmap.data.frame import Frame, Intrinsics, Sequence, validate_pose
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.evaluation.fusion import (FREE_ONLY_STRATEGIES, MIN_TRUSTED_VALID_SHARE, NEEDS_COMPLETION, FusedFrame,
@@ -117,10 +118,15 @@ def check_frame_pose(sequence: Sequence, index: int, frame: Frame) -> np.ndarray
         raise DataError(where, f"{exc}; the sequence needs a valid camera pose for every frame") from None
 
 
-def range_floor_source(fusion: FusionConfig, tracks) -> BeyondRangeSource | None:
+def range_floor_source(fusion: FusionConfig, tracks, completion: CompletionSource | None = None
+                       ) -> BeyondRangeSource | StoredBeyondRange | None:
     """The beyond-range classifier that the range floor of ``fusion`` needs for maps of
     ``tracks`` (loaded from ``fusion.range_classifier``), or None when the floor is off or
     no track is ``C`` or ``RC``.
+
+    A ``completion`` folder that holds this classifier's probabilities (``pdcmap
+    complete`` writes them) serves them instead, so no network runs at map time; a
+    completion by the classifier's own network computes them in the same pass.
 
     Raises
     ------
@@ -129,6 +135,11 @@ def range_floor_source(fusion: FusionConfig, tracks) -> BeyondRangeSource | None
     """
     if not fusion.range_floor_enabled or not any(t in FREE_ONLY_STRATEGIES for t in tracks):
         return None
+    offered = getattr(completion, "beyond_range_for", None)
+    if offered is not None:
+        source = offered(beyond_range_record(fusion.range_classifier))
+        if source is not None:
+            return source
     return beyond_range_source(fusion.range_classifier, fusion.range_classifier_checkpoint)
 
 

@@ -207,7 +207,9 @@ class SequenceMapper:
             raise ConfigError(f"strategies {', '.join(needs)} need a completion: give a model "
                               "checkpoint, a baseline method or a `pdcmap complete` folder")
         self.completion = CachedCompletion(completion) if completion is not None else None
-        self.beyond_range = beyond_range if beyond_range is not None else range_floor_source(self.fusion, self.tracks)
+        if beyond_range is None:  # a completion folder may hold the classifier's probabilities
+            beyond_range = range_floor_source(self.fusion, self.tracks, completion)
+        self.beyond_range = beyond_range
         self.save_every = int(save_every)
         self.volume_every = int(volume_every)
         prob_to_log_odds(free_prob)  # raises ConfigError outside (0, 1)

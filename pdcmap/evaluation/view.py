@@ -121,7 +121,7 @@ def view_sequence(sequence: Sequence, map_config: MapConfig, strategy: str = "RC
     cache = CachedCompletion(completion) if completion is not None else None
     if cache is not None:
         cache.check(sequence)
-    beyond_range = range_floor_source(fusion, [strategy])
+    beyond_range = range_floor_source(fusion, [strategy], completion)
     n = len(sequence) if max_frames is None else min(len(sequence), int(max_frames))
     axis_index = {"x": 0, "y": 1, "z": 2}[section_axis]
     if section_value is None:

@@ -14,6 +14,7 @@ from completion_toy import (HEAD_LEARNS, assert_same_weights, head_training, int
 from pdcmap.cli import main as cli_main
 from pdcmap.completion import beyond_range as br
 from pdcmap.completion import train_beyond_range as tr
+from pdcmap.completion.calibration import file_sha256
 from pdcmap.completion.checkpoint import save_checkpoint
 from pdcmap.completion.pipeline import CompletionPipeline
 from pdcmap.completion.sources import beyond_range_source
@@ -181,3 +182,146 @@ def test_train_range_command_writes_the_classifier(model_path, layout, tmp_path,
 def test_the_bundled_configuration_loads():
     cfg = tr.load_beyond_range_train_config(Path(tr.__file__).parents[1] / "configs" / "beyond_range.yaml")
     assert cfg == tr.BeyondRangeTrainConfig(out="runs/beyond_range/default.range.pt", progress=cfg.progress)
+
+
+@pytest.fixture(scope="module")
+def classifier(model_path, layout, tmp_path_factory):
+    """A classifier of the toy model, trained a few steps (its probabilities vary over
+    the image, which is what the folder must store)."""
+    out = tmp_path_factory.mktemp("r") / "r.pt"
+    return tr.train_beyond_range(_config(model_path, layout, out, steps=4))
+
+
+def test_one_pass_gives_the_completion_and_the_probability(model_path, classifier):
+    """``complete_batch_with_beyond_range`` is ``complete_batch`` and
+    ``beyond_range_batch`` in one pass of the network, for calibrated sigmas too."""
+    pipe = CompletionPipeline.from_checkpoint(model_path, calibrated=False)
+    source = beyond_range_source(classifier, model_path, pipeline=pipe)
+    assert source.pipeline is pipe and source.record["sha256"] == file_sha256(classifier)
+    frames = [toy_sequence(1, seed=s)[0] for s in (5, 6)]
+    rgbs, depths = [f.rgb for f in frames], [f.depth for f in frames]
+    together = pipe.complete_batch_with_beyond_range(rgbs, depths)
+    for (d, s, p), (d1, s1), p1 in zip(together, pipe.complete_batch(rgbs, depths), pipe.beyond_range_batch(rgbs, depths)):
+        np.testing.assert_allclose(d, d1, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(s, s1, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(p, p1, atol=1e-5)
+        assert p.shape == d.shape and p.std() > 0
+    with pytest.raises(ValueError, match="no beyond-range classifier"):
+        CompletionPipeline.from_checkpoint(model_path).complete_batch_with_beyond_range(rgbs, depths)
+
+
+def test_a_completion_folder_stores_the_probability_and_maps_read_it(model_path, classifier, layout, tmp_path,
+                                                                     monkeypatch):
+    """``pdcmap complete`` writes the classifier's probability beside the completion; a
+    map built from the folder reads it (no network runs), a map asking for another
+    classifier does not; resuming keeps the frames, redoes a damaged image, adds the
+    probabilities to a folder written without them, and refuses another classifier's."""
+    from pdcmap.completion import completed_io as cio
+    from pdcmap.completion.sources import CompletedFolder, StoredBeyondRange
+    from pdcmap.data.layout import read_layout
+    from pdcmap.errors import DataError
+    from pdcmap.evaluation.frame_fusion import range_floor_source
+    from pdcmap.evaluation.fusion import FusionConfig
+
+    seq = read_layout(layout)
+    pipe = CompletionPipeline.from_checkpoint(model_path, calibrated=False)
+    source = beyond_range_source(classifier, model_path, pipeline=pipe)
+    out = tmp_path / "comp"
+    info = {"method": "network", "checkpoint": str(model_path)}
+    summary = cio.complete_sequence(seq, pipe, out, info=info, batch_size=2, progress=False, beyond_range=source)
+    assert summary.n_computed == len(seq)
+    folder = CompletedFolder(out)
+    live = [pipe.beyond_range_probability(seq[i].rgb, seq[i].depth) for i in range(len(seq))]
+    completed = cio.read_completion(out)
+    for i in range(len(seq)):
+        stored = completed.load_beyond_range(i)
+        assert stored.dtype == np.float32
+        np.testing.assert_allclose(stored, live[i], atol=0.5 / 65535 + 1e-6)
+    assert completed.load(1).extras["beyond_range"].shape == seq[1].depth.shape
+
+    fusion = FusionConfig(range_classifier=str(classifier), range_classifier_checkpoint=str(model_path))
+    monkeypatch.setattr(CompletionPipeline, "from_checkpoint",
+                        classmethod(lambda *a, **k: pytest.fail("a network was loaded at map time")))
+    stored = range_floor_source(fusion, ["R", "RC"], folder)
+    assert isinstance(stored, StoredBeyondRange) and stored.description == source.description
+    np.testing.assert_array_equal(stored.probability(2, seq[2]), completed.load_beyond_range(2))
+    monkeypatch.undo()
+    other = tr.train_beyond_range(_config(model_path, layout, tmp_path / "other.pt", steps=2, seed=9))
+    assert folder.beyond_range_for(beyond_range_source(other, model_path).record) is None
+    live_source = range_floor_source(FusionConfig(range_classifier=str(other),
+                                                  range_classifier_checkpoint=str(model_path)), ["RC"], folder)
+    assert not isinstance(live_source, StoredBeyondRange)
+
+    again = cio.complete_sequence(seq, pipe, out, info=info, progress=False, beyond_range=source)
+    assert again.n_resumed == len(seq) and again.n_computed == 0
+    png = out / cio.BEYOND_DIR / f"{cio.stamps_of(seq)[3]}.png"
+    png.write_bytes(png.read_bytes()[:40])
+    with pytest.raises(DataError, match=r"beyond_range.*\.png: PNG file is truncated"):
+        CompletedFolder(out).beyond_range_for(source.record).probability(3, seq[3])
+    mended = cio.complete_sequence(seq, pipe, out, info=info, progress=False, beyond_range=source)
+    assert mended.redone == {cio.OUTPUT_DAMAGED: 1}
+    with pytest.raises(DataError, match="made differently"):
+        cio.complete_sequence(seq, pipe, out, info=info, progress=False,
+                              beyond_range=beyond_range_source(other, model_path))
+
+    bare = tmp_path / "bare"
+    cio.complete_sequence(seq, pipe, bare, info=info, progress=False)
+    assert cio.read_completion(bare).beyond_range is None and not (bare / cio.BEYOND_DIR).exists()
+    assert CompletedFolder(bare).beyond_range_for(source.record) is None
+    added = cio.complete_sequence(seq, pipe, bare, info=info, progress=False, beyond_range=source)
+    assert added.redone == {cio.NO_PROBABILITY: len(seq)}
+    np.testing.assert_allclose(cio.read_completion(bare).load_beyond_range(0), live[0], atol=0.5 / 65535 + 1e-6)
+    dropped = cio.complete_sequence(seq, pipe, bare, info=info, progress=False)
+    assert dropped.n_resumed == len(seq) and not (bare / cio.BEYOND_DIR).exists()
+    assert cio.read_completion(bare).beyond_range is None
+
+
+def test_complete_command_writes_the_probability_unless_told_not_to(model_path, classifier, layout, tmp_path,
+                                                                    capsys):
+    from pdcmap.completion.completed_io import read_completion
+
+    out = tmp_path / "c"
+    assert cli_main(["complete", str(layout), "--out", str(out), "--checkpoint", str(model_path),
+                     "--range-classifier", str(classifier), "--no-progress"]) == 0
+    assert "and the beyond-range probability" in capsys.readouterr().out
+    assert read_completion(out).beyond_range == {"classifier": str(classifier.resolve()),
+                                                 "sha256": file_sha256(classifier)}
+    out2 = tmp_path / "c2"
+    assert cli_main(["complete", str(layout), "--out", str(out2), "--checkpoint", str(model_path),
+                     "--no-range-floor", "--no-progress"]) == 0
+    assert read_completion(out2).beyond_range is None
+    assert cli_main(["complete", str(layout), "--out", str(tmp_path / "c3"), "--method", "nearest",
+                     "--range-classifier", str(tmp_path / "missing.pt"), "--no-progress"]) == 2
+    assert "missing.pt: beyond-range classifier file not found" in capsys.readouterr().err
+
+
+def test_a_network_completed_on_the_fly_shares_its_pass_with_the_classifier(model_path, classifier, monkeypatch):
+    """Mapping without a completion folder: the classifier is attached to the completion
+    network's own pipeline and each frame's probability comes from its completion's
+    pass; a classifier of another model runs on its own."""
+    from pdcmap.completion.sources import PipelineCompletion
+    from pdcmap.evaluation.frame_fusion import range_floor_source
+    from pdcmap.evaluation.fusion import FusionConfig
+
+    fusion = FusionConfig(range_classifier=str(classifier), range_classifier_checkpoint=str(model_path))
+    frame = toy_sequence(1, seed=8)[0]
+    alone = beyond_range_source(classifier, model_path)
+    expected_p = alone.probability(0, frame)
+    expected_d, expected_s = PipelineCompletion.from_checkpoint(model_path, calibrated=False).complete(0, frame)
+    completion = PipelineCompletion.from_checkpoint(model_path, calibrated=False)
+    source = range_floor_source(fusion, ["RC"], completion)
+    assert source.shared_with is completion and source.pipeline is completion.pipeline
+    d, s = completion.complete(0, frame)
+    np.testing.assert_allclose(d, expected_d, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(s, expected_s, rtol=1e-5, atol=1e-5)
+    monkeypatch.setattr(completion.pipeline, "beyond_range_probability",
+                        lambda *a: pytest.fail("the classifier ran a pass of its own"))
+    np.testing.assert_allclose(source.probability(0, frame), expected_p, atol=1e-5)
+    monkeypatch.undo()
+    later = toy_sequence(1, seed=9)[0]  # a frame not completed: its own pass
+    np.testing.assert_allclose(source.probability(1, later), alone.probability(1, later), atol=1e-5)
+
+    other_model = tiny_model_file(model_path.parent / "other_model.pt", 5)
+    elsewhere = PipelineCompletion.from_checkpoint(other_model, calibrated=False)
+    own = range_floor_source(fusion, ["RC"], elsewhere)
+    assert own.shared_with is None and own.pipeline is not elsewhere.pipeline
