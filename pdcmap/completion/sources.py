@@ -173,15 +173,14 @@ class PipelineCompletion(MethodCompletion):
         own pipeline, so that each frame's completion and probability come from one pass;
         None when the classifier belongs to another model (or the network is an exported
         one): the caller runs it on its own."""
-        from pdcmap.completion.model_files import beyond_range_file
-
+        checkpoint = None if self.checkpoint in (None, "default") else self.checkpoint
         try:
-            self.pipeline.attach_beyond_range(beyond_range_file(record["classifier"]),
-                                              None if self.checkpoint in (None, "default") else self.checkpoint)
+            source = beyond_range_source(record["classifier"], checkpoint, pipeline=self.pipeline)
         except (CheckpointError, ValueError, AttributeError):
             return None
+        source.shared_with = self
         self._shares_range = True
-        return BeyondRangeSource(self.pipeline, f"beyond-range:{record['classifier']}", record, shared_with=self)
+        return source
 
     def shared_probability(self, frame: Frame) -> np.ndarray | None:
         """The probability computed with the completion of ``frame``, if it was the last
