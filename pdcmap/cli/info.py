@@ -47,8 +47,30 @@ def run(args: argparse.Namespace) -> int:
         if text not in seen:
             seen.add(text)
             print(f"pdcmap info: warning: {text}", file=sys.stderr)
+    completion = _completion_of(args.path)
     if args.json:
-        print(json.dumps(summary.to_dict(), indent=2))
+        print(json.dumps({**summary.to_dict(), **({"completion": completion} if completion else {})}, indent=2))
     else:
         print(summary.format())
+        if completion:
+            print(_format_completion(completion))
     return 0
+
+
+def _completion_of(path: str) -> dict | None:
+    """What a ``pdcmap complete`` folder holds beyond its frames, or None for another sequence."""
+    from pdcmap.completion.completed_io import describe_completion, is_completion
+
+    return describe_completion(path) if is_completion(path) else None
+
+
+def _format_completion(c: dict) -> str:
+    parts = [f"{c['method']} (checkpoint {c['checkpoint']})" if c["checkpoint"] else str(c["method"]),
+             f"{c['frames']} frames" + ("" if c["finished"] else ", unfinished")]
+    if c["calibrated"]:
+        parts.append("calibrated sigma")
+    if c["lower_bound_q"] is not None:
+        parts.append(f"lower bound at q = {c['lower_bound_q']:g}")
+    parts.append(f"beyond-range probability of classifier {c['beyond_range_classifier']}"
+                 if c["beyond_range_classifier"] else "no beyond-range probability (maps run the classifier)")
+    return f"{'completion':<16}" + "; ".join(parts)

@@ -991,6 +991,25 @@ def read_completion(path: str | Path, source: Sequence | None = None, **kwargs) 
     return CompletionSequence(path, source=source, **kwargs)
 
 
+def describe_completion(path: str | Path) -> dict[str, Any]:
+    """What a completion folder holds, from its ``completion.yaml``: ``method``,
+    ``checkpoint``, ``frames``, ``finished``, ``calibrated``, ``lower_bound_q`` (None
+    when it has no lower bounds) and ``beyond_range_classifier`` (None when it has no
+    beyond-range probabilities).
+
+    Raises
+    ------
+    DataError
+        Not a completion folder.
+    """
+    meta = _read_meta(Path(path))
+    beyond = meta.get("beyond_range")
+    return {"method": meta.get("method"), "checkpoint": meta.get("checkpoint"), "frames": int(meta["n_frames"]),
+            "finished": bool(meta["complete"]), "calibrated": meta.get("calibration") is not None,
+            "lower_bound_q": meta.get("lower_bound_q"),
+            "beyond_range_classifier": beyond.get("classifier") if isinstance(beyond, dict) else None}
+
+
 def is_completion(path: str | Path) -> bool:
     """Whether ``path`` is a completion folder (holds a ``completion.yaml`` of this format)."""
     try:

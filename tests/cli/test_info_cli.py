@@ -104,3 +104,27 @@ def test_numbas_threading_layer_notice_is_not_shown(only_info, synthetic_layout,
 def test_missing_directory(only_info, tmp_path, capsys):
     assert cli.main(["info", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_info_on_a_completion_folder_says_what_it_holds(synthetic_layout, tmp_path, capsys):
+    """A ``pdcmap complete`` folder (with its copy of the frames) is summarised as a
+    sequence plus what the completion holds: method, frames, the beyond-range probability."""
+    out = tmp_path / "comp"
+    assert cli.main(["complete", str(synthetic_layout), "--out", str(out), "--method", "nearest",
+                     "--no-range-floor", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert cli.main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "frames          3" in text
+    assert "completion      nearest; 3 frames; no beyond-range probability (maps run the classifier)" in text
+    assert cli.main(["info", str(out), "--json"]) == 0
+    described = json.loads(capsys.readouterr().out)["completion"]
+    assert described == {"method": "nearest", "checkpoint": None, "frames": 3, "finished": True,
+                         "calibrated": False, "lower_bound_q": None, "beyond_range_classifier": None}
+    assert cli.main(["info", str(synthetic_layout), "--json"]) == 0
+    assert "completion" not in json.loads(capsys.readouterr().out)
+    assert cli.main(["complete", str(synthetic_layout), "--out", str(out), "--method", "nearest", "--overwrite",
+                     "--no-progress"]) == 0  # the shipped classifier, on the shipped model
+    capsys.readouterr()
+    assert cli.main(["info", str(out)]) == 0
+    assert "nearest; 3 frames; beyond-range probability of classifier default" in capsys.readouterr().out
