@@ -296,20 +296,26 @@ class StoredBeyondRange:
     def __init__(self, completed, description: str = "beyond-range"):
         self.completed = completed
         self.description = description
+        self._frame: Frame | None = None
+        self._value: np.ndarray | None = None
 
     def probability(self, index: int, frame: Frame) -> np.ndarray:
-        """``(H, W) float32`` probability of frame ``index`` (see :class:`BeyondRangeSource`).
+        """``(H, W) float32`` probability of frame ``index`` (see :class:`BeyondRangeSource`);
+        the last frame's is kept, so that the maps of a frame read the image once.
 
         Raises
         ------
         DataError
             A missing, damaged or wrongly sized image.
         """
+        if self._frame is frame and self._value is not None:
+            return self._value
         p = self.completed.load_beyond_range(index)
         if p is None or p.shape != np.shape(frame.depth):
             raise DataError(self.completed.path, f"frame {index}: the stored beyond-range probability is "
                                                  f"{None if p is None else p.shape}, the frame "
                                                  f"{np.shape(frame.depth)}")
+        self._frame, self._value = frame, p
         return p
 
 
