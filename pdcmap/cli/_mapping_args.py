@@ -65,7 +65,7 @@ def add_fusion_options(parser: argparse.ArgumentParser) -> None:
                         "--free-only-cap updates per voxel, the sensor overriding, with --free-only-margin "
                         "(default)")
     g.add_argument("--free-only-cap", type=positive_int, default=6, metavar="N",
-                   help="bounded rule: free-space-only updates a voxel takes at most (1..254, default 6)")
+                   help="bounded rule: free-space-only updates a voxel takes at most (1..14, default 6)")
     g.add_argument("--no-stop-at-surfaces", dest="stop_at_surfaces", action="store_false",
                    help="let free-space-only rays carve through surfaces the map already holds "
                         "(the paper's behaviour; by default they stop in front of them)")

@@ -54,7 +54,7 @@ lies just in front of the estimate. With the margin too (the default: K = 6, 1 s
 it finds what ``margin`` finds (at most 0.14 % less) with 2-30 % less false free space
 on all sixteen README sequences (demo hall 80.16 / 2.29 against 80.30 / 2.52): where the
 sensor later sees a voxel occupied, the completion's evidence there is dropped instead
-of outvoting it. Its cost: a count byte per cell in the maps of ``C`` and ``RC`` only
+of outvoting it. Its cost: a 4-bit count per cell in the maps of ``C`` and ``RC`` only
 (:func:`map_config_for_fusion` gives the others none), 7-21 % more integration time per
 frame and 17-25 % more live memory on the costliest sequences, once the blocks of free
 space that the completion alone carved to its bound are pruned (see
@@ -145,7 +145,7 @@ class FusionConfig:
         (default; see the module docstring). ``"paper"`` ignores
         ``free_only_margin_sigmas`` (it has none).
     free_only_cap : int
-        ``"bounded"``: how many free-space-only updates a voxel takes at most (1..254,
+        ``"bounded"``: how many free-space-only updates a voxel takes at most (1..14,
         default 6; the other rules ignore it).
     free_only_margin_sigmas : float
         Default 1 (see the module docstring for why). 0 (the paper): a free-space-only pixel is integrated with its completed depth
@@ -212,8 +212,8 @@ class FusionConfig:
             raise ConfigError("free_only_factor must not be NaN")
         if self.rule not in FUSION_RULES:
             raise ConfigError(f"unknown fusion rule {self.rule!r}; choose from {', '.join(FUSION_RULES)}")
-        if int(self.free_only_cap) != self.free_only_cap or not 1 <= self.free_only_cap <= 254:
-            raise ConfigError(f"free_only_cap must be an integer in 1..254, got {self.free_only_cap}")
+        if int(self.free_only_cap) != self.free_only_cap or not 1 <= self.free_only_cap <= 14:
+            raise ConfigError(f"free_only_cap must be an integer in 1..14, got {self.free_only_cap}")
         if not np.isfinite(self.free_only_margin_sigmas) or self.free_only_margin_sigmas < 0:
             raise ConfigError(f"free_only_margin_sigmas must be >= 0, got {self.free_only_margin_sigmas}")
         if not np.isfinite(self.known_surface_log_odds):

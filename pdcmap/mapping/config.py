@@ -53,7 +53,7 @@ class SensorConfig:
     weight_max : int
         Cap of the per-cell observation count w (1..255).
     free_only_cap : int
-        Updates from free-space-only pixels a cell accepts (0..254; 0, the default:
+        Updates from free-space-only pixels a cell accepts (0..14; 0, the default:
         no bound, today's maps bit for bit). A caller marks pixels free space only
         when their depth is not a measurement (a completion's): their errors repeat
         from view to view, so K views of the same overshoot must not count as more
@@ -62,7 +62,7 @@ class SensorConfig:
         sensor pixels update it as always, and the first occupied update (l > 0)
         from a sensor pixel to a cell holding free-only evidence restarts the cell
         from that update and closes it to free-only pixels for good (the sensor
-        overrides). Costs one byte per cell (see :mod:`pdcmap.mapping.integrator`).
+        overrides). Costs half a byte per cell (4 bits; see :mod:`pdcmap.mapping.octree`).
     """
 
     sigma_model: str = "quadratic"
@@ -94,8 +94,8 @@ class SensorConfig:
             )
         if not (isinstance(self.weight_max, (int, np.integer)) and 1 <= self.weight_max <= 255):
             raise ValueError(f"weight_max must be an integer in 1..255, got {self.weight_max!r}")
-        if not (isinstance(self.free_only_cap, (int, np.integer)) and 0 <= self.free_only_cap <= 254):
-            raise ValueError(f"free_only_cap must be an integer in 0..254, got {self.free_only_cap!r}")
+        if not (isinstance(self.free_only_cap, (int, np.integer)) and 0 <= self.free_only_cap <= 14):
+            raise ValueError(f"free_only_cap must be an integer in 0..14, got {self.free_only_cap!r}")
 
     @property
     def sigma_model_id(self) -> int:

@@ -606,8 +606,9 @@ def _coarsen(bk_o, bk_w, bk_c, b, s, counted):
                     for da in range(2):
                         for db in range(2):
                             for dc in range(2):
-                                mc = max(mc, bk_c[b, ((2 * a + da) * n + 2 * bb + db) * n + 2 * c + dc])
-                    bk_c[b, p] = mc
+                                q = ((2 * a + da) * n + 2 * bb + db) * n + 2 * c + dc
+                                mc = max(mc, ot.cell_count(bk_c, b, q))
+                    ot.set_cell_count(bk_c, b, p, mc)
                 if k > 0:
                     bk_o[b, p] = so / k
                     bk_w[b, p] = max(1, int(np.floor(sw / k + 0.5)))
@@ -630,7 +631,7 @@ def _refine(bk_o, bk_w, bk_c, b, s, counted):
         bk_o[b, q] = bk_o[b, p]
         bk_w[b, q] = bk_w[b, p]
         if counted:
-            bk_c[b, q] = bk_c[b, p]
+            ot.set_cell_count(bk_c, b, q, ot.cell_count(bk_c, b, p))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -684,16 +685,16 @@ def _integrate_cells(bk_o, bk_w, bk_c, b, n, i0, i1, j0, j1, k0, k1, p0x, p0y, p
                         continue
                 c = base + k
                 if cap > 0:
-                    n_c = bk_c[b, c]
+                    n_c = ot.cell_count(bk_c, b, c)
                     if free_only:
                         if n_c >= cap:  # FO_CLOSED included
                             continue
-                        bk_c[b, c] = n_c + 1
+                        ot.set_cell_count(bk_c, b, c, n_c + 1)
                     elif l > 0.0:
                         if n_c > 0 and n_c != FO_CLOSED:  # the sensor overrides free-only evidence
                             bk_o[b, c] = 0.0
                             bk_w[b, c] = 0
-                        bk_c[b, c] = FO_CLOSED
+                        ot.set_cell_count(bk_c, b, c, FO_CLOSED)
                 o, w = fuse_o_nb(bk_o[b, c], bk_w[b, c], l, w_max)
                 bk_o[b, c] = o
                 bk_w[b, c] = w
@@ -719,10 +720,10 @@ def _free_cells(bk_o, bk_w, bk_c, b, n, i0, j0, k0, m, l_min, w_max, cap):
         for j in range(j0, j0 + m):
             base = (i * n + j) * n
             for k in range(k0, k0 + m):
-                n_c = bk_c[b, base + k]
+                n_c = ot.cell_count(bk_c, b, base + k)
                 if n_c >= cap:
                     continue
-                bk_c[b, base + k] = n_c + 1
+                ot.set_cell_count(bk_c, b, base + k, n_c + 1)
                 o, w = fuse_o_nb(bk_o[b, base + k], bk_w[b, base + k], l_min, w_max)
                 bk_o[b, base + k] = o
                 bk_w[b, base + k] = w

@@ -18,12 +18,15 @@ creating structure never changes the map. Cells store o = L w and the count w (u
 w = 0 means unobserved, and then o = 0.
 
 With a free-space-only cap K > 0 (``SensorConfig.free_only_cap``, kept in ``meta``),
-every cell and node value also keeps a uint8 **free-only count**: how many updates it
-took from free-space-only pixels (at most K; :data:`FO_CLOSED` once the sensor has
-given it occupied evidence, see :mod:`~pdcmap.mapping.integrator`). New nodes and
-blocks inherit it with the value, a coarsened cell takes the maximum of its children,
-a pruned node the maximum over what it replaces. With K = 0 the counts are never
-written (their pages are never committed) nor saved.
+every cell and node value also keeps a **free-only count**: how many updates it took
+from free-space-only pixels (at most K; :data:`FO_CLOSED` once the sensor has given it
+occupied evidence, see :mod:`~pdcmap.mapping.integrator`). A cell's count is 4 bits,
+two cells to a byte (:func:`cell_count`, :func:`set_cell_count`: half a byte per cell
+rather than one is 8 % of a block), a node's a byte. New nodes and blocks inherit it
+with the value, a coarsened cell takes the maximum of its children, a pruned node the
+maximum over what it replaces. With K = 0 the counts are never written (their pages are
+never committed) nor saved. Map files keep one byte per cell count, with
+:data:`FO_CLOSED_SAVED` for closed (:meth:`Octree.export`, :meth:`Octree.from_export`).
 
 Everything lives in flat NumPy arrays, handed to the numba kernels as one
 :class:`OctreeArrays` (the :class:`Nodes`, the :class:`Blocks`, the :class:`Index`, the
@@ -63,9 +66,13 @@ M_FO_CAP = 12
 META_SIZE = 16
 
 #: Free-only count of a cell the sensor has seen occupied: no free-only update ever again.
-FO_CLOSED = 255
-#: Largest free-space-only cap (below FO_CLOSED).
-FO_CAP_MAX = 254
+FO_CLOSED = 15
+#: Largest free-space-only cap (below FO_CLOSED; a cell's count is 4 bits).
+FO_CAP_MAX = 14
+#: FO_CLOSED as map files store it (one byte per count, as before the counts were packed).
+FO_CLOSED_SAVED = 255
+#: Bytes of a block's row of packed free-only counts (two cells a byte).
+BLOCK_COUNT_BYTES = BLOCK_CELLS // 2
 
 #: Level of the change tiles: aligned cubes of 2^TILE_LEVEL voxels (16, 2^3 blocks).
 TILE_LEVEL = 4
@@ -184,8 +191,9 @@ class OctreeArrays(NamedTuple):
 
     ``meta`` (``META_SIZE`` int64) holds the cube (``M_N`` voxels, ``M_K`` levels),
     the pools' and hash's counters, the change stamp and the free-only cap (the other
-    ``M_*`` entries). ``block_counts`` (b, 512) uint8 are the free-only counts of the
-    block cells (laid out as ``Blocks.o``; only written when the cap is on).
+    ``M_*`` entries). ``block_counts`` (b, 256) uint8 are the free-only counts of the
+    block cells, two to a byte (:func:`cell_count`; cells numbered as in ``Blocks.o``;
+    only written when the cap is on).
     """
 
     nodes: Nodes
@@ -499,8 +507,10 @@ def new_block(bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, nd_i, meta, nid, scale, o, 
         bk_o[bid, c] = 0.0
         bk_w[bid, c] = 0
     if meta[M_FO_CAP] > 0:
-        for c in range(BLOCK_CELLS):
-            bk_c[bid, c] = count if c < m else 0
+        for k in range(BLOCK_COUNT_BYTES):
+            lo = count if 2 * k < m else 0
+            hi = count if 2 * k + 1 < m else 0
+            bk_c[bid, k] = lo | (hi << 4)
     bk_i[bid, BK_X] = nd_i[nid, ND_X]
     bk_i[bid, BK_Y] = nd_i[nid, ND_Y]
     bk_i[bid, BK_Z] = nd_i[nid, ND_Z]
@@ -644,14 +654,29 @@ def remove_subtree(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, b
 
 
 @njit(cache=True, nogil=True, inline="always")
+def cell_count(bk_c, bid, c):
+    """Free-only count of cell ``c`` of block ``bid`` (4 bits: cell 2k is the low half of
+    byte k, cell 2k + 1 the high half)."""
+    return np.uint8((bk_c[bid, c >> 1] >> ((c & 1) << 2)) & 15)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def set_cell_count(bk_c, bid, c, count):
+    """Set the free-only count of cell ``c`` of block ``bid`` (0..15), keeping its pair's."""
+    shift = (c & 1) << 2
+    bk_c[bid, c >> 1] = np.uint8((bk_c[bid, c >> 1] & (240 >> shift)) | (count << shift))
+
+
+@njit(cache=True, nogil=True, inline="always")
 def block_count_range(bk_c, bk_i, bid):
     """The smallest and the largest free-only count of block ``bid``'s cells."""
     n = 8 >> bk_i[bid, BK_SCALE]
     lo = np.uint8(255)
     hi = np.uint8(0)
     for c in range(n * n * n):
-        lo = min(lo, bk_c[bid, c])
-        hi = max(hi, bk_c[bid, c])
+        v = cell_count(bk_c, bid, c)
+        lo = min(lo, v)
+        hi = max(hi, v)
     return lo, hi
 
 
@@ -873,7 +898,7 @@ class Octree:
         bk_f = np.zeros((cap, 2), np.float32)
         bk_i = np.full((cap, 6), -1, np.int32)
         bk_free = np.zeros(cap, np.int32)
-        bk_c = np.zeros((cap, BLOCK_CELLS), np.uint8)  # pages stay uncommitted with the cap off
+        bk_c = np.zeros((cap, BLOCK_COUNT_BYTES), np.uint8)  # pages stay uncommitted with the cap off
         if old is not None:
             n = old[0].shape[0]
             bk_o[:n], bk_w[:n], bk_f[:n], bk_i[:n], bk_free[:n] = old[:5]
@@ -1039,9 +1064,11 @@ class Octree:
             cells = {key: _block_cells(pool, blocks, scale) for key, pool in pools.items()}
         else:
             cells = {key: _cell_bands(pool, blocks, scale, max(1, int(band_blocks))) for key, pool in pools.items()}
+        node_u = self.nd_u[nodes]
+        node_u[node_u[:, ND_FO] == FO_CLOSED, ND_FO] = FO_CLOSED_SAVED
         return {
             "node_f": self.nd_f[nodes],
-            "node_u": self.nd_u[nodes],
+            "node_u": node_u,
             "node_i": ni,
             **cells,
             "block_f": self.bk_f[blocks],
@@ -1074,6 +1101,9 @@ class Octree:
                 or block_o.shape != (nb, BLOCK_CELLS) or block_w.shape != (nb, BLOCK_CELLS)
                 or block_c.shape != (nb, BLOCK_CELLS) or block_f.shape != (nb, 2) or block_i.shape != (nb, 6)):
             raise ValueError("octree arrays have inconsistent shapes")
+        if ((block_c > FO_CAP_MAX) & (block_c != FO_CLOSED_SAVED)).any() or (
+                (node_u[:, ND_FO] > FO_CAP_MAX) & (node_u[:, ND_FO] != FO_CLOSED_SAVED)).any():
+            raise ValueError(f"octree free-only counts above {FO_CAP_MAX}")
         lv = node_i[:, ND_LEVEL]
         if nn == 0 or lv.min() < BLOCK_LEVEL or lv.max() > k or int((lv == k).sum()) != 1:
             raise ValueError("octree nodes have invalid levels or no single root")
@@ -1093,10 +1123,12 @@ class Octree:
         tree.meta[M_HASH_TOMB] = 0
         tree.reserve(nn, nb)
         tree.nd_f[:nn], tree.nd_u[:nn], tree.nd_i[:nn] = node_f, node_u, node_i
+        fo = tree.nd_u[:nn, ND_FO]
+        fo[fo == FO_CLOSED_SAVED] = FO_CLOSED
         tree.nd_i[nn:] = -1
         tree.bk_o[:nb], tree.bk_w[:nb], tree.bk_f[:nb], tree.bk_i[:nb] = block_o, block_w, block_f, block_i
         if tree.free_only_cap:
-            tree.bk_c[:nb] = block_c
+            tree.bk_c[:nb] = pack_counts(np.where(block_c == FO_CLOSED_SAVED, np.uint8(FO_CLOSED), block_c))
         elif node_u[:, ND_FO].any() or block_c.any():
             raise ValueError("octree arrays hold free-only counts but the map's free_only_cap is 0")
         tree.bk_i[nb:] = -1
@@ -1108,10 +1140,26 @@ class Octree:
         return tree
 
 
+def pack_counts(counts: np.ndarray) -> np.ndarray:
+    """(b, 512) per-cell free-only counts (0..15) as the pool's (b, 256) packed bytes."""
+    c = np.asarray(counts, np.uint8).reshape(-1, BLOCK_COUNT_BYTES, 2)
+    return np.ascontiguousarray(c[..., 0] | (c[..., 1] << 4))
+
+
+def unpack_counts(packed: np.ndarray) -> np.ndarray:
+    """The pool's (b, 256) packed free-only counts as (b, 512), one uint8 per cell."""
+    p = np.asarray(packed, np.uint8)
+    return np.stack([p & 15, p >> 4], axis=-1).reshape(p.shape[0], BLOCK_CELLS)
+
+
 def _block_cells(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """A copy of the cell rows ``blocks`` of a block pool (``bk_o``, ``bk_w`` or ``bk_c``),
-    with the cells past a coarse block's ``(8 >> s)^3`` zeroed (they are unused)."""
+    with the cells past a coarse block's ``(8 >> s)^3`` zeroed (they are unused).
+    Counts come one byte per cell, closed as :data:`FO_CLOSED_SAVED` (the file format)."""
     out = pool[blocks]  # fancy indexing: already copies
+    if out.shape[1] == BLOCK_COUNT_BYTES:
+        out = unpack_counts(out)
+        out[out == FO_CLOSED] = FO_CLOSED_SAVED
     for s in range(1, 4):  # no full-size mask
         rows = np.flatnonzero(scale == s)
         if rows.size:

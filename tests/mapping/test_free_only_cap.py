@@ -12,7 +12,8 @@ import pytest
 
 from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
 from pdcmap.mapping.integrator import _coarsen, _refine
-from pdcmap.mapping.octree import FO_CLOSED, ND_FO, ND_MASK, Octree
+from pdcmap.mapping.octree import (FO_CAP_MAX, FO_CLOSED, FO_CLOSED_SAVED, ND_FO, ND_MASK, Octree, cell_count,
+                                   pack_counts, set_cell_count, unpack_counts)
 from pdcmap.mapping.pyramid import PARTLY_VALID, build_pyramid_packed
 
 L_MIN = -5.015
@@ -68,14 +69,14 @@ def test_the_cap_off_or_not_reached_changes_no_value():
     fo = np.zeros((H, W), bool)
     fo[:, : W // 2] = True
     fo[10:20, 40:50] = True  # an island of completed pixels inside the measured half
-    maps = {cap: _map(cap) for cap in (0, 2, 254)}
+    maps = {cap: _map(cap) for cap in (0, 2, FO_CAP_MAX)}
     for _ in range(5):
         depth = (4.0 + rng.normal(0, 0.01, (H, W))).astype(np.float32)
         sigma = np.full_like(depth, 0.02)
         for m in maps.values():
             m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
     o0, obs0 = _grid(maps[0])
-    o_big, obs_big = _grid(maps[254])
+    o_big, obs_big = _grid(maps[FO_CAP_MAX])
     np.testing.assert_array_equal(obs0, obs_big)
     np.testing.assert_array_equal(o0, o_big)
     # Under cap 2, left of the image centre (free only) stops at 2 l_min, right goes on.
@@ -139,7 +140,9 @@ def test_save_and_load_keep_the_counts(tmp_path):
         reloaded.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
     a, b = kept.state_dict(), reloaded.state_dict()
     # Counts reached the cap in front of the wall; the wall behind sensor pixels is closed.
-    assert "tree.block_c" in a and np.isin([3, FO_CLOSED], a["tree.block_c"]).all()
+    # Files keep a byte per cell, closed as 255 (the format from before the counts were packed).
+    assert "tree.block_c" in a and a["tree.block_c"].shape[1] == 512
+    assert np.isin([3, FO_CLOSED_SAVED], a["tree.block_c"]).all() and FO_CLOSED not in a["tree.block_c"]
     for key in a:
         if key.startswith("tree."):
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
@@ -161,9 +164,33 @@ def test_a_version_1_state_loads_with_zero_counts():
 
 def test_the_cap_is_validated():
     with pytest.raises(ValueError, match="free_only_cap"):
-        SensorConfig(free_only_cap=255)
+        SensorConfig(free_only_cap=FO_CLOSED)
     with pytest.raises(ValueError, match="free_only_cap"):
         SensorConfig(free_only_cap=-1)
+
+
+def test_cell_counts_are_packed_two_to_a_byte():
+    rng = np.random.default_rng(7)
+    cells = rng.integers(0, 16, (3, 512)).astype(np.uint8)
+    packed = pack_counts(cells)
+    assert packed.shape == (3, 256)
+    np.testing.assert_array_equal(unpack_counts(packed), cells)
+    assert all(cell_count(packed, 1, c) == cells[1, c] for c in range(512))
+    set_cell_count(packed, 1, 201, 15)  # the high half of byte 100: its pair, cell 200, stays
+    set_cell_count(packed, 1, 40, 0)
+    cells[1, 201], cells[1, 40] = 15, 0
+    np.testing.assert_array_equal(unpack_counts(packed), cells)
+
+
+def test_a_map_file_with_counts_out_of_range_is_refused():
+    depth, sigma = _wall(4.0)
+    m = _map(3)
+    m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=np.ones((H, W), bool))
+    state = m.state_dict()
+    state["tree.block_c"] = state["tree.block_c"].copy()
+    state["tree.block_c"][0, 0] = 20
+    with pytest.raises(ValueError, match="free-only counts"):
+        OccupancyMap.from_state_dict(state)
 
 
 def test_the_pyramid_flags_footprints_with_free_only_and_sensor_pixels():
@@ -183,12 +210,13 @@ def test_coarsening_keeps_the_largest_count_and_refining_copies_it():
     rng = np.random.default_rng(4)
     o = rng.uniform(-10, 0, (1, 512)).astype(np.float32)
     w = np.ones((1, 512), np.uint8)
-    c = rng.integers(0, 5, (1, 512)).astype(np.uint8)
-    expected = c[0].reshape(4, 2, 4, 2, 4, 2).max(axis=(1, 3, 5)).ravel()
+    cells = rng.integers(0, 16, (1, 512)).astype(np.uint8)
+    c = pack_counts(cells)
+    expected = cells[0].reshape(4, 2, 4, 2, 4, 2).max(axis=(1, 3, 5)).ravel()
     _coarsen(o, w, c, 0, 0, True)
-    np.testing.assert_array_equal(c[0, :64], expected)
+    np.testing.assert_array_equal(unpack_counts(c)[0, :64], expected)
     _refine(o, w, c, 0, 1, True)
-    np.testing.assert_array_equal(c[0].reshape(8, 8, 8), np.repeat(np.repeat(np.repeat(
+    np.testing.assert_array_equal(unpack_counts(c)[0].reshape(8, 8, 8), np.repeat(np.repeat(np.repeat(
         expected.reshape(4, 4, 4), 2, axis=0), 2, axis=1), 2, axis=2))
 
 
@@ -196,8 +224,8 @@ def test_pruning_keeps_the_largest_count_and_new_nodes_and_blocks_inherit_it():
     t = Octree(256, free_only_cap=10)
     T, stack, kids = oh.free_children(t, counts=range(8))  # own-region counts 0..7
     bid, _ = oh.find_or_make_block(T, 1, 1, 0, 0)  # kid 6's block inherits its value and count 6
-    assert (t.bk_c[bid, :512] == 6).all() and t.bk_o[bid, 0] == np.float32(-102.0)
-    t.bk_c[bid, 100] = 9
+    assert (unpack_counts(t.bk_c[bid:bid + 1]) == 6).all() and t.bk_o[bid, 0] == np.float32(-102.0)
+    set_cell_count(t.bk_c, bid, 100, 9)
     oh.refresh(T, kids[6], -95.0, 20, stack)
     parent = oh.find_node(T, 4, 0, 0, 0)
     oh.refresh(T, parent, -95.0, 20, stack)
@@ -216,7 +244,7 @@ def _prunable_at_the_bound(m: OccupancyMap, cap: int) -> int:
     for b in np.flatnonzero(t.bk_i[: int(t.meta[M_BLOCKS_HW]), BK_NODE] >= 0):
         cells = (8 >> t.bk_i[b, BK_SCALE]) ** 3
         n += bool(t.bk_f[b, BK_MAX] <= 0.999 * cap * L_MIN and t.bk_i[b, BK_UNOBS] == 0
-                  and t.bk_c[b, :cells].min() >= cap)
+                  and unpack_counts(t.bk_c[b:b + 1])[0, :cells].min() >= cap)
     return n
 
 
@@ -227,7 +255,7 @@ def test_blocks_saturated_at_the_bound_are_pruned_without_changing_a_value():
     and sensor views still add up there."""
     depth, sigma = _wall(4.0)
     fo = np.ones((H, W), bool)
-    capped, kept = _map(3), _map(254)  # 254: never reached, nothing pruned at the bound
+    capped, kept = _map(3), _map(FO_CAP_MAX)  # never reached, nothing pruned at the bound
     for _ in range(2):
         capped.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
     before = capped.n_blocks
