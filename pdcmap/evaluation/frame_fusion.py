@@ -29,10 +29,6 @@ from pdcmap.evaluation.fusion import (FREE_ONLY_STRATEGIES, MIN_TRUSTED_VALID_SH
 from pdcmap.mapping import MapConfig, OccupancyMap, SensorConfig
 from pdcmap.mapping.camera import intrinsics_tuple
 
-#: A voxel counts as seen empty by the sensor when its log-odds lie this much below the
-#: most that bounded completion evidence alone can give it (free_only_cap x log_odds_min).
-SENSOR_FREE_MARGIN = 1e-3
-
 #: Track name of the reference map built from ground-truth depth.
 GROUND_TRUTH = "GT"
 
@@ -198,10 +194,11 @@ def near_range_seen_free(occupancy_map: OccupancyMap, T_WC: np.ndarray, intrinsi
     beyond-range classifier, like the room behind it (a door frame at 0.4 m beside a
     corridor). If it is there, no earlier measurement can have passed through it, so a
     ray whose every voxel from the map's near plane to ``near_range_m`` (camera depth)
-    is already empty *by the sensor's evidence* has no such surface. The map cannot say
-    whose evidence a voxel holds, but the bounded rule caps what completion alone can
-    give at ``free_only_cap`` x ``log_odds_min`` (:mod:`pdcmap.mapping.integrator`), so
-    log-odds below that (by :data:`SENSOR_FREE_MARGIN`) can only come from the sensor.
+    holds free evidence *from sensor pixels* has no such surface. Free space carved by
+    completed pixels does not count (it would let the completion vouch for itself): the
+    bounded rule counts each voxel's free-only updates, and a voxel passes only where its
+    free evidence is more than those updates alone can give
+    (:meth:`~pdcmap.mapping.OccupancyMap.segments_sensor_free`).
 
     Returns
     -------
@@ -210,17 +207,15 @@ def near_range_seen_free(occupancy_map: OccupancyMap, T_WC: np.ndarray, intrinsi
     """
     mask = np.asarray(mask, bool)
     out = np.zeros(mask.shape, bool)
-    sensor = occupancy_map.config.sensor
-    if sensor.free_only_cap <= 0 or not mask.any():
+    if occupancy_map.config.sensor.free_only_cap <= 0 or not mask.any():
         return out
-    threshold = (1.0 + SENSOR_FREE_MARGIN) * sensor.free_only_cap * sensor.log_odds_min
     rows, cols = np.nonzero(mask)
     fx, fy, cx, cy = intrinsics_tuple(intrinsics)
     rays = np.stack([(cols - cx) / fx, (rows - cy) / fy, np.ones(rows.size)], axis=1) @ T_WC[:3, :3].T
     near = float(occupancy_map.config.near_plane)
     start = T_WC[:3, 3] + near * rays
     end = T_WC[:3, 3] + max(float(near_range_m), near) * rays
-    out[rows, cols] = occupancy_map.segments_free(start, end, threshold)
+    out[rows, cols] = occupancy_map.segments_sensor_free(start, end)
     return out
 
 

@@ -55,8 +55,8 @@ it finds what ``margin`` finds (at most 0.14 % less) with 2-30 % less false free
 on all sixteen README sequences (demo hall 80.16 / 2.29 against 80.30 / 2.52): where the
 sensor later sees a voxel occupied, the completion's evidence there is dropped instead
 of outvoting it. Its cost: a 4-bit count per cell in the maps of ``C`` and ``RC`` only
-(:func:`map_config_for_fusion` gives the others none), 7-21 % more integration time per
-frame and 17-25 % more live memory on the costliest sequences, once the blocks of free
+(:func:`map_config_for_fusion` gives the others none), 11-20 % more integration time per
+frame and 8-22 % more live memory on the costliest sequences, once the blocks of free
 space that the completion alone carved to its bound are pruned (see
 :func:`pdcmap.mapping.integrator.finish_frame`).
 
@@ -78,8 +78,9 @@ pixel that the beyond-range classifier (:mod:`pdcmap.completion.beyond_range`) c
 (:func:`~pdcmap.evaluation.frame_fusion.near_range_seen_free`): a surface nearer than the
 minimum range reads as a hole and looks like the room behind it, and the classifier
 cannot tell it; no earlier measurement can have passed through such a surface. The
-bounded rule is what makes the sensor's evidence visible: completion evidence alone
-never takes a voxel below ``free_only_cap`` x ``log_odds_min``.
+bounded rule is what makes the sensor's evidence visible: the map counts each voxel's
+free-only updates (c <= ``free_only_cap``), and c of them alone never take it below
+c x ``log_odds_min`` (:meth:`pdcmap.mapping.OccupancyMap.segments_sensor_free`).
 
 A frame without any valid raw depth (a covered lens, a sensor dropout: all zero or NaN)
 is integrated as ``R`` by every strategy, that is not at all: with no measurement, a

@@ -59,8 +59,8 @@ from pdcmap.mapping.octree import (BK_MAX, BK_MIN, BK_NODE, BK_SCALE, BK_UNOBS, 
                                    ND_MIN, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
 from pdcmap.mapping.pyramid import (FULLY_VALID, HAS_FREE_ONLY, HAS_SENSOR, NO_DATA, build_pyramid_packed,
                                     query_rect_nb)
-from pdcmap.mapping.sensor_model import (SensorParams, fuse_o_nb, inverse_sensor_model_inv_nb, sensor_params,
-                                         sigma_nb, tau_nb)
+from pdcmap.mapping.sensor_model import (SensorParams, fuse_o_nb, inverse_sensor_model_inv_nb, sensor_free_threshold,
+                                         sensor_params, sigma_nb, tau_nb)
 
 SKIP, FREE, SPLIT = 0, 1, 2
 # SPLIT, refined: entirely in front of the surface, inside the image, but over a partly
@@ -895,7 +895,7 @@ def integrate_blocks(tree, bids, is_new, front, camera, image, pyramid, origin, 
 
 @njit(cache=True, nogil=True)
 def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords, saturated, w_max, stack,
-                 bound_saturated=-np.inf):
+                 bound_saturated=-np.inf, bound_sensor=-np.inf):
     """Release untouched new blocks; refresh summaries bottom-up along the traversal.
 
     The blocks' level-3 nodes already hold their block's summary
@@ -905,7 +905,11 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
     bound*: fully observed, every cell at the cap (it takes no more completion evidence)
     and its maximum o at or below ``bound_saturated`` (about cap x l_min: as free as the
     completion alone may make it). Free space carved by the completion alone never
-    reaches ``saturated``, so without this its blocks would all stay.
+    reaches ``saturated``, so without this its blocks would all stay. Such a block is
+    kept, though, while some of its cells hold free evidence from sensor pixels (o below
+    ``bound_sensor``, :func:`~pdcmap.mapping.sensor_model.sensor_free_threshold` at the
+    cap) and others do not: the pruned value, their maximum, would erase what the sensor
+    has seen (:meth:`~pdcmap.mapping.OccupancyMap.segments_sensor_free` reads it).
     """
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
@@ -921,6 +925,7 @@ def finish_frame(tree, bids, nids, is_new, n_updates, split_levels, split_coords
             _prune(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, dense, linfo, hkeys, hvals,
                    meta, ch_modes, ch_thr, ch_flips, nid, w_max, stack)
         elif (nd_u[nid, ND_UNOBS] == 0 and nd_f[nid, ND_MAX] <= bound_saturated
+              and (nd_f[nid, ND_MIN] >= bound_sensor or nd_f[nid, ND_MAX] < bound_sensor)
               and ot.block_count_range(bk_c, bk_i, bids[i])[0] >= meta[M_FO_CAP]):
             # Pruning raises cells to the block's max o: a change of value.
             ot.mark_changed(tiles, meta, BLOCK_LEVEL, nd_i[nid, ND_X], nd_i[nid, ND_Y], nd_i[nid, ND_Z])
@@ -1107,7 +1112,9 @@ def integrate_frame(tree: ot.Octree, config, depth, T_WC, intrinsics, sigma=None
     cap = tree.free_only_cap
     # 0.1 % short of cap x l_min: float32 sums of cap equal updates land on either side of it.
     bound_sat = 0.999 * cap * sensor.log_odds_min if cap > 0 else -np.inf
-    finish_frame(arrays, bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a, bound_sat)
+    bound_sensor = float(sensor_free_threshold(cap, sensor.log_odds_min)) if cap > 0 else -np.inf
+    finish_frame(arrays, bids, nids, is_new, n_upd, split_l, split_c, sat, w_max, scratch_a, bound_sat,
+                 bound_sensor)
     clock.lap("propagate")
     stats.update(free_octants=int(free_l.shape[0]), voxel_blocks=int(n_voxel),
                  new_blocks=int(is_new.sum()), voxel_updates=int(n_upd.sum()))

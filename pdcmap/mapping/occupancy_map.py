@@ -27,7 +27,7 @@ from pdcmap.mapping.config import MapConfig
 from pdcmap.mapping.integrator import integrate_frame
 from pdcmap.mapping.mesh import mesh_map
 from pdcmap.mapping.octree import Octree
-from pdcmap.mapping.sensor_model import probability_to_log_odds
+from pdcmap.mapping.sensor_model import SENSOR_FREE_MARGIN, probability_to_log_odds
 from pdcmap.mapping.volumes import ABOVE, BELOW, VolumeCounter
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
@@ -233,12 +233,50 @@ class OccupancyMap:
 
     def segments_free(self, a, b, threshold: float = 0.0) -> np.ndarray:
         """:meth:`is_segment_free` for many segments a[i] -> b[i], (N, 3) each; (N,) bool."""
-        a = np.ascontiguousarray(np.asarray(a, np.float64).reshape(-1, 3))
-        b = np.ascontiguousarray(np.asarray(b, np.float64).reshape(-1, 3))
-        if a.shape != b.shape:
-            raise ValueError(f"segment ends have shapes {a.shape} and {b.shape}")
+        a, b = _segment_ends(a, b)
         out = np.empty(a.shape[0], np.bool_)
-        q.segments_free(self._tree.arrays(), a, b, self.origin, self.voxel_size, float(threshold), out)
+        q.segments_free(self._tree.arrays(), a, b, self.origin, self.voxel_size, float(threshold), 0.0, out)
+        return out
+
+    def segments_sensor_free(self, a, b, margin: float = SENSOR_FREE_MARGIN) -> np.ndarray:
+        """Whether the *sensor* has seen every voxel of segments a[i] -> b[i] free.
+
+        A map with a free-only cap K (``SensorConfig.free_only_cap``) counts, per
+        voxel, the c <= K updates it took from free-space-only pixels; a voxel passes
+        when its log-odds are below what those alone can give
+        (:func:`~pdcmap.mapping.sensor_model.sensor_free_threshold`). Where the count is
+        unknown (a voxel closed by an occupied sensor update, or a coarse value merged
+        from such) c is taken as K. Unobserved voxels and space outside the map fail.
+
+        Parameters
+        ----------
+        a, b : (N, 3) float arrays
+            Segment ends (world, m).
+        margin : float
+            Relative margin (> 0) of the threshold.
+
+        Returns
+        -------
+        ndarray, (N,) bool
+
+        Raises
+        ------
+        ValueError
+            If the map has no free-only cap (it then cannot tell sensor evidence from
+            free-space-only evidence), for mismatched ends, or a margin <= 0.
+        """
+        sensor = self.config.sensor
+        if sensor.free_only_cap <= 0:
+            raise ValueError("this map has no free-only counts (free_only_cap 0): it cannot tell sensor "
+                             "evidence from free-space-only evidence")
+        if not (np.isfinite(margin) and margin > 0):
+            raise ValueError(f"margin must be finite and > 0, got {margin}")
+        a, b = _segment_ends(a, b)
+        out = np.empty(a.shape[0], np.bool_)
+        l_min = float(sensor.log_odds_min)
+        # sensor_free_threshold(c) = margin l_min + (1 + margin) l_min c, per voxel
+        q.segments_free(self._tree.arrays(), a, b, self.origin, self.voxel_size, margin * l_min,
+                        (1.0 + margin) * l_min, out)
         return out
 
     def first_occupied_depth(self, T_WC: np.ndarray, intrinsics, mask: np.ndarray,
@@ -545,3 +583,12 @@ def load_map(path: str | Path, map_class: Callable[..., Any] | None = None) -> A
         return map_class.from_state_dict(state)
     except (KeyError, ValueError, TypeError) as exc:
         raise MapFileError(path, f"map state is inconsistent ({type(exc).__name__}: {exc})") from None
+
+
+def _segment_ends(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """Segment ends as two contiguous (N, 3) float64 arrays of the same shape."""
+    a = np.ascontiguousarray(np.asarray(a, np.float64).reshape(-1, 3))
+    b = np.ascontiguousarray(np.asarray(b, np.float64).reshape(-1, 3))
+    if a.shape != b.shape:
+        raise ValueError(f"segment ends have shapes {a.shape} and {b.shape}")
+    return a, b

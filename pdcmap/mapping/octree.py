@@ -776,23 +776,48 @@ def refresh(nd_f, nd_u, nd_i, nd_free, bk_o, bk_w, bk_f, bk_i, bk_free, bk_c, de
 
 
 @njit(cache=True, nogil=True, inline="always")
-def voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
-    """(o, w) at finest voxel (vx, vy, vz) inside the cube (finest level holding data)."""
+def voxel_slot(nd_i, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
+    """Where finest voxel (vx, vy, vz) keeps its value: (block, cell, node).
+
+    block >= 0: cell ``cell`` of that block; else node >= 0: that node's own value (the
+    finest node holding the voxel); both -1: nothing holds it (unobserved).
+    """
     nid = find_node(dense, linfo, hkeys, hvals, meta, BLOCK_LEVEL, vx >> 3, vy >> 3, vz >> 3)
     if nid >= 0:
         bid = nd_i[nid, ND_BLOCK]
         if bid >= 0:
             s = bk_i[bid, BK_SCALE]
             n = 8 >> s
-            c = ((((vx & 7) >> s) * n) + ((vy & 7) >> s)) * n + ((vz & 7) >> s)
-            return bk_o[bid, c], bk_w[bid, c]
-        return nd_f[nid, ND_O], nd_u[nid, ND_W]
+            return bid, ((((vx & 7) >> s) * n) + ((vy & 7) >> s)) * n + ((vz & 7) >> s), nid
+        return -1, 0, nid
     top = meta[M_K]
     for lv in range(BLOCK_LEVEL + 1, top + 1):
         nid = find_node(dense, linfo, hkeys, hvals, meta, lv, vx >> lv, vy >> lv, vz >> lv)
         if nid >= 0:
-            return nd_f[nid, ND_O], nd_u[nid, ND_W]
+            return -1, 0, nid
+    return -1, 0, -1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
+    """(o, w) at finest voxel (vx, vy, vz) inside the cube (finest level holding data)."""
+    bid, c, nid = voxel_slot(nd_i, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz)
+    if bid >= 0:
+        return bk_o[bid, c], bk_w[bid, c]
+    if nid >= 0:
+        return nd_f[nid, ND_O], nd_u[nid, ND_W]
     return np.float32(0.0), np.uint8(0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def voxel_value_count(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, bk_c, dense, linfo, hkeys, hvals, meta, vx, vy, vz):
+    """(o, w, free-only count) at finest voxel (vx, vy, vz), as :func:`voxel_value`."""
+    bid, c, nid = voxel_slot(nd_i, bk_i, dense, linfo, hkeys, hvals, meta, vx, vy, vz)
+    if bid >= 0:
+        return bk_o[bid, c], bk_w[bid, c], cell_count(bk_c, bid, c)
+    if nid >= 0:
+        return nd_f[nid, ND_O], nd_u[nid, ND_W], nd_u[nid, ND_FO]
+    return np.float32(0.0), np.uint8(0), np.uint8(0)
 
 
 @njit(cache=True, nogil=True)

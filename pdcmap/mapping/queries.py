@@ -16,8 +16,8 @@ import numpy as np
 from numba import njit, prange
 
 from pdcmap.mapping import octree as ot
-from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BLOCK_LEVEL, M_K, M_N, M_NODES_HW, ND_BLOCK, ND_LEVEL,
-                                   ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
+from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BLOCK_LEVEL, FO_CLOSED, M_FO_CAP, M_K, M_N, M_NODES_HW,
+                                   ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)
 
 
 @njit(parallel=True, cache=True, nogil=True)
@@ -499,9 +499,13 @@ def max_in_box(tree, lo, hi):
 
 
 @njit(cache=True, nogil=True)
-def _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta, ax, ay, az, bx, by, bz,
-                  threshold):
-    """Whether every finest voxel the segment a-b (voxel units) crosses has o < threshold."""
+def _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, bk_c, dense, linfo, hkeys, hvals, meta, ax, ay, az,
+                  bx, by, bz, threshold, per_count):
+    """Whether every finest voxel the segment a-b (voxel units) crosses is observed with
+    o < threshold + per_count x c, c its free-only count (the map's free-only cap where
+    the count is ``FO_CLOSED``: a closed or merged value whose share is not known)."""
+    counted = per_count != 0.0
+    cap = meta[M_FO_CAP]
     n_side = meta[M_N]
     for v in (ax, ay, az, bx, by, bz):
         if not (v >= 0.0 and v < n_side):
@@ -524,10 +528,16 @@ def _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals
             t_max[a] = (p[a] - cur[a]) / -d[a]
             t_delta[a] = -1.0 / d[a]
     for _ in range(3 * n_side + 3):
-        o, w = ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta,
-                              cur[0], cur[1], cur[2])
-        if w == 0 or o >= threshold:
-            return False
+        if counted:
+            o, w, c = ot.voxel_value_count(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, bk_c, dense, linfo, hkeys, hvals,
+                                           meta, cur[0], cur[1], cur[2])
+            if w == 0 or o >= threshold + per_count * (cap if c == FO_CLOSED else c):
+                return False
+        else:
+            o, w = ot.voxel_value(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta,
+                                  cur[0], cur[1], cur[2])
+            if w == 0 or o >= threshold:
+                return False
         if cur[0] == ex and cur[1] == ey and cur[2] == ez:
             return True
         a = 0
@@ -545,18 +555,19 @@ def _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def segments_free(tree, a, b, origin, voxel_size, threshold, out):
+def segments_free(tree, a, b, origin, voxel_size, threshold, per_count, out):
     """:func:`_segment_free` for many world-space segments a[i] -> b[i] (m)."""
     nd_f, nd_u, nd_i, nd_free = tree.nodes
     bk_o, bk_w, bk_f, bk_i, bk_free = tree.blocks
     dense, linfo, hkeys, hvals = tree.index
     meta = tree.meta
+    bk_c = tree.block_counts
     for i in prange(a.shape[0]):
-        out[i] = _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, dense, linfo, hkeys, hvals, meta,
+        out[i] = _segment_free(nd_f, nd_u, nd_i, bk_o, bk_w, bk_i, bk_c, dense, linfo, hkeys, hvals, meta,
                                (a[i, 0] - origin[0]) / voxel_size, (a[i, 1] - origin[1]) / voxel_size,
                                (a[i, 2] - origin[2]) / voxel_size, (b[i, 0] - origin[0]) / voxel_size,
                                (b[i, 1] - origin[1]) / voxel_size, (b[i, 2] - origin[2]) / voxel_size,
-                               threshold)
+                               threshold, per_count)
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -97,6 +97,35 @@ def fuse(L, w, l, weight_max: int = 20):
     return L_new, w_new
 
 
+#: Relative margin of :func:`sensor_free_threshold`: float32 sums of equal updates land
+#: on either side of their exact value.
+SENSOR_FREE_MARGIN = 1e-3
+
+
+def sensor_free_threshold(free_only_count, log_odds_min: float, margin: float = SENSOR_FREE_MARGIN):
+    """Log-odds below which a cell holds free evidence from sensor pixels.
+
+    A cell that took ``free_only_count`` = c updates from free-space-only pixels
+    (``SensorConfig.free_only_cap``) got at least l_min = ``log_odds_min`` from each;
+    occupied sensor updates only raise o, and the fusion's moving average and clamps only
+    pull it towards 0. So o >= c l_min unless sensor pixels gave the cell free evidence,
+    and o < (1 + margin) c l_min + margin l_min means they did.
+
+    Parameters
+    ----------
+    free_only_count : int or array of int
+    log_odds_min : float
+        l_min (< 0).
+    margin : float
+        Relative margin (> 0).
+
+    Returns
+    -------
+    float or ndarray
+    """
+    return ((1.0 + margin) * np.asarray(free_only_count, np.float64) + margin) * log_odds_min
+
+
 def probability_to_log_odds(p: float) -> float:
     """log(p / (1 - p))."""
     return float(np.log(p / (1.0 - p)))

@@ -99,8 +99,8 @@ def test_no_floor_where_the_near_range_was_never_seen():
 
 
 def test_completion_evidence_does_not_count_as_the_near_range_seen():
-    """Free space carved by completed pixels alone, however often, stays above the bound
-    on completion evidence (free_only_cap x l_min), so it does not open the floor."""
+    """Free space carved by completed pixels alone, however often, stays above what its
+    free-only updates can give (their count x l_min), so it does not open the floor."""
     config = FusionConfig()
     m = _seen_by(config, completion_views=30)
     holes = _frame()[0] <= 0

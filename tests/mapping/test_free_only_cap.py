@@ -277,3 +277,68 @@ def test_blocks_saturated_at_the_bound_are_pruned_without_changing_a_value():
     np.testing.assert_allclose(capped.log_odds(pts), 3 * L_MIN, rtol=1e-5)
     capped.integrate(depth, np.eye(4), INTR, sigma=sigma)  # the sensor sees the wall
     assert (capped.log_odds(pts) < 3 * L_MIN * (1 + 1e-3)).all()
+
+
+def _axis_segments(n: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """n copies of the optical axis' segment from 0.3 m to 0.8 m (the near range)."""
+    return np.repeat(_ray_points([0.3]), n, axis=0), np.repeat(_ray_points([0.8]), n, axis=0)
+
+
+def test_the_sensor_free_query_tells_sensor_evidence_from_free_only_evidence():
+    """However many free-only views carve a voxel, it does not read as seen free by the
+    sensor; one sensor view does, also below the cap, where the completion's share (c
+    updates, c < K) is known from the count, not only the bound K x l_min."""
+    depth, sigma = _wall(4.0)
+    fo = np.ones((H, W), bool)
+    a, b = _axis_segments()
+    m = _map(6)
+    assert not m.segments_sensor_free(a, b)[0]  # unobserved
+    for _ in range(10):
+        m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    assert m.log_odds(_ray_points([0.5]))[0] < 0 and not m.segments_sensor_free(a, b)[0]
+    m = _map(6)
+    for _ in range(2):
+        m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    m.integrate(depth, np.eye(4), INTR, sigma=sigma)
+    o = m.log_odds(_ray_points(np.arange(0.3, 0.8, 0.05)))
+    np.testing.assert_allclose(o, 3 * L_MIN, rtol=1e-5)  # above K x l_min: the bound alone says nothing
+    assert m.segments_sensor_free(a, b)[0]
+    # A segment leaving the observed space fails.
+    assert not m.segments_sensor_free(_ray_points([0.3]), _ray_points([4.5]))[0]
+    with pytest.raises(ValueError, match="free_only_cap 0"):
+        _map(0).segments_sensor_free(a, b)
+    with pytest.raises(ValueError, match="margin"):
+        m.segments_sensor_free(a, b, margin=0.0)
+    with pytest.raises(ValueError, match="shapes"):
+        m.segments_sensor_free(a, np.zeros((2, 3)))
+
+
+def test_a_block_at_the_bound_is_kept_where_pruning_would_erase_sensor_evidence():
+    """The completion carves the near range to the bound (every cell at the cap), then a
+    frame measures a patch of it: the patch's cells now hold sensor evidence and their
+    blocks' other cells do not. Pruning such a block to its maximum would forget what the
+    sensor saw; it is kept, while the blocks the patch does not reach are pruned."""
+    depth, sigma = _wall(4.0)
+    fo = np.ones((H, W), bool)
+    m = _map(3)
+    for _ in range(3):
+        m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    pruned = m.n_blocks
+    patch = fo.copy()
+    patch[20:28, 28:36] = False  # 8 x 8 sensor pixels around the optical axis
+    m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=patch)
+    a, b = _axis_segments()
+    assert m.segments_sensor_free(a, b)[0]
+    off_patch = np.array([[0.6, 0.4, 0.3]]), np.array([[1.6, 1.1, 0.8]])  # rays through free-only pixels
+    assert not m.segments_sensor_free(*off_patch)[0]
+    assert pruned < m.n_blocks < _blocks_of_a_map_that_keeps_them(depth, sigma, fo)
+    for _ in range(2):  # more of the same: the evidence stays
+        m.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=patch)
+    assert m.segments_sensor_free(a, b)[0] and not m.segments_sensor_free(*off_patch)[0]
+
+
+def _blocks_of_a_map_that_keeps_them(depth, sigma, fo) -> int:
+    kept = _map(FO_CAP_MAX)  # never reached: nothing is pruned at the bound
+    for _ in range(3):
+        kept.integrate(depth, np.eye(4), INTR, sigma=sigma, free_only=fo)
+    return kept.n_blocks
