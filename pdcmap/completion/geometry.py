@@ -22,9 +22,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from scipy import ndimage
 
+from pdcmap._numba import njit
 from pdcmap.data.frame import Intrinsics
 
 #: Plane kinds of :class:`Plane`.

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
 from scipy.special import ndtr
 
+from pdcmap._numba import njit
 from pdcmap.data.frame import (
     BOUNDARY_OCCLUSION,
     HOLE_EDGE,

@@ -18,7 +18,8 @@ when Open3D imports, else numba).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+
+from pdcmap._numba import njit, prange
 
 #: Backend names accepted by :func:`make_caster`.
 BACKENDS = ("auto", "embree", "numba")

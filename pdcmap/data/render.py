@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
 
+from pdcmap._numba import njit
 from pdcmap.data.frame import BOUNDARY_CREASE, BOUNDARY_OCCLUSION, Intrinsics
 from pdcmap.data.raycast import BACKENDS, make_caster
 from pdcmap.data.scenes import Scene, material_texture, texture_tile_m

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from pdcmap._numba import njit
 from pdcmap.errors import ConfigError
 from pdcmap.mapping.sensor_model import probability_to_log_odds
 from pdcmap.mapping.volumes import BELOW, free_overlap

@@ -50,8 +50,8 @@ import time
 
 import numba
 import numpy as np
-from numba import njit, prange
 
+from pdcmap._numba import njit, prange
 from pdcmap.mapping import octree as ot
 from pdcmap.mapping.camera import Camera, intrinsics_tuple, pose_world_to_camera
 from pdcmap.mapping.octree import (BK_MAX, BK_MIN, BK_NODE, BK_SCALE, BK_UNOBS, BK_X, BK_Y, BK_Z,

@@ -42,8 +42,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from pdcmap._numba import njit
 from pdcmap.mapping.io import RowChunks
 
 BLOCK_LEVEL = 3

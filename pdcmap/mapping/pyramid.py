@@ -20,7 +20,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from pdcmap._numba import njit
 
 NO_DATA = 0
 PARTLY_VALID = 1

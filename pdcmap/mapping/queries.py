@@ -13,8 +13,8 @@ corner) and voxel size (m).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
 
+from pdcmap._numba import njit, prange
 from pdcmap.mapping import octree as ot
 from pdcmap.mapping.octree import (BK_MAX, BK_SCALE, BLOCK_LEVEL, FO_CLOSED, M_FO_CAP, M_K, M_N, M_NODES_HW,
                                    ND_BLOCK, ND_LEVEL, ND_MASK, ND_MAX, ND_O, ND_UNOBS, ND_W, ND_X, ND_Y, ND_Z)

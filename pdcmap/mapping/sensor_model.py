@@ -19,8 +19,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from pdcmap._numba import njit
 from pdcmap.mapping.config import SensorConfig
 
 

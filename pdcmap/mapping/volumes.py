@@ -23,8 +23,8 @@ their masks (one AND and popcount per 64 voxels).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from pdcmap._numba import njit
 from pdcmap.mapping import octree as ot
 from pdcmap.mapping.octree import (ABOVE, BELOW, BLOCK_LEVEL, M_K, M_TILE_LEVEL, ND_BLOCK, ND_MASK, ND_O, ND_W,
                                    Octree, hit)

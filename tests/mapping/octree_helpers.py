@@ -8,8 +8,8 @@ takes the arrays one by one (as the kernels pass them).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from pdcmap._numba import njit
 from pdcmap.mapping import octree as ot
 
 
