@@ -47,9 +47,9 @@ def _map(config):
                                                         sensor=SENSOR), config))
 
 
-def _hole_ray_point(z):
-    """The world point at camera depth ``z`` on hole pixel (row 2, column 8) of the origin camera."""
-    return np.array([[(8 - INTR.cx) / INTR.fx * z, (2 - INTR.cy) / INTR.fy * z, z]])
+def _hole_ray_point(z, row=2, col=8):
+    """The world point at camera depth ``z`` on hole pixel (``row``, ``col``) of the origin camera."""
+    return np.array([[(col - INTR.cx) / INTR.fx * z, (row - INTR.cy) / INTR.fy * z, z]])
 
 
 def _seen_by(config, sensor_views=0, completion_views=0):
@@ -96,6 +96,26 @@ def test_no_floor_where_the_near_range_was_never_seen():
     m = _after_three_views(config, _map(config))
     assert not m.log_odds(_hole_ray_point(5.0))[0] < FREE
     assert m.log_odds(_hole_ray_point(2.5))[0] < FREE  # the margin's carve is kept
+
+
+def test_sensor_evidence_after_the_completion_reached_the_bound_still_opens_the_floor():
+    """As on the held-out gallery: completed views carve the near range first (every cell
+    at the cap), then the side camera measures it with its upper rows while its lower rows
+    are completed. Measured cells and cells with the completion's evidence alone share
+    blocks; the map keeps them apart (it does not prune such a block to its maximum), so
+    every hole pixel whose near range the sensor has now seen, row 7 included, gets the floor."""
+    config = FusionConfig()
+    m = _seen_by(config, completion_views=30)
+    wall = np.full((12, 16), 6.0, np.float32)
+    completed_rows = np.zeros((12, 16), bool)
+    completed_rows[8:] = True
+    for _ in range(4):
+        integrate_fused(m, FusedFrame(wall, np.full((12, 16), 0.02, np.float32), completed_rows), _side_pose(), INTR,
+                        config)
+    holes = _frame()[0] <= 0
+    assert near_range_seen_free(m, np.eye(4), INTR, holes, config.near_range_m)[holes].all()
+    floored = _after_three_views(config, m)
+    assert floored.log_odds(_hole_ray_point(5.0, row=7))[0] < FREE
 
 
 def test_completion_evidence_does_not_count_as_the_near_range_seen():
