@@ -12,7 +12,7 @@ cache, and the directories of other hashes are removed once a day has passed wit
 their being written to.
 
 Every module of pdcmap (and every test helper) that compiles with ``cache=True`` imports
-``njit`` from here, before it defines a function (``tests/test_imports.py`` checks it).
+``njit`` from here, before it defines a function (``tests/test_numba_cache.py`` checks it).
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ from pdcmap.mapping.config import MapConfig
 from pdcmap.mapping.integrator import integrate_frame
 from pdcmap.mapping.mesh import mesh_map
 from pdcmap.mapping.octree import Octree
-from pdcmap.mapping.sensor_model import SENSOR_FREE_MARGIN, probability_to_log_odds
+from pdcmap.mapping.sensor_model import SENSOR_FREE_MARGIN, probability_to_log_odds, sensor_free_threshold_line
 from pdcmap.mapping.volumes import ABOVE, BELOW, VolumeCounter
 
 STATE_FORMAT = "pdcmap.OccupancyMap"
@@ -273,10 +273,8 @@ class OccupancyMap:
             raise ValueError(f"margin must be finite and > 0, got {margin}")
         a, b = _segment_ends(a, b)
         out = np.empty(a.shape[0], np.bool_)
-        l_min = float(sensor.log_odds_min)
-        # sensor_free_threshold(c) = margin l_min + (1 + margin) l_min c, per voxel
-        q.segments_free(self._tree.arrays(), a, b, self.origin, self.voxel_size, margin * l_min,
-                        (1.0 + margin) * l_min, out)
+        base, per_count = sensor_free_threshold_line(float(sensor.log_odds_min), margin)
+        q.segments_free(self._tree.arrays(), a, b, self.origin, self.voxel_size, base, per_count, out)
         return out
 
     def first_occupied_depth(self, T_WC: np.ndarray, intrinsics, mask: np.ndarray,

@@ -1086,9 +1086,10 @@ class Octree:
         if self.free_only_cap:
             pools["block_c"] = self.bk_c
         if band_blocks is None:
-            cells = {key: _block_cells(pool, blocks, scale) for key, pool in pools.items()}
+            cells = {key: _block_cells(pool, blocks, scale, key == "block_c") for key, pool in pools.items()}
         else:
-            cells = {key: _cell_bands(pool, blocks, scale, max(1, int(band_blocks))) for key, pool in pools.items()}
+            cells = {key: _cell_bands(pool, blocks, scale, max(1, int(band_blocks)), key == "block_c")
+                     for key, pool in pools.items()}
         node_u = self.nd_u[nodes]
         node_u[node_u[:, ND_FO] == FO_CLOSED, ND_FO] = FO_CLOSED_SAVED
         return {
@@ -1177,12 +1178,13 @@ def unpack_counts(packed: np.ndarray) -> np.ndarray:
     return np.stack([p & 15, p >> 4], axis=-1).reshape(p.shape[0], BLOCK_CELLS)
 
 
-def _block_cells(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray) -> np.ndarray:
+def _block_cells(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray, counts: bool = False) -> np.ndarray:
     """A copy of the cell rows ``blocks`` of a block pool (``bk_o``, ``bk_w`` or ``bk_c``),
     with the cells past a coarse block's ``(8 >> s)^3`` zeroed (they are unused).
-    Counts come one byte per cell, closed as :data:`FO_CLOSED_SAVED` (the file format)."""
+    ``counts``: the pool is ``bk_c``, whose packed counts come one byte per cell, closed
+    as :data:`FO_CLOSED_SAVED` (the file format)."""
     out = pool[blocks]  # fancy indexing: already copies
-    if out.shape[1] == BLOCK_COUNT_BYTES:
+    if counts:
         out = unpack_counts(out)
         out[out == FO_CLOSED] = FO_CLOSED_SAVED
     for s in range(1, 4):  # no full-size mask
@@ -1192,11 +1194,11 @@ def _block_cells(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray) -> np.
     return out
 
 
-def _cell_bands(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray, band: int) -> RowChunks:
+def _cell_bands(pool: np.ndarray, blocks: np.ndarray, scale: np.ndarray, band: int, counts: bool = False) -> RowChunks:
     """:func:`_block_cells` as a :class:`RowChunks` of bands of ``band`` blocks."""
     def bands():
         for start in range(0, blocks.shape[0], band):
             rows = slice(start, start + band)
-            yield _block_cells(pool, blocks[rows], scale[rows])
+            yield _block_cells(pool, blocks[rows], scale[rows], counts)
 
     return RowChunks(pool.dtype, (int(blocks.shape[0]), BLOCK_CELLS), bands)

@@ -123,7 +123,13 @@ def sensor_free_threshold(free_only_count, log_odds_min: float, margin: float = 
     -------
     float or ndarray
     """
-    return ((1.0 + margin) * np.asarray(free_only_count, np.float64) + margin) * log_odds_min
+    base, per_count = sensor_free_threshold_line(log_odds_min, margin)
+    return base + per_count * np.asarray(free_only_count, np.float64)
+
+
+def sensor_free_threshold_line(log_odds_min: float, margin: float = SENSOR_FREE_MARGIN) -> tuple[float, float]:
+    """:func:`sensor_free_threshold` as (base, per_count): threshold = base + per_count c."""
+    return margin * log_odds_min, (1.0 + margin) * log_odds_min
 
 
 def probability_to_log_odds(p: float) -> float:
