@@ -13,7 +13,7 @@ from pathlib import Path
 from pdcmap.config import from_dict, load_yaml, to_dict
 
 VARIANTS = ("two_decoders", "shared_decoder", "frozen")
-LOSS_MODES = ("nll", "depth_only")
+LOSS_MODES = ("nll", "laplace", "depth_only")
 AMP_MODES = ("auto", "bf16", "off")
 SCHEDULES = ("cosine", "constant")
 
@@ -111,12 +111,16 @@ class LossConfig:
     Attributes
     ----------
     mode : str
-        ``nll`` (Gaussian negative log-likelihood, the paper's) or ``depth_only``
-        (squared error; trains a depth-only model for the ``frozen`` ablation).
+        ``nll`` (Gaussian negative log-likelihood, the paper's), ``laplace``
+        (Laplace negative log-likelihood of the log depth: heavy-tailed and relative,
+        :func:`pdcmap.completion.loss.laplace_log_nll`; sigma keeps its meaning, the
+        standard deviation in metres) or ``depth_only`` (squared error; trains a
+        depth-only model for the ``frozen`` ablation).
     nll_beta : float
         beta-NLL weighting of the gradient that reaches the depth (0 = the paper's
         plain NLL; 0.5 lets hole pixels train the depth as much as valid ones; sigma
         always sees the plain NLL). See :func:`pdcmap.completion.loss.gaussian_nll`.
+        Mode ``nll`` only.
     lambda_bc, lambda_ssim : float
         Weights of the boundary-consistency and SSIM terms [1, 1].
     edge_rel_threshold : float
@@ -150,6 +154,8 @@ class LossConfig:
             raise ValueError("loss weights must be >= 0")
         if not 0.0 <= self.nll_beta <= 1.0:
             raise ValueError(f"nll_beta must be in [0, 1], got {self.nll_beta}")
+        if self.nll_beta and self.mode != "nll":
+            raise ValueError(f"nll_beta weights the Gaussian NLL (mode 'nll'); loss mode {self.mode!r} takes none")
 
 
 @dataclass

@@ -7,7 +7,8 @@ weights, see :func:`gaussian_nll`)::
       + lambda_BC   * mean_p | S(y)_p - E(f(x))_p |
       + lambda_SSIM * (1 - SSIM(y, f(x)))
 
-where ``S`` is the normalised Sobel edge map of the ground truth (kornia's Sobel
+(``mode: laplace`` replaces the first term by the Laplace NLL of the log depth,
+:func:`laplace_log_nll`), where ``S`` is the normalised Sobel edge map of the ground truth (kornia's Sobel
 magnitude divided by ``edge_rel_threshold * y`` and clipped to [0, 1], so that a depth
 step of that relative size between neighbours is a full edge at any range) and ``E``
 the boundary-consistency network. Normals: ``1 - cos``; boundaries: class-weighted
@@ -58,6 +59,38 @@ def gaussian_nll(pred: torch.Tensor, sigma: torch.Tensor, target: torch.Tensor,
     sigma_term = (target - pred.detach()) ** 2 / sigma**2 + 2.0 * torch.log(sigma)
     mean_term = (target - pred) ** 2 / sigma.detach() ** (2.0 - 2.0 * beta)
     return _masked_mean(sigma_term + (mean_term - mean_term.detach()), mask)
+
+
+#: Smallest depth (m) taken into a logarithm.
+_LOG_FLOOR_M = 1e-2
+_SQRT2 = 2.0 ** 0.5
+
+
+def laplace_log_nll(pred: torch.Tensor, sigma: torch.Tensor, target: torch.Tensor,
+                    mask: torch.Tensor) -> torch.Tensor:
+    """``mean_mask[|log pred - log target| / b + log b]`` with ``b = sigma / (sqrt(2) pred)``.
+
+    The Laplace negative log-likelihood of the log depth (constants dropped): a
+    heavy-tailed error law in relative terms, beside the paper's Gaussian in metres
+    (:func:`gaussian_nll`). Errors of completions far beyond the sensor's range are
+    large and rare; under the Gaussian a few of them set sigma everywhere and dominate
+    the depth's gradient, under the Laplace their pull grows only linearly and in
+    proportion to the depth.
+
+    Sigma keeps its meaning: ``sqrt(2) b`` is the standard deviation of the log depth,
+    so ``sigma = sqrt(2) b pred`` is, to first order, the standard deviation of the
+    depth in metres, and every consumer of sigma (fusion, calibration, metrics) reads
+    it unchanged. Its optimum is ``sqrt(2) pred E|log pred - log target|``. ``b`` takes
+    the depth without its gradient, so that sigma does not pull the depth.
+
+    All tensors ``(B, 1, H, W)``: depth and sigma in metres (> 0), ``mask`` (bool)
+    selects the pixels.
+    """
+    target = torch.where(mask, target, pred.detach())
+    log_pred = torch.log(pred.clamp_min(_LOG_FLOOR_M))
+    log_target = torch.log(target.clamp_min(_LOG_FLOOR_M))
+    b = sigma / (_SQRT2 * pred.detach().clamp_min(_LOG_FLOOR_M))
+    return _masked_mean((log_pred - log_target).abs() / b + torch.log(b), mask)
 
 
 def squared_error(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -178,6 +211,8 @@ class CompletionLoss(nn.Module):
         gt = torch.where(mask, depth_gt, torch.zeros_like(depth_gt))
         if cfg.mode == "nll":
             data = gaussian_nll(depth, sigma, gt, mask, cfg.nll_beta)
+        elif cfg.mode == "laplace":
+            data = laplace_log_nll(depth, sigma, gt, mask)
         else:
             data = squared_error(depth, gt, mask)
         parts = {"data": data}

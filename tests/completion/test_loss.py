@@ -15,6 +15,7 @@ from pdcmap.completion.loss import (
     boundary_loss,
     edge_target,
     gaussian_nll,
+    laplace_log_nll,
     masked_ssim_loss,
     normals_loss,
     teacher_loss,
@@ -176,3 +177,60 @@ def test_beta_nll_rebalances_the_mean_gradient_but_not_the_optimal_sigma():
     torch.testing.assert_close(sig0.grad, sig5.grad)
     assert grads[0.0] == pytest.approx(0.02, rel=1e-3)  # the hard pixel barely trains
     assert grads[0.5] == pytest.approx(1.0, rel=1e-3)
+
+
+def test_laplace_log_nll_is_lowest_at_the_mean_absolute_log_error_and_keeps_sigma_in_metres():
+    # Errors of a fixed relative size: the optimal sigma is sqrt(2) * depth * E|log error|,
+    # the Laplace law's standard deviation in metres, at near and far pixels alike.
+    gt = torch.tensor([1.0, 2.0, 8.0, 16.0]).view(1, 1, 1, 4)
+    mask = torch.ones_like(gt, dtype=torch.bool)
+    pred = gt * math.exp(0.1)
+    best = math.sqrt(2.0) * pred * 0.1
+    loss_at = {k: float(laplace_log_nll(pred, best * k, gt, mask)) for k in (0.5, 0.8, 1.0, 1.25, 2.0)}
+    assert min(loss_at, key=loss_at.get) == 1.0
+    sigma = best.clone().requires_grad_(True)
+    laplace_log_nll(pred, sigma, gt, mask).backward()
+    assert sigma.grad.abs().max() < 1e-5
+    # The value is the closed form |e| / b + log b with b = sigma / (sqrt(2) pred).
+    s = torch.full_like(gt, 0.3)
+    b = s / (math.sqrt(2.0) * pred)
+    assert float(laplace_log_nll(pred, s, gt, mask)) == pytest.approx(float((0.1 / b + torch.log(b)).mean()), rel=1e-5)
+
+
+def test_laplace_log_nll_pulls_gross_errors_less_than_the_gaussian_and_passes_no_gradient_to_sigma_from_depth():
+    gt = torch.tensor([4.0, 4.0]).view(1, 1, 1, 2)
+    mask = torch.ones_like(gt, dtype=torch.bool)
+    pred = torch.tensor([4.4, 12.0]).view(1, 1, 1, 2)  # 10 % over, and three times too far
+    sigma = torch.full_like(gt, 1.0)
+    grads = {}
+    for name, fn in (("gauss", lambda p: gaussian_nll(p, sigma, gt, mask)),
+                     ("laplace", lambda p: laplace_log_nll(p, sigma, gt, mask))):
+        p = pred.clone().requires_grad_(True)
+        fn(p).backward()
+        g = p.grad.flatten()
+        assert torch.all(g > 0)  # both pull the overshoots back
+        grads[name] = float(g[1] / g[0])
+    assert grads["gauss"] == pytest.approx(20.0, rel=1e-4)  # the gross error pulls 20x harder
+    assert grads["laplace"] == pytest.approx(1.0, rel=1e-5)  # the Laplace pulls it no harder than the small one
+    # Pixels without ground truth play no part.
+    mask2 = torch.tensor([True, False]).view(1, 1, 1, 2)
+    p = pred.clone().requires_grad_(True)
+    v = laplace_log_nll(p, sigma, gt, mask2)
+    v.backward()
+    assert float(p.grad.flatten()[1]) == 0.0
+    assert float(v.detach()) == pytest.approx(float(laplace_log_nll(pred[..., :1], sigma[..., :1], gt[..., :1],
+                                                           mask2[..., :1])), rel=1e-6)
+
+
+def test_completion_loss_laplace_mode_and_its_config():
+    gt, mask, g = _scene(4)
+    gt = torch.where(mask, gt, torch.zeros_like(gt))
+    pred = gt * torch.exp(0.05 * torch.randn(gt.shape, generator=g))
+    sigma = torch.full_like(gt, 0.2)
+    bc = BoundaryConsistencyNet(4)
+    total, parts = CompletionLoss(LossConfig(mode="laplace", lambda_bc=0, lambda_ssim=0), bc, 10.0)(pred, sigma, gt)
+    assert float(total.detach()) == pytest.approx(float(laplace_log_nll(pred, sigma, gt, mask)), rel=1e-5)
+    with pytest.raises(ValueError, match="nll_beta"):
+        LossConfig(mode="laplace", nll_beta=0.5)
+    with pytest.raises(ValueError, match="loss mode"):
+        LossConfig(mode="cauchy")

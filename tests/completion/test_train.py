@@ -203,3 +203,23 @@ def test_bundled_training_configs_load(path):
     for ref in (cfg.init_from, cfg.aux_from):
         if ref.startswith("pdcmap/"):
             assert (root / ref).is_file(), f"{path.name}: {ref} is missing"
+
+
+def test_laplace_fine_tune_from_a_gaussian_model(tmp_path):
+    # The route of pdcmap/configs/finetune_laplace.yaml: a model trained with the Gaussian
+    # NLL, its completion network fine-tuned with the Laplace likelihood of the log depth.
+    train, val = toy_datasets()
+    base = Trainer(tiny_train_config(tmp_path / "base"), train_data=train, val_data=val).run()
+    cfg = tiny_train_config(tmp_path / "laplace", init_from=str(base), aux=StageConfig(epochs=0),
+                            loss=LossConfig(mode="laplace", lambda_teacher=0.0))
+    tuned = Trainer(cfg, train_data=train, val_data=val).run()
+    ckpt = load_checkpoint(tuned)
+    assert ckpt["train_config"]["loss"]["mode"] == "laplace"
+    a, b = _weights(base), _weights(tuned)
+    assert _same({"n": a["normals"], "b": a["boundaries"]}, {"n": b["normals"], "b": b["boundaries"]})
+    assert not _same({"c": a["completion"]}, {"c": b["completion"]})
+    frame = val.frame(0)
+    depth, sigma = CompletionPipeline.from_checkpoint(tuned).complete(frame.rgb, frame.depth)
+    hole = frame.depth <= 0
+    assert hole.any() and torch.isfinite(torch.as_tensor(depth)).all()
+    assert (sigma[hole] > 0).all() and (depth[hole] > 0).all()
