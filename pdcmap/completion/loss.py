@@ -8,10 +8,10 @@ weights, see :func:`gaussian_nll`)::
       + lambda_SSIM * (1 - SSIM(y, f(x)))
 
 (``mode: laplace`` replaces the first term by the Laplace NLL of the log depth,
-:func:`laplace_log_nll`), where ``S`` is the normalised Sobel edge map of the ground truth (kornia's Sobel
-magnitude divided by ``edge_rel_threshold * y`` and clipped to [0, 1], so that a depth
-step of that relative size between neighbours is a full edge at any range) and ``E``
-the boundary-consistency network. Normals: ``1 - cos``; boundaries: class-weighted
+:func:`laplace_log_nll`), where ``S`` is the normalised Sobel edge map of the ground
+truth (kornia's Sobel magnitude divided by ``edge_rel_threshold * y`` and clipped to
+[0, 1], so that a depth step of that relative size between neighbours is a full edge at
+any range) and ``E`` the boundary-consistency network. Normals: ``1 - cos``; boundaries: class-weighted
 cross-entropy.
 """
 
@@ -73,9 +73,10 @@ def laplace_log_nll(pred: torch.Tensor, sigma: torch.Tensor, target: torch.Tenso
     The Laplace negative log-likelihood of the log depth (constants dropped): a
     heavy-tailed error law in relative terms, beside the paper's Gaussian in metres
     (:func:`gaussian_nll`). Errors of completions far beyond the sensor's range are
-    large and rare; under the Gaussian a few of them set sigma everywhere and dominate
-    the depth's gradient, under the Laplace their pull grows only linearly and in
-    proportion to the depth.
+    large and rare: under the Gaussian such a pixel pulls the depth in proportion to
+    its error and sets sigma by its square; under the Laplace every pixel pulls with
+    the same force for its sigma whatever the size of its error, and sigma follows the
+    mean absolute log error.
 
     Sigma keeps its meaning: ``sqrt(2) b`` is the standard deviation of the log depth,
     so ``sigma = sqrt(2) b pred`` is, to first order, the standard deviation of the

@@ -4,7 +4,7 @@
 #
 # Data:   pdcmap make-dataset data/synth --train-scenes 40 --val-scenes 4 --test-scenes 6 \
 #             --frames 50 --size 320x240 --seed 0 --workers 2      (as for the shipped model)
-# Train:  pdcmap train --config pdcmap/configs/finetune_laplace.yaml   (about 3-5 minutes here)
+# Train:  pdcmap train --config pdcmap/configs/finetune_laplace.yaml   (3-6 minutes here)
 #
 # pdcmap/configs/finetune_gaussian.yaml is the same run with the Gaussian NLL: the control.
 out_dir: runs/finetune_laplace
