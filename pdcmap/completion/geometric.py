@@ -628,8 +628,7 @@ class GeometryCompletion:
         geo = self.hole_normals(rgb, depth, intrinsics, T_WC)
         on_plane = geo.plane >= 0
         prior = np.where(on_plane, geo.boundary_depth, np.nan)
-        weight = occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low,
-                                  geo if cfg.plane_edges else None, intrinsics, T_WC)
+        weight = self.solve_weight(depth, geo, intrinsics, T_WC)
         z = solve_holes(depth, geo.normals, intrinsics, weight=weight, prior=prior,
                         prior_weight=np.where(on_plane, cfg.prior_weight, 0.0), init=nearest, settings=cfg.solve)
         z = np.where(~np.isfinite(z) | (z <= 0), nearest, z)
@@ -652,6 +651,14 @@ class GeometryCompletion:
         sigma = cfg.sigma(z, valid, distance, nearest, on_plane, fx, np.where(beyond, upper, z))
         rim_on_plane = ~valid & (geo.labels[rows, cols] >= 0)
         return z, sigma, _provenance(valid, geo), capped, rim_on_plane
+
+    def solve_weight(self, depth: np.ndarray, geo: HoleNormals, intrinsics: Intrinsics | tuple,
+                     T_WC: np.ndarray) -> np.ndarray:
+        """The solve's per-pixel pair weight (:func:`occlusion_weight` with the settings of
+        ``config``): low where the depth may jump, so no surface is continued across."""
+        cfg = self.config
+        return occlusion_weight(depth, cfg.occlusion_jump_rel, cfg.occlusion_low,
+                                geo if cfg.plane_edges else None, intrinsics, T_WC)
 
     def hole_normals(self, rgb: np.ndarray | None, depth: np.ndarray, intrinsics: Intrinsics | tuple,
                      T_WC: np.ndarray) -> HoleNormals:
