@@ -25,9 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pdcmap.completion.baselines import get_baseline  # noqa: E402
-from pdcmap.completion.evaluate import CompletionEvalConfig, evaluate_completion  # noqa: E402
+from pdcmap.completion.evaluate import CompletionEvalConfig, evaluate_completion, evaluate_hidden  # noqa: E402
 from pdcmap.completion.pipeline import CompletionPipeline  # noqa: E402
-from pdcmap.data.hide import HiddenSequence, parse_hide_mode  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 
 NEAREST = "nearest"
@@ -78,11 +77,9 @@ def main() -> None:
         for region in ("range_holes", "other_holes"):
             print(row(Path(path).name, region, res), flush=True)
     if args.real:
-        real = open_sequence(args.real)
-        for mode in args.hide.split(","):
-            hidden = HiddenSequence(real, parse_hide_mode(mode), 0)
-            res = evaluate_completion([hidden], methods, CompletionEvalConfig(stride=args.real_stride),
-                                      progress=False).methods
+        hidden = evaluate_hidden(open_sequence(args.real), args.hide.split(","), methods,
+                                 CompletionEvalConfig(stride=args.real_stride))
+        for mode, res in hidden.items():
             print(row(f"{Path(args.real).name}, {mode}", "holes", res), flush=True)
 
 

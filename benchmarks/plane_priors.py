@@ -26,11 +26,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pdcmap.completion.baselines import get_baseline  # noqa: E402
-from pdcmap.completion.evaluate import CompletionEvalConfig, evaluate_completion  # noqa: E402
+from pdcmap.completion.evaluate import CompletionEvalConfig, evaluate_completion, evaluate_hidden  # noqa: E402
 from pdcmap.completion.geometric import GeometryCompletion, GeometryConfig  # noqa: E402
 from pdcmap.completion.pipeline import CompletionPipeline  # noqa: E402
 from pdcmap.completion.residual import ResidualCompletion  # noqa: E402
-from pdcmap.data.hide import HiddenSequence, parse_hide_mode  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
 
 
@@ -70,11 +69,9 @@ def main() -> None:
             print(f"| synthetic, {region.replace('_', ' ')} | "
                   + " | ".join(f"{r.metrics(region)['rmse']:.3f}" for r in res.values()) + " |", flush=True)
     if args.real:
-        real = open_sequence(args.real)
-        for mode in args.hide.split(","):
-            hidden = HiddenSequence(real, parse_hide_mode(mode), 0)
-            res = evaluate_completion([hidden], chosen, CompletionEvalConfig(stride=args.real_stride),
-                                      progress=False).methods
+        hidden = evaluate_hidden(open_sequence(args.real), args.hide.split(","), chosen,
+                                 CompletionEvalConfig(stride=args.real_stride))
+        for mode, res in hidden.items():
             print(f"| real, {mode} | " + " | ".join(f"{r.metrics('holes')['rmse']:.3f}" for r in res.values())
                   + " |", flush=True)
 

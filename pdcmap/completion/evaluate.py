@@ -48,6 +48,7 @@ from pdcmap.completion.metrics import (
     valid_depth,
 )
 from pdcmap.data.frame import HOLE_RANGE, Sequence
+from pdcmap.data.hide import HiddenSequence, parse_hide_mode
 from pdcmap.errors import ConfigError, DataError
 from pdcmap.io_utils import atomic_write_text, write_figure_png
 
@@ -216,6 +217,34 @@ def evaluate_completion(
             bar.update(len(chunk))
     names = [seq.location for seq in sequences]
     return CompletionEvaluation(results, [str(n) for n in names], len(plan), config)
+
+
+def evaluate_hidden(sequence: Sequence, hide_modes: list[str], methods: Mapping[str, Any],
+                    config: CompletionEvalConfig | None = None, seed: int = 0
+                    ) -> dict[str, dict[str, MethodResult]]:
+    """:func:`evaluate_completion` on a sequence's own measured depth, hidden one way at a
+    time (a real sequence's protocol: :class:`pdcmap.data.hide.HiddenSequence`).
+
+    Parameters
+    ----------
+    sequence : Sequence
+    hide_modes : list of str
+        Hide modes by name (:func:`pdcmap.data.hide.parse_hide_mode`: ``range:2``,
+        ``transplant``, ...).
+    methods, config
+        As :func:`evaluate_completion`.
+    seed : int
+        Seed of the hidden masks.
+
+    Returns
+    -------
+    dict
+        Mode name -> method name -> :class:`MethodResult` (its ``holes`` region: the
+        hidden pixels).
+    """
+    return {mode: evaluate_completion([HiddenSequence(sequence, parse_hide_mode(mode), seed)], methods, config,
+                                      progress=False).methods
+            for mode in hide_modes}
 
 
 def _add_frame(res: MethodResult, raw: np.ndarray, gt: np.ndarray, pred: np.ndarray, sigma: np.ndarray,

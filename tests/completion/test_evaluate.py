@@ -141,3 +141,19 @@ def test_range_and_other_holes_split_the_holes_by_cause(holey_sequence):
     plain = evaluate_completion([holey_sequence], {"ipbasic": get_baseline("ipbasic")}, progress=False)
     assert plain.metrics("ipbasic", "range_holes")["n_pixels"] == 0
     assert "Range holes" not in plain.markdown()
+
+
+def test_evaluate_hidden_scores_each_mode_on_its_hidden_pixels(holey_sequence):
+    from pdcmap.completion.evaluate import evaluate_hidden
+    from pdcmap.data.hide import HiddenSequence, parse_hide_mode
+
+    cut = float(np.median([np.median(f.depth[f.depth > 0]) for f in holey_sequence]))
+    modes = [f"range:{cut:.2f}", "transplant"]
+    out = evaluate_hidden(holey_sequence, modes, {"nearest": get_baseline("nearest")}, seed=3)
+    assert list(out) == modes
+    for mode in modes:
+        hidden = HiddenSequence(holey_sequence, parse_hide_mode(mode), 3)
+        # Scored: the pixels without depth once hidden that the full raw depth measures.
+        expected = sum(int(((f.depth == 0) & (f.depth_gt > 0)).sum()) for f in hidden)
+        assert expected > 0
+        assert out[mode]["nearest"].metrics("holes")["n_pixels"] == expected
