@@ -38,15 +38,18 @@ from pdcmap.data.open import open_sequence  # noqa: E402
 
 
 class OracleGeometry(GeometryCompletion):
-    """The geometry method fed ground truth of the frame set with :meth:`use`."""
+    """The geometry method fed the ground truth of the frame it completes (looked up in
+    ``frames`` by the identity of the depth image it is given)."""
 
-    def __init__(self, config: GeometryConfig | None = None, normals: bool = False, boundaries: bool = False):
+    def __init__(self, frames: dict[int, Frame], config: GeometryConfig | None = None, normals: bool = False,
+                 boundaries: bool = False):
         super().__init__(config)
-        self.true_normals, self.true_boundaries = normals, boundaries
+        self.frames, self.true_normals, self.true_boundaries = frames, normals, boundaries
         self.frame: Frame | None = None
 
-    def use(self, frame: Frame) -> None:
-        self.frame = frame
+    def complete_detailed(self, rgb, depth, intrinsics=None, T_WC=None):
+        self.frame = self.frames[id(depth)]
+        return super().complete_detailed(rgb, depth, intrinsics, T_WC)
 
     def _truth(self, image: np.ndarray, shape: tuple[int, int], interpolation: int) -> np.ndarray:
         if image.shape[:2] == shape:
@@ -70,13 +73,12 @@ class OracleGeometry(GeometryCompletion):
         return np.minimum(weight, np.where(edges, self.config.occlusion_low, 1.0))
 
 
-class FrameFeeder:
-    """Hands each frame to the oracles before they complete it (``complete_many`` passes
-    intrinsics and poses, not the frame)."""
+class RecordingSequence:
+    """A sequence whose loaded frames are recorded by the identity of their depth image,
+    so that the oracles find the ground truth of the frame the evaluation hands them."""
 
-    def __init__(self, sequence, oracles):
-        self.sequence, self.oracles = sequence, oracles
-        self.name, self.path, self.has_ground_truth = sequence.name, sequence.path, True
+    def __init__(self, sequence, frames: dict[int, Frame]):
+        self.sequence, self.frames = sequence, frames
 
     def __len__(self):
         return len(self.sequence)
@@ -84,14 +86,16 @@ class FrameFeeder:
     def __getattr__(self, item):
         return getattr(self.sequence, item)
 
-    def load(self, index):
-        frame = self.sequence.load(index)
-        for oracle in self.oracles:
-            oracle.use(frame)
-        return frame
+    #: Frames kept at most: the evaluation completes the frames it has just loaded (one
+    #: batch), so older ones can go.
+    KEEP = 64
 
     def __getitem__(self, index):
-        return self.load(index)
+        frame = self.sequence[index]
+        if len(self.frames) >= self.KEEP:
+            self.frames.clear()
+        self.frames[id(frame.depth)] = frame
+        return frame
 
 
 def main() -> None:
@@ -99,14 +103,16 @@ def main() -> None:
     ap.add_argument("sequences", nargs="+", help="synthetic sequences with ground truth")
     ap.add_argument("--stride", type=int, default=20, help="every N-th frame")
     args = ap.parse_args()
+    frames: dict[int, Frame] = {}
     no_priors = GeometryConfig(prior_weight=0.0)
-    oracles = {"true normals": OracleGeometry(normals=True), "true boundaries": OracleGeometry(boundaries=True),
-               "both": OracleGeometry(normals=True, boundaries=True),
-               "both, no plane priors": OracleGeometry(no_priors, normals=True, boundaries=True)}
-    methods = {"geometry": GeometryCompletion(), **oracles, "nearest": get_baseline("nearest")}
-    seqs = [FrameFeeder(open_sequence(p), list(oracles.values())) for p in args.sequences]
-    res = evaluate_completion(seqs, methods, CompletionEvalConfig(stride=args.stride, batch_size=1),
-                              progress=False).methods
+    methods = {"geometry": GeometryCompletion(),
+               "true normals": OracleGeometry(frames, normals=True),
+               "true boundaries": OracleGeometry(frames, boundaries=True),
+               "both": OracleGeometry(frames, normals=True, boundaries=True),
+               "both, no plane priors": OracleGeometry(frames, no_priors, normals=True, boundaries=True),
+               "nearest": get_baseline("nearest")}
+    seqs = [RecordingSequence(open_sequence(p), frames) for p in args.sequences]
+    res = evaluate_completion(seqs, methods, CompletionEvalConfig(stride=args.stride), progress=False).methods
     print("| method | range holes: RMSE (m) | other holes: RMSE (m) |")
     print("|---|---|---|")
     base = {r: res["nearest"].metrics(r)["rmse"] for r in ("range_holes", "other_holes")}
