@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from pdcmap.cli._common_args import FOLDER, add_progress_option, guard_output, positive_int
+from pdcmap.cli._common_args import FOLDER, add_progress_option, guard_output, positive_int, seed_int
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -21,6 +21,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in out_dir from last.pt")
     p.add_argument("--out-dir", default=None, metavar="DIR", help="override the configuration's out_dir")
     p.add_argument("--data-root", default=None, metavar="DIR", help="override data.root")
+    p.add_argument("--seed", type=seed_int, default=None, metavar="N",
+                   help="override the configuration's seed (another draw of the same recipe: "
+                        "weights, crops and batch order)")
     p.add_argument("--stop-after-steps", type=positive_int, default=None, metavar="N", help=argparse.SUPPRESS)
     add_progress_option(p)
     p.set_defaults(func=run)
@@ -36,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["out_dir"] = args.out_dir
     if args.no_progress:
         overrides["progress"] = False
+    if args.seed is not None:
+        overrides["seed"] = args.seed
     cfg = load_train_config(args.config, overrides)
     if args.data_root:
         cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, root=args.data_root))

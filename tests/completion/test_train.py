@@ -131,6 +131,13 @@ def test_command_line_train_and_resume(tmp_path):
     assert run("--config", str(cfg_path), "--stop-after-steps", "3") == 130
     assert run("--config", str(cfg_path), "--resume") == 0
     assert (tmp_path / "run" / "model.pt").is_file() and (tmp_path / "run" / "config.yaml").is_file()
+    # --seed draws the same recipe again: recorded in the run's config, other weights.
+    assert run("--config", str(cfg_path), "--seed", "7", "--out-dir", str(tmp_path / "run7")) == 0
+    assert yaml.safe_load((tmp_path / "run7" / "config.yaml").read_text())["seed"] == 7
+    assert yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())["seed"] == cfg.seed != 7
+    assert not _same(_weights(tmp_path / "run" / "model.pt"), _weights(tmp_path / "run7" / "model.pt"))
+    with pytest.raises(SystemExit):
+        run("--config", str(cfg_path), "--seed", "-1")
     bad = tmp_path / "bad.yaml"
     bad.write_text("completion: {epochz: 3}\n")
     with pytest.raises(ConfigError, match="epochz"):
