@@ -508,6 +508,11 @@ class Trainer:
         if state.get("world", 1) != self.dist.world:
             raise CheckpointError(ckpt["path"], f"checkpoint was written by a run of {state.get('world')} "
                                                 f"processes; resume it with the same number (now {self.dist.world})")
+        seed = (ckpt.get("train_config") or {}).get("seed")
+        if seed is not None and seed != self.config.seed:
+            # The batches are drawn from the seed: a changed seed would splice two runs.
+            raise CheckpointError(ckpt["path"], f"checkpoint was written by a run with seed {seed}; resume it "
+                                                f"with the same seed (now {self.config.seed})")
         done = state.get("stages", [])[:state["progress"]["stage"] + 1]
         now = [name for name, _ in self.stages][:len(done)]
         if done != now:

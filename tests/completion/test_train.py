@@ -129,6 +129,8 @@ def test_command_line_train_and_resume(tmp_path):
         return args.func(args)
 
     assert run("--config", str(cfg_path), "--stop-after-steps", "3") == 130
+    with pytest.raises(CheckpointError, match="seed"):
+        run("--config", str(cfg_path), "--resume", "--seed", "7")
     assert run("--config", str(cfg_path), "--resume") == 0
     assert (tmp_path / "run" / "model.pt").is_file() and (tmp_path / "run" / "config.yaml").is_file()
     # --seed draws the same recipe again: recorded in the run's config, other weights.
