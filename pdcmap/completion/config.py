@@ -35,6 +35,10 @@ class ModelConfig:
         Spectral normalisation of the gated convolutions' weights.
     normals_width, boundary_width, bc_width : int
         Base widths of the normal, boundary and boundary-consistency U-Nets.
+    normals_depth_slopes : bool
+        The normal network also sees the surface slopes of the filled depth
+        (:func:`pdcmap.completion.networks.depth_slopes`): nearly linear in the normal,
+        where the depth itself is not. Off in models trained before it existed.
     aux_downsample : int
         The normal and boundary networks run at 1 / this of the model resolution
         (1, 2 or 4; their outputs are upsampled bilinearly).
@@ -61,6 +65,7 @@ class ModelConfig:
     normals_width: int = 12
     boundary_width: int = 12
     bc_width: int = 8
+    normals_depth_slopes: bool = False
     aux_downsample: int = 1
     depth_norm_m: float = 10.0
     residual_scale_m: float = 1.0
@@ -101,6 +106,7 @@ class ModelConfig:
             "normals_width": self.normals_width,
             "boundary_width": self.boundary_width,
             "bc_width": self.bc_width,
+            "normals_depth_slopes": self.normals_depth_slopes,
         }
 
 

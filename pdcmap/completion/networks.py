@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import kornia
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -72,6 +73,22 @@ def _with_fill(x: torch.Tensor) -> torch.Tensor:
     return torch.cat([x, filled, level], dim=1)
 
 
+def depth_slopes(depth: torch.Tensor) -> torch.Tensor:
+    """Surface slopes of a (filled) depth image as angles, ``(B, 1, H, W) -> (B, 2, H, W)``.
+
+    ``atan(W * d(log z)/du)`` and ``atan(W * d(log z)/dv)`` (radians, central differences,
+    W the image width in pixels). For a pinhole camera whose focal length is about W
+    pixels, ``W * dz/du / z`` is the tangent of the surface's tilt away from the image
+    plane along u (near the image centre), so the two channels are nearly a linear
+    function of the normal: a small network learns normals from them, where from depth
+    itself it must learn to divide its gradients by the depth. The arctangent bounds the
+    jumps at occluding edges. Scale-free: the depth's unit does not matter.
+    """
+    log_depth = torch.log(depth.float().clamp_min(1e-4))
+    grad = kornia.filters.spatial_gradient(log_depth, mode="diff", order=1, normalized=False)[:, 0]
+    return torch.atan(0.5 * depth.shape[-1] * grad)  # 'diff' spans two pixels
+
+
 def _downsample(x: torch.Tensor, factor: int) -> torch.Tensor:
     return x if factor == 1 else F.avg_pool2d(x, factor)
 
@@ -89,16 +106,22 @@ class NormalNet(nn.Module):
     ``(B, 5, H, W)`` (RGB in [0, 1], scaled depth, validity mask); a push-pull fill of
     the depth is appended internally. Output ``(B, 3, H, W)`` unit vectors in the camera
     frame. With ``downsample`` > 1 the U-Net runs at ``1 / downsample`` of the input
-    resolution (2x2 means in, bilinear upsampling out), which is 4x cheaper at 2.
+    resolution (2x2 means in, bilinear upsampling out), which is 4x cheaper at 2. With
+    ``depth_slopes`` the surface slopes of the filled depth (:func:`depth_slopes`, two
+    channels) are appended too.
     """
 
-    def __init__(self, width: int = 12, downsample: int = 1):
+    def __init__(self, width: int = 12, downsample: int = 1, depth_slopes: bool = False):
         super().__init__()
         self.downsample = downsample
-        self.net = UNet(AUX_CHANNELS + 2, 3, width)
+        self.depth_slopes = depth_slopes
+        self.net = UNet(AUX_CHANNELS + 2 + (2 if depth_slopes else 0), 3, width)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out = self.net(_downsample(_with_fill(x), self.downsample))
+        x = _with_fill(x)
+        if self.depth_slopes:
+            x = torch.cat([x, depth_slopes(x[:, AUX_CHANNELS:AUX_CHANNELS + 1])], dim=1)
+        out = self.net(_downsample(x, self.downsample))
         return F.normalize(_upsample(out, x.shape[-2:]), dim=1, eps=1e-6)
 
 
@@ -260,7 +283,7 @@ class CompletionNet(nn.Module):
 def build_networks(config: ModelConfig) -> dict[str, nn.Module]:
     """The four networks of a model, freshly initialised (call after seeding torch)."""
     return {
-        "normals": NormalNet(config.normals_width, config.aux_downsample),
+        "normals": NormalNet(config.normals_width, config.aux_downsample, config.normals_depth_slopes),
         "boundaries": BoundaryNet(config.boundary_width, config.aux_downsample),
         "completion": CompletionNet(config),
         "bc": BoundaryConsistencyNet(config.bc_width),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -127,3 +128,23 @@ def test_not_a_zip_file(tmp_path):
     with pytest.raises(CheckpointError, match="not a zip archive") as info:
         load_checkpoint(text)
     assert str(text) in str(info.value)
+
+
+def test_depth_slopes_model_round_trip_and_refusal(tmp_path):
+    """A model whose normal network sees the depth slopes loads as one, completes, and is
+    refused where a plain normal network is expected (and the other way round)."""
+    cfg = tiny_model_config(normals_depth_slopes=True)
+    torch.manual_seed(0)
+    nets = build_networks(cfg)
+    path = save_checkpoint(tmp_path / "slopes.pt", make_checkpoint("model", cfg, nets))
+    pipe = CompletionPipeline.from_checkpoint(path)
+    assert pipe.config.normals_depth_slopes
+    depth = np.full((48, 64), 2.0, np.float32)
+    depth[:, :20] = 0
+    completed, sigma = pipe.complete(np.full((48, 64, 3), 128, np.uint8), depth)
+    assert completed.shape == (48, 64) and np.isfinite(completed).all() and (sigma > 0).all()
+    ckpt = load_checkpoint(path)
+    with pytest.raises(CheckpointError, match="normals_depth_slopes"):
+        check_architecture(ckpt, tiny_model_config())
+    with pytest.raises(CheckpointError, match="another architecture"):
+        load_network(build_networks(tiny_model_config())["normals"], ckpt, "normals")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -16,6 +18,7 @@ from pdcmap.completion.networks import (
     CompletionNet,
     NormalNet,
     build_networks,
+    depth_slopes,
 )
 from pdcmap.errors import ConfigError
 
@@ -134,6 +137,50 @@ def test_auxiliary_networks(downsample):
     assert edges.shape == (1, 1, 48, 64) and edges.min() >= 0 and edges.max() <= 1
     nets = build_networks(tiny_model_config())
     assert set(nets) == {"normals", "boundaries", "completion", "bc"}
+
+
+def _plane_depth(tilt_u: float, tilt_v: float, h: int = 48, w: int = 64, z0: float = 2.0) -> torch.Tensor:
+    """Depth ``(1, 1, h, w)`` of a plane through (0, 0, z0) tilted by these angles (rad)
+    about the image axes, seen by a pinhole camera of focal length w pixels."""
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij")
+    x, y = (u - w / 2) / w, (v - h / 2) / w
+    normal = torch.tensor([math.sin(tilt_u), math.sin(tilt_v), -1.0], dtype=torch.float64)
+    # ray (x, y, 1) * z meets the plane n . (p - (0, 0, z0)) = 0
+    z = normal[2] * z0 / (normal[0] * x + normal[1] * y + normal[2])
+    return z.float()[None, None]
+
+
+def test_depth_slopes_are_the_plane_tilt_and_scale_free():
+    flat = depth_slopes(_plane_depth(0.0, 0.0))
+    assert flat.shape == (1, 2, 48, 64)
+    torch.testing.assert_close(flat[..., 1:-1, 1:-1], torch.zeros(1, 2, 46, 62), atol=1e-5, rtol=0)
+    for tilt_u, tilt_v in ((0.5, 0.0), (-0.3, 0.4)):
+        s = depth_slopes(_plane_depth(tilt_u, tilt_v))
+        centre = s[0, :, 24, 32]
+        # at the image centre the slope is the tangent of the tilt: atan gives the angle
+        assert centre[0].item() == pytest.approx(math.atan(math.sin(tilt_u)), abs=0.02)
+        assert centre[1].item() == pytest.approx(math.atan(math.sin(tilt_v)), abs=0.02)
+        # the same surface in millimetres, or twice as far, has the same slopes
+        torch.testing.assert_close(depth_slopes(1000 * _plane_depth(tilt_u, tilt_v)), s, atol=1e-4, rtol=0)
+        torch.testing.assert_close(depth_slopes(_plane_depth(tilt_u, tilt_v, z0=4.0)), s, atol=1e-4, rtol=0)
+    # an occluding edge (1 m against 5 m) stays bounded
+    edge = torch.full((1, 1, 16, 16), 5.0)
+    edge[..., :8] = 1.0
+    jump = depth_slopes(edge)
+    assert jump.abs().max() < math.pi / 2 and jump[0, 0, 8, 7] > 1.4
+
+
+def test_normal_net_with_depth_slopes():
+    x = _input(1)[:, :5]
+    plain, sloped = NormalNet(4), NormalNet(4, depth_slopes=True)
+    assert sloped.net.down[0][0].in_channels == plain.net.down[0][0].in_channels + 2
+    out = sloped(x)
+    assert out.shape == (1, 3, 48, 64)
+    torch.testing.assert_close(out.norm(dim=1), torch.ones(1, 48, 64), atol=1e-4, rtol=0)
+    # the option is part of the architecture, and the built network follows it
+    on = tiny_model_config(normals_depth_slopes=True)
+    assert on.architecture() != tiny_model_config().architecture()
+    assert build_networks(on)["normals"].depth_slopes and not build_networks(tiny_model_config())["normals"].depth_slopes
 
 
 def test_model_config_validation():

@@ -72,12 +72,13 @@ def test_bad_inputs(pipe):
         pipe.complete_batch([f.rgb], [f.depth, f.depth])
 
 
-def test_onnx_export_matches_torch(tmp_path):
+@pytest.mark.parametrize("slopes", [False, True], ids=["plain", "depth_slopes"])
+def test_onnx_export_matches_torch(tmp_path, slopes):
     import onnxruntime as ort
 
     from pdcmap.completion.export import export_onnx
 
-    cfg = tiny_model_config()
+    cfg = tiny_model_config(normals_depth_slopes=slopes)
     nets = build_networks(cfg)
     for i, net in enumerate(nets.values()):
         randomise(net, seed=10 + i)
