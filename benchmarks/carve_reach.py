@@ -25,17 +25,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pdcmap.cli._common_args import named_path  # noqa: E402
 from pdcmap.completion.completed_io import read_completion  # noqa: E402
 from pdcmap.completion.train_beyond_range import sensor_range  # noqa: E402
 from pdcmap.data.open import open_sequence  # noqa: E402
-
-
-def parse_named(text: str) -> tuple[str, str]:
-    """``NAME=PATH`` -> ``(NAME, PATH)``."""
-    name, sep, path = text.partition("=")
-    if not sep or not name or not path:
-        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
-    return name, path
 
 
 def reach_ratios(seq, comp, range_m: float, stride: int, margin: float) -> dict[str, np.ndarray]:
@@ -58,7 +51,7 @@ def reach_ratios(seq, comp, range_m: float, stride: int, margin: float) -> dict[
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sequence", help="a sequence with ground-truth depth")
-    ap.add_argument("--completion", action="append", type=parse_named, required=True, metavar="NAME=COMP",
+    ap.add_argument("--completion", action="append", type=named_path, required=True, metavar="NAME=COMP",
                     help="a `pdcmap complete` folder of the sequence (repeat)")
     ap.add_argument("--stride", type=int, default=10, help="every N-th frame")
     ap.add_argument("--margin", type=float, default=1.0, help="the free-only margin, in sigmas")

@@ -24,6 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pdcmap.cli._common_args import named_path  # noqa: E402
 from pdcmap.completion.baselines import get_baseline  # noqa: E402
 from pdcmap.completion.evaluate import CompletionEvalConfig, evaluate_completion, evaluate_hidden  # noqa: E402
 from pdcmap.completion.pipeline import CompletionPipeline  # noqa: E402
@@ -34,9 +35,7 @@ NEAREST = "nearest"
 
 def parse_checkpoint(text: str) -> tuple[str, str | None]:
     """``NAME=PATH`` (``PATH`` 'default': the shipped model) -> ``(NAME, path or None)``."""
-    name, sep, path = text.partition("=")
-    if not sep or not name or not path:
-        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
+    name, path = named_path(text)
     return name, None if path == "default" else path
 
 

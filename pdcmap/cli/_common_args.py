@@ -109,6 +109,15 @@ def frame_range(text: str) -> tuple[int, int | None]:
     return start, stop
 
 
+def named_path(text: str) -> tuple[str, str]:
+    """An argparse ``type`` reading ``NAME=PATH`` (a labelled input of a comparison);
+    returns ``(NAME, PATH)``."""
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
+    return name, path
+
+
 def frames_view(sequence, frames: tuple[int, int | None] | None):
     """The view of ``sequence`` that a :func:`frame_range` value names (the sequence
     itself for None)."""

@@ -7,7 +7,7 @@ import argparse
 import pytest
 
 from pdcmap import cli
-from pdcmap.cli._common_args import frame_range, integer, real, size_type, split_size
+from pdcmap.cli._common_args import frame_range, integer, named_path, real, size_type, split_size
 
 
 def test_size_type_reads_and_checks_sizes():
@@ -30,6 +30,13 @@ def test_frame_range_reads_counts_and_ranges():
     for text in ("a:b", "1.5", "1:2:3"):
         with pytest.raises(argparse.ArgumentTypeError, match="look like"):
             frame_range(text)
+
+
+def test_named_path_reads_name_and_path():
+    assert named_path("laplace=runs/a=b/model.pt") == ("laplace", "runs/a=b/model.pt")
+    for bad in ("runs/model.pt", "=runs/model.pt", "laplace="):
+        with pytest.raises(argparse.ArgumentTypeError, match="NAME=PATH"):
+            named_path(bad)
 
 
 def test_number_types_refuse_values_out_of_range():
